@@ -1,0 +1,34 @@
+//! # RoamFlow
+//!
+//! RoamFlow is a one-step generative policy for image-goal navigation: from the current
+//! RGB-D frame and a goal image it proposes several future trajectories with a single
+//! MeanFlow network pass, scores them with a learned evaluator and drives the best one.
+//! This root package composes the component crates under `crates/` into the policy, the
+//! datasets, the two training stages, the navigation loop and the evaluation harness.
+//!
+//! What is here today:
+//! - [`device`]: the runtime choice of compute device (`flex`, `ndarray`, `cuda:N`, `wgpu`)
+//!   shared by every example, test and benchmark.
+//!
+//! ## Quick start
+//!
+//! ```
+//! use roamflow::device::DeviceSpec;
+//! use burn::tensor::Tensor;
+//!
+//! let device = DeviceSpec::parse("flex")?.device(false)?;
+//! let x = Tensor::<2>::ones([2, 3], &device);
+//! assert_eq!(x.sum().into_scalar::<f32>(), 6.0);
+//! # Ok::<(), roamflow::device::DeviceError>(())
+//! ```
+//!
+//! ## Feature flags
+//! - `ndarray`: the burn-ndarray CPU backend (deprecated upstream; for comparison only).
+//! - `cuda`: NVIDIA GPUs through burn-cuda.
+//! - `wgpu`: any GPU through WGPU.
+//!
+//! burn-flex, the pure-Rust CPU backend, is always compiled in and is the default.
+
+pub mod device;
+
+pub use device::{DeviceError, DeviceSpec};
