@@ -55,6 +55,52 @@ fn geodesic_query(c: &mut Criterion) {
     });
 }
 
+fn camera_frame(c: &mut Criterion) {
+    let world = apartment();
+    let eps = episodes(&world, 32);
+    let camera = Camera::new(world.scene(), CameraConfig::default()).expect("camera");
+    let mut frame = camera.new_frame();
+    let mut k = 0;
+    c.bench_function("camera_frame_96x96", |b| {
+        b.iter(|| {
+            k = (k + 1) % eps.len();
+            camera
+                .render_into(black_box(eps[k].start), &mut frame)
+                .expect("render");
+            black_box(frame.depth()[0])
+        })
+    });
+}
+
+fn expert_plan(c: &mut Criterion) {
+    let world = apartment();
+    // Episodes of about 10 m geodesic distance.
+    let config = EpisodeConfig {
+        min_geodesic: 8.0,
+        max_geodesic: 12.0,
+        ..EpisodeConfig::default()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let eps: Vec<Episode> = (0..16)
+        .map(|_| world.sample_episode(&config, &mut rng).expect("episode"))
+        .collect();
+    let expert = HybridAStar::new(ExpertConfig::default()).expect("expert");
+    let mut k = 0;
+    let mut group = c.benchmark_group("expert_plan");
+    group.sample_size(30);
+    group.bench_function("apartment_10m", |b| {
+        b.iter(|| {
+            k = (k + 1) % eps.len();
+            black_box(
+                expert
+                    .plan(&world, eps[k].start, eps[k].goal)
+                    .expect("plan"),
+            )
+        })
+    });
+    group.finish();
+}
+
 fn world_build(c: &mut Criterion) {
     let scene = generate(SceneFamily::Apartment, 0).expect("scene");
     let mut group = c.benchmark_group("world_build");
@@ -65,5 +111,12 @@ fn world_build(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, robot_step, geodesic_query, world_build);
+criterion_group!(
+    benches,
+    camera_frame,
+    robot_step,
+    geodesic_query,
+    expert_plan,
+    world_build
+);
 criterion_main!(benches);
