@@ -302,7 +302,8 @@ impl RgbdFrame {
     }
 }
 
-fn save_png<P, C>(path: &Path, image: &image::ImageBuffer<P, C>) -> Result<()>
+/// Saves an image as PNG, mapping failures to [`WorldError`] with the path.
+pub(crate) fn save_png<P, C>(path: &Path, image: &image::ImageBuffer<P, C>) -> Result<()>
 where
     P: image::PixelWithColorType,
     [P::Subpixel]: image::EncodableLayout,

@@ -11,7 +11,7 @@ use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
-use crate::error::{Result, WorldError};
+use crate::error::Result;
 use crate::math::{Pose2, Vec2};
 use crate::navmesh::NavMesh;
 use crate::scene::{Scene, SolidSource};
@@ -278,19 +278,7 @@ impl TopDown {
 
     /// Writes the picture as a PNG file.
     pub fn save_png(&self, path: impl AsRef<Path>) -> Result<()> {
-        let path = path.as_ref();
-        self.image
-            .save_with_format(path, image::ImageFormat::Png)
-            .map_err(|source| match source {
-                image::ImageError::IoError(source) => WorldError::Io {
-                    path: path.to_path_buf(),
-                    source,
-                },
-                source => WorldError::Image {
-                    path: path.to_path_buf(),
-                    source,
-                },
-            })
+        crate::camera::save_png(path.as_ref(), &self.image)
     }
 
     // ------------------------------------------------------------------------------------
