@@ -2196,7 +2196,7 @@ pub(crate) mod tests {
 
     /// Writes a look-at picture: `cargo test ... camera_snapshot -- --ignored`.
     #[test]
-    #[ignore = "writes /tmp/camera_check*.png for a person to look at"]
+    #[ignore = "writes camera_check*.png to the temp folder for a person to look at"]
     fn camera_snapshot() {
         let scene = apartment();
         let cam = Camera::new(
@@ -2229,15 +2229,19 @@ pub(crate) mod tests {
                 }
             }
         }
-        mosaic.save("/tmp/camera_check_mosaic.png").unwrap();
-        frames[0].save_rgb_png("/tmp/camera_check.png").unwrap();
+        mosaic
+            .save(std::env::temp_dir().join("camera_check_mosaic.png"))
+            .unwrap();
+        frames[0]
+            .save_rgb_png(std::env::temp_dir().join("camera_check.png"))
+            .unwrap();
         camera(&scene)
             .render(poses[0])
             .unwrap()
-            .save_rgb_png("/tmp/camera_check_96.png")
+            .save_rgb_png(std::env::temp_dir().join("camera_check_96.png"))
             .unwrap();
         frames[0]
-            .save_depth_png("/tmp/camera_check_depth.png")
+            .save_depth_png(std::env::temp_dir().join("camera_check_depth.png"))
             .unwrap();
     }
 

@@ -702,9 +702,9 @@ mod tests {
         assert!(top.save_png("/nonexistent-dir/map.png").is_err());
     }
 
-    /// Writes `/tmp/topdown_check.png` for a person to look at.
+    /// Writes `topdown_check.png` in the temp folder for a person to look at.
     #[test]
-    #[ignore = "writes /tmp/topdown_check.png"]
+    #[ignore = "writes topdown_check.png to the temp folder"]
     fn topdown_snapshot() {
         let s = crate::camera::tests::apartment();
         let navmesh = NavMesh::build(s.bounds, &s.solids(), 0.18).unwrap();
@@ -725,7 +725,8 @@ mod tests {
         top.draw_trajectory(robot, &plan, [255, 220, 0]);
         top.draw_marker(a, [0, 200, 0]);
         top.draw_marker(b, [220, 0, 0]);
-        top.save_png("/tmp/topdown_check.png").unwrap();
+        top.save_png(std::env::temp_dir().join("topdown_check.png"))
+            .unwrap();
     }
 
     #[test]

@@ -1,0 +1,235 @@
+//! The fusion encoder: parameter counts, shapes, errors, goal masking, checkpoints.
+
+use burn::tensor::{Device, Distribution, Tensor};
+use roamflow_encoder::{
+    EncoderConfig, EncoderError, EncoderInput, Frame, load_weights, save_weights,
+};
+
+fn random_input(config: &EncoderConfig, b: usize, seed: u64, device: &Device) -> EncoderInput {
+    device.seed(seed);
+    let [h, w] = config.image_size;
+    let img = |c| Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.0, 1.0), device);
+    let mut input = EncoderInput::new(img(3), img(1).abs().clamp(0.0, 1.0), img(3));
+    input.past = (0..config.context_frames)
+        .map(|_| Frame {
+            rgb: img(3),
+            depth: img(1).abs().clamp(0.0, 1.0),
+        })
+        .collect();
+    input
+}
+
+fn values(t: Tensor<2>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().unwrap()
+}
+
+#[test]
+fn component_counts_match_hand_derivation() {
+    let config = EncoderConfig::tiny();
+    let enc = config.init(&Device::flex()).unwrap();
+    let p = enc.param_counts();
+    let f = enc.rgb.feature_dim;
+    let (d, ff, l) = (config.d_model, config.d_ff, config.n_layers);
+    let linear = |i: usize, o: usize| i * o + o;
+    assert_eq!(p.obs_projection, linear(2 * f, d));
+    assert_eq!(p.goal_projection, linear(f, d));
+    // Per pre-norm layer: Q, K, V, O projections, the two feed-forward layers, two LayerNorms.
+    assert_eq!(
+        p.transformer,
+        l * (4 * linear(d, d) + linear(d, ff) + linear(ff, d) + 2 * 2 * d)
+    );
+    // d = 32: hidden widths max(32 / 4, 16) = 16 and max(32 / 16, 8) = 8.
+    assert_eq!(d, 32);
+    assert_eq!(
+        p.distance_head,
+        linear(d, 16) + linear(16, 8) + linear(8, 1)
+    );
+    assert_eq!(roamflow_encoder::DistanceHead::widths(256), (64, 16));
+    // The three backbones differ only in their stems (3, 1 and 6 input channels).
+    let stem_c = 8; // make_divisible(32 * 0.25, 8)
+    assert_eq!(p.depth_backbone + 2 * 27 * stem_c / 3, p.rgb_backbone);
+    assert_eq!(p.goal_backbone, p.rgb_backbone + 3 * 9 * stem_c);
+    assert_eq!(
+        p.total,
+        p.rgb_backbone
+            + p.depth_backbone
+            + p.goal_backbone
+            + p.obs_projection
+            + p.goal_projection
+            + p.transformer
+            + p.distance_head
+    );
+    let gn = EncoderConfig {
+        norm: roamflow_encoder::NormKind::Group,
+        ..config
+    }
+    .init(&Device::flex())
+    .unwrap();
+    assert_eq!(gn.param_counts(), p);
+    assert_eq!(p.total, burn::module::Module::num_params(&gn));
+}
+
+#[test]
+fn paper_config_is_b0_with_nomad_transformer() {
+    let c = EncoderConfig::paper();
+    assert_eq!(
+        (c.width_mult, c.depth_mult, c.image_size),
+        (1.0, 1.0, [96, 96])
+    );
+    assert_eq!(
+        (c.d_model, c.n_layers, c.n_heads, c.d_ff, c.context_frames),
+        (256, 4, 4, 1024, 0)
+    );
+    let json = serde_json::to_string(&EncoderConfig::small()).unwrap();
+    let back: EncoderConfig = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, EncoderConfig::small());
+    let partial: EncoderConfig = serde_json::from_str(r#"{"d_model": 64}"#).unwrap();
+    assert_eq!(partial.d_model, 64);
+    assert_eq!(partial.n_layers, 4);
+}
+
+#[test]
+fn output_shapes_with_context_frames() {
+    let device = Device::flex();
+    let config = EncoderConfig {
+        context_frames: 2,
+        ..EncoderConfig::tiny()
+    };
+    let enc = config.init(&device).unwrap();
+    let out = enc.forward(&random_input(&config, 3, 1, &device)).unwrap();
+    assert_eq!(out.context.dims(), [3, config.d_model]);
+    assert_eq!(out.tokens.dims(), [3, 4, config.d_model]);
+    assert_eq!(enc.distance(out.context).unwrap().dims(), [3]);
+}
+
+#[test]
+fn bad_inputs_are_errors() {
+    let device = Device::flex();
+    let config = EncoderConfig::tiny();
+    let enc = config.init(&device).unwrap();
+    let good = random_input(&config, 2, 2, &device);
+    assert!(enc.forward(&good).is_ok());
+
+    let mut wrong_channels = good.clone();
+    wrong_channels.current.depth = Tensor::zeros([2, 3, 32, 32], &device);
+    let mut wrong_size = good.clone();
+    wrong_size.goal = Tensor::zeros([2, 3, 32, 40], &device);
+    let mut wrong_batch = good.clone();
+    wrong_batch.goal = Tensor::zeros([1, 3, 32, 32], &device);
+    let mut extra_past = good.clone();
+    extra_past.past.push(good.current.clone());
+    let mut bad_mask = good.clone();
+    bad_mask.goal_mask = Some(vec![true]);
+    for (name, input) in [
+        ("channels", wrong_channels),
+        ("size", wrong_size),
+        ("batch", wrong_batch),
+        ("past", extra_past),
+        ("mask", bad_mask),
+    ] {
+        assert!(
+            matches!(enc.forward(&input), Err(EncoderError::Shape { .. })),
+            "{name}"
+        );
+    }
+    let mut nan = good.clone();
+    nan.current.rgb = nan.current.rgb.mul_scalar(f32::NAN);
+    assert!(matches!(
+        enc.forward(&nan),
+        Err(EncoderError::NonFinite { .. })
+    ));
+    let mut inf = good;
+    inf.current.depth = inf.current.depth.add_scalar(f32::INFINITY);
+    assert!(matches!(
+        enc.forward(&inf),
+        Err(EncoderError::NonFinite { .. })
+    ));
+    assert!(enc.distance(Tensor::zeros([2, 5], &device)).is_err());
+    assert!(
+        EncoderConfig {
+            n_heads: 3,
+            ..EncoderConfig::tiny()
+        }
+        .init(&device)
+        .is_err()
+    );
+}
+
+#[test]
+fn goal_masking_hides_the_goal() {
+    let device = Device::flex();
+    let config = EncoderConfig {
+        context_frames: 1,
+        ..EncoderConfig::tiny()
+    };
+    let enc = config.init(&device).unwrap();
+    let a = random_input(&config, 2, 3, &device);
+    let mut b = a.clone();
+    b.goal = random_input(&config, 2, 4, &device).goal;
+    let visible = (
+        values(enc.forward(&a).unwrap().context),
+        values(enc.forward(&b).unwrap().context),
+    );
+    assert_ne!(visible.0, visible.1, "a visible goal must change C_t");
+    let (mut am, mut bm) = (a.clone(), b.clone());
+    am.goal_mask = Some(vec![true, false]);
+    bm.goal_mask = Some(vec![true, false]);
+    let (ca, cb) = (
+        values(enc.forward(&am).unwrap().context),
+        values(enc.forward(&bm).unwrap().context),
+    );
+    let d = config.d_model;
+    for i in 0..d {
+        assert!(
+            (ca[i] - cb[i]).abs() < 1e-5,
+            "masked sample depends on the goal"
+        );
+    }
+    assert_ne!(ca[d..], cb[d..], "the unmasked sample still sees its goal");
+    assert_eq!(
+        ca[d..],
+        visible.0[d..],
+        "masking one sample leaves the other unchanged"
+    );
+}
+
+#[test]
+fn checkpoint_round_trip_is_exact_and_truncation_is_an_error() {
+    let device = Device::flex();
+    let config = EncoderConfig::tiny();
+    let enc = config.init(&device).unwrap();
+    let input = random_input(&config, 2, 5, &device);
+    let before = values(enc.forward(&input).unwrap().context);
+    let dir = std::env::temp_dir().join(format!("roamflow-encoder-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("enc.bpk");
+    save_weights(&enc, &path).unwrap();
+    let other = EncoderConfig {
+        seed: 99,
+        ..config.clone()
+    }
+    .init(&device)
+    .unwrap();
+    assert_ne!(values(other.forward(&input).unwrap().context), before);
+    let loaded = load_weights(other, &path).unwrap();
+    assert_eq!(values(loaded.forward(&input).unwrap().context), before);
+
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.join("cut.bpk");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let fresh = config.init(&device).unwrap();
+    assert!(matches!(
+        load_weights(fresh, &cut),
+        Err(EncoderError::Checkpoint { .. })
+    ));
+    let fresh = config.init(&device).unwrap();
+    assert!(load_weights(fresh, dir.join("absent.bpk")).is_err());
+    let wider = EncoderConfig {
+        d_model: 64,
+        ..config
+    }
+    .init(&device)
+    .unwrap();
+    assert!(load_weights(wider, &path).is_err());
+    std::fs::remove_dir_all(&dir).ok();
+}

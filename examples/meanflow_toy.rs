@@ -1,0 +1,117 @@
+//! MeanFlow against flow matching on a 2-D toy distribution (eight Gaussians on a circle),
+//! for the same training budget: prints the sliced Wasserstein-2 distance between generated
+//! and held-out samples for MeanFlow with 1 and 2 steps and flow matching with 1 and 10
+//! Euler steps, and writes a PNG scatter plot of each.
+//!
+//! ```sh
+//! cargo run --release --example meanflow_toy -- --out out/meanflow_toy
+//! cargo run --release --example meanflow_toy -- --steps 500 --jvp fd --out out/toy_fd
+//! ```
+//!
+//! Writes `data.png`, `meanflow_1step.png`, `meanflow_2step.png`,
+//! `flow_matching_1step.png`, `flow_matching_10step.png`, `curves.csv` (training loss every
+//! 50 steps) and `report.json` into `--out`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use roamflow::device::DeviceSpec;
+use roamflow_meanflow::JvpMethod;
+use roamflow_meanflow::toy::{ToyConfig, run_comparison, write_outputs};
+
+#[derive(Parser, Debug)]
+#[command(about = "MeanFlow vs flow matching on eight 2-D Gaussians: distances and scatter plots")]
+struct Args {
+    /// Training steps of each model.
+    #[arg(long, default_value_t = ToyConfig::small().train_steps)]
+    steps: usize,
+    /// Batch size.
+    #[arg(long, default_value_t = ToyConfig::small().batch_size)]
+    batch: usize,
+    /// Share of each MeanFlow batch with r != t.
+    #[arg(long, default_value_t = ToyConfig::small().meanflow.ratio_r_neq_t)]
+    ratio: f64,
+    /// How MeanFlow's du/dt is computed: `exact`, `fd` (central difference, eps 3e-3) or
+    /// `alpha:A` (the alpha-Flow target with alpha = A).
+    #[arg(long, default_value = "exact")]
+    jvp: String,
+    /// Seed of weights, data, noise and evaluation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Compute device (`flex`, `ndarray`, `cuda[:N]`, `wgpu`).
+    #[arg(long, default_value = "flex")]
+    device: String,
+    /// Output directory.
+    #[arg(long, default_value = "out/meanflow_toy")]
+    out: PathBuf,
+}
+
+fn parse_jvp(s: &str) -> Result<JvpMethod, String> {
+    match s {
+        "exact" => Ok(JvpMethod::Exact),
+        "fd" => Ok(JvpMethod::finite_difference()),
+        _ => s
+            .strip_prefix("alpha:")
+            .and_then(|a| a.parse().ok())
+            .map(|alpha| JvpMethod::AlphaFlow { alpha })
+            .ok_or_else(|| format!("unknown --jvp `{s}`: use exact, fd or alpha:A")),
+    }
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let device = DeviceSpec::parse(&args.device)?.device(false)?;
+    let mut config = ToyConfig::small();
+    config.train_steps = args.steps;
+    config.batch_size = args.batch;
+    config.meanflow.ratio_r_neq_t = args.ratio;
+    config.meanflow.jvp = parse_jvp(&args.jvp)?;
+    config.seed = args.seed;
+    config.model.seed = args.seed;
+    config.trainer.seed = args.seed;
+
+    let steps = config.train_steps as u64;
+    let bar = ProgressBar::new(2 * steps);
+    bar.set_style(ProgressStyle::with_template(
+        "{bar:40} {pos}/{len} steps  {msg}  [{elapsed_precise}]",
+    )?);
+    let report = run_comparison(&config, &device, &mut |name, step, diag| {
+        let offset = if name == "MeanFlow" { 0 } else { steps };
+        bar.set_position(offset + step as u64);
+        bar.set_message(format!("{name} loss {:.4}", diag.loss));
+    })?;
+    bar.finish_and_clear();
+
+    println!(
+        "eight Gaussians (radius {}, std {}); {} steps at batch {} per model; MeanFlow with {:.0}% r != t, du/dt {:?}",
+        config.data.radius,
+        config.data.std,
+        config.train_steps,
+        config.batch_size,
+        100.0 * config.meanflow.ratio_r_neq_t,
+        config.meanflow.jvp
+    );
+    println!(
+        "distance: sliced Wasserstein-2 over {} random directions, {} generated vs {} held-out points",
+        config.projections, config.eval_samples, config.eval_samples
+    );
+    print!("{}", report.table());
+    println!(
+        "training time: MeanFlow {:.1} s, flow matching {:.1} s",
+        report.train_seconds.0, report.train_seconds.1
+    );
+    let written = write_outputs(&args.out, &config, &report)?;
+    println!("wrote {} files to {}", written.len(), args.out.display());
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
