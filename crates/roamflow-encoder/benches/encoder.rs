@@ -1,5 +1,6 @@
 //! Encoding one observation (batch 1) and a batch of 8 at 96x96, `paper` and `small`
-//! scales, on Flex; plus one backbone alone for comparison with torchvision's B0.
+//! scales, on Flex; one backbone alone for comparison with torchvision's B0; and one
+//! training step of a B0 at batch 16.
 //!
 //! ```sh
 //! cargo bench -p roamflow-encoder --bench encoder
@@ -7,6 +8,7 @@
 
 #![allow(missing_docs)] // criterion_group! generates an undocumented function
 
+use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use roamflow_encoder::{EfficientNetConfig, EncoderConfig, EncoderInput, NormKind};
@@ -55,5 +57,35 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
+/// One AdamW training step of a B0 backbone at batch 16, 96x96, on Flex with autodiff
+/// (forward, a mean-square loss on the pooled features, backward, optimizer step): the
+/// issue's comparison point is PyTorch eager at 230 ms.
+fn train_step(c: &mut Criterion) {
+    let device = Device::flex().autodiff();
+    let mut group = c.benchmark_group("train_step");
+    group.sample_size(10);
+    for norm in [NormKind::Batch, NormKind::Group] {
+        let mut net = Some(
+            EfficientNetConfig {
+                norm,
+                ..EfficientNetConfig::b0(3)
+            }
+            .init(&device)
+            .unwrap(),
+        );
+        let mut optim = AdamWConfig::new().init();
+        let x = Tensor::<4>::random([16, 3, 96, 96], Distribution::Normal(0.0, 1.0), &device);
+        group.bench_function(format!("b0-{norm:?}/96x96/batch16"), |bench| {
+            bench.iter(|| {
+                let model = net.take().unwrap();
+                let loss = model.forward(x.clone()).unwrap().powi_scalar(2).mean();
+                let grads = GradientsParams::from_grads(loss.backward(), &model);
+                net = Some(optim.step(1e-4, model, grads));
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench, train_step);
 criterion_main!(benches);
