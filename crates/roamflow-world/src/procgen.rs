@@ -154,6 +154,7 @@ pub fn generate(family: SceneFamily, seed: u64) -> Result<Scene> {
         SceneFamily::Apartment => apartment_layout(&mut rng),
         SceneFamily::Office => office_layout(&mut rng),
     };
+    builder.build_walls();
     builder.furnish(family, &mut rng);
     builder.hang_paintings(&mut rng);
     let scene = builder.finish(name, family, seed);
@@ -465,8 +466,8 @@ impl Builder {
         points
     }
 
+    /// Places furniture; the walls must already be built.
     fn furnish(&mut self, family: SceneFamily, rng: &mut impl Rng) {
-        self.build_walls();
         let wall_shapes: Vec<SolidShape> = self
             .walls_as_solids()
             .into_iter()

@@ -49,15 +49,15 @@ impl World {
         config.robot.validate()?;
         let solids = scene.solids();
         let navmesh = NavMesh::build(scene.bounds, &solids, config.robot.radius)?;
-        let collision = CollisionWorld::new(solids);
-        let distance =
-            DistanceField::from_collision(&collision, scene.bounds, config.distance_cell)?;
         if navmesh.area() < 1e-3 {
             return Err(WorldError::NoFreeSpace {
                 scene: scene.name.clone(),
                 radius: config.robot.radius,
             });
         }
+        let collision = CollisionWorld::new(solids);
+        let distance =
+            DistanceField::from_collision(&collision, scene.bounds, config.distance_cell)?;
         Ok(Self {
             scene,
             config,
