@@ -9,6 +9,14 @@
 //! What is here today:
 //! - [`device`]: the runtime choice of compute device (`flex`, `ndarray`, `cuda:N`, `wgpu`)
 //!   shared by every example, test and benchmark.
+//! - [`dataset`]: expert demonstrations (Hybrid A* in the simulator, replayed at 10 Hz and
+//!   rendered): collection, the on-disk format, loading.
+//! - [`actions`]: waypoints in the robot frame and their normalized form.
+//! - [`policy`]: [`RoamFlowPolicy`], encoder + MeanFlow generator + evaluator + distance
+//!   head, with `act` and one-file checkpoints.
+//! - [`stage1`]: imitation learning (the paper's Stage I) with resumable checkpoints,
+//!   curves and offline metrics.
+//! - [`plot`]: PNG line charts of training curves.
 //!
 //! ## Quick start
 //!
@@ -29,6 +37,15 @@
 //!
 //! burn-flex, the pure-Rust CPU backend, is always compiled in and is the default.
 
+pub mod actions;
+pub mod checkpoint;
+pub mod dataset;
 pub mod device;
+pub mod error;
+pub mod plot;
+pub mod policy;
+pub mod stage1;
 
 pub use device::{DeviceError, DeviceSpec};
+pub use error::{Error, Result};
+pub use policy::{Action, Observation, PolicyConfig, RoamFlowPolicy};

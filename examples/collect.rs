@@ -1,0 +1,82 @@
+//! Collects an expert-demonstration dataset for imitation learning.
+//!
+//! ```sh
+//! cargo run --release --example collect -- --family apartment --split train \
+//!     --episodes 100 --image-size 96 --out out/dataset
+//! ```
+//!
+//! The output folder must be new or empty. Prints the summary; any error is printed
+//! with exit code 1.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use roamflow::dataset::{CollectConfig, collect};
+use roamflow_world::{CameraConfig, SceneFamily, Split};
+
+#[derive(Parser, Debug)]
+#[command(about = "Collect RoamFlow-rs expert demonstrations (Hybrid A* + RGB-D frames)")]
+struct Args {
+    /// Scene family (`apartment` or `office`).
+    #[arg(long, default_value = "apartment")]
+    family: String,
+    /// Seed split (`train`, `val` or `test`).
+    #[arg(long, default_value = "train")]
+    split: String,
+    /// Total number of trajectories.
+    #[arg(long, default_value_t = 100)]
+    episodes: usize,
+    /// Trajectories per scene.
+    #[arg(long, default_value_t = 2)]
+    episodes_per_scene: usize,
+    /// Seeds the choice of scenes and episodes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Width and height of the square camera in pixels.
+    #[arg(long, default_value_t = 96)]
+    image_size: usize,
+    /// Worker threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Output folder (created; must be new or empty).
+    #[arg(long, default_value = "out/dataset")]
+    out: PathBuf,
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let config = CollectConfig {
+        family: SceneFamily::parse(&args.family)?,
+        split: Split::parse(&args.split)?,
+        episodes: args.episodes,
+        episodes_per_scene: args.episodes_per_scene,
+        seed: args.seed,
+        camera: CameraConfig {
+            width: args.image_size,
+            height: args.image_size,
+            ..CameraConfig::default()
+        },
+        threads: args.threads,
+        progress: true,
+        ..CollectConfig::default()
+    };
+    let s = collect(&config, &args.out)?;
+    println!("wrote {}", args.out.display());
+    println!("trajectories: {}", s.trajectories);
+    println!("frames:       {}", s.frames);
+    println!("scenes:       {}", s.scenes);
+    println!("rejected:     {}", s.rejected_episodes);
+    println!("seconds:      {:.1}", s.seconds);
+    println!("frames/s:     {:.0}", s.frames as f64 / s.seconds.max(1e-9));
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,120 @@
+//! Stage I: trains the RoamFlow policy by imitation of the Hybrid A* expert.
+//!
+//! ```sh
+//! cargo run --release --example collect -- --split train --episodes 80 --image-size 64 --out out/data/train
+//! cargo run --release --example collect -- --split val --episodes 10 --image-size 64 --out out/data/val
+//! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
+//!     --config small --out out/runs/small
+//! # interrupted? the same command with --resume continues from out/runs/small/checkpoint.rfp
+//! ```
+//!
+//! Writes `checkpoint.rfp` (resumable), `train.csv`, `val.csv`, `curves.png`, and at the
+//! end `policy.rfp` (weights and configuration) and `metrics.json` into `--out`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use roamflow::dataset::Dataset;
+use roamflow::device::DeviceSpec;
+use roamflow::stage1::{Stage1Config, Stage1Trainer};
+
+#[derive(Parser, Debug)]
+#[command(about = "Train the RoamFlow policy by imitation (Stage I)")]
+struct Args {
+    /// Training dataset (written by the `collect` example).
+    #[arg(long)]
+    data: PathBuf,
+    /// Validation dataset on held-out scenes (optional).
+    #[arg(long)]
+    val: Option<PathBuf>,
+    /// Scale: `tiny`, `small` or `paper`.
+    #[arg(long, default_value = "small")]
+    config: String,
+    /// Output folder.
+    #[arg(long, default_value = "out/runs/stage1")]
+    out: PathBuf,
+    /// Continue from `<out>/checkpoint.rfp`.
+    #[arg(long)]
+    resume: bool,
+    /// Compute device: flex, ndarray, cuda[:N], wgpu.
+    #[arg(long, default_value = "flex")]
+    device: String,
+    /// Override the number of epochs (also when resuming: extends a finished run).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Stop after this many steps in total.
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// Override the batch size.
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Override the learning rate.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Seed of the run.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let device = DeviceSpec::parse(&args.device)?.device(true)?;
+    let mut config = Stage1Config::named(&args.config)?;
+    config.seed = args.seed;
+    if let Some(e) = args.epochs {
+        config.epochs = e;
+    }
+    if let Some(b) = args.batch_size {
+        config.batch_size = b;
+    }
+    if let Some(lr) = args.lr {
+        config.learning_rate = lr;
+    }
+    config.max_steps = args.max_steps.or(config.max_steps);
+    let size = config.policy.image_size();
+    let train = Dataset::load_resized(&args.data, size)?;
+    let val = args
+        .val
+        .as_ref()
+        .map(|v| Dataset::load_resized(v, size))
+        .transpose()?;
+    println!(
+        "train: {} trajectories, {} frames; val: {}",
+        train.trajectories.len(),
+        train.frames(),
+        val.as_ref()
+            .map_or("none".to_string(), |v| format!("{} frames", v.frames()))
+    );
+    let mut trainer = if args.resume {
+        let path = args.out.join("checkpoint.rfp");
+        let mut t = Stage1Trainer::resume(&path, &train, val.as_ref(), &device)?;
+        println!("resumed from {} at step {}", path.display(), t.steps_done());
+        if args.max_steps.is_some() {
+            t.set_max_steps(args.max_steps);
+        }
+        if let Some(e) = args.epochs {
+            t.set_epochs(e)?;
+        }
+        t
+    } else {
+        Stage1Trainer::new(config, &train, val.as_ref(), &device)?
+    };
+    println!(
+        "{} steps per epoch, {} steps in total",
+        trainer.steps_per_epoch(),
+        trainer.total_steps()
+    );
+    let summary = trainer.run(&args.out, true)?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

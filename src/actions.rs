@@ -1,0 +1,280 @@
+//! The action representation: `T` future waypoints `(x, y)` in metres in the robot frame
+//! (x forward, y left), and the normalized form the generator works in.
+//!
+//! As in NoMaD, the generator sees per-step *deltas* (waypoint `k` minus waypoint `k - 1`,
+//! the robot at the origin before the first), divided by a metric spacing and min-max
+//! scaled to `[-1, 1]`; decoding clips to `[-1, 1]`, un-scales and sums the deltas back.
+//! NoMaD's range (`dx ∈ [-2.5, 5]`, `dy ∈ [-4, 4]` spacings) suits datasets of fast,
+//! jerky robots; our unicycle moves at most `v_max · stride · dt` = 0.25 m per waypoint,
+//! so the default range is fitted to it (`dx ∈ [-0.5, 1]`, `dy ∈ [-1, 1]` spacings) and the
+//! data fill the interval the network outputs.
+//!
+//! ```
+//! use roamflow::actions::ActionSpace;
+//!
+//! let space = ActionSpace::default();
+//! let waypoints: Vec<[f32; 2]> = (1..=8).map(|k| [0.2 * k as f32, 0.01 * k as f32]).collect();
+//! let normalized = space.encode(&waypoints)?;
+//! assert!(normalized.iter().all(|v| (-1.0..=1.0).contains(v)));
+//! let back = space.decode(&normalized)?;
+//! assert!((back[7][0] - 1.6).abs() < 1e-5);
+//! # Ok::<(), roamflow::Error>(())
+//! ```
+
+use burn::tensor::Tensor;
+use roamflow_world::Pose2;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// How trajectories are sampled from demonstrations and normalized for the generator.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ActionSpace {
+    /// Waypoints per trajectory (T). Default 8 (NoMaD, the paper).
+    pub horizon: usize,
+    /// Control steps (10 Hz frames) between consecutive waypoints. Default 5: a waypoint
+    /// every 0.5 s, so the horizon covers 4 s.
+    pub waypoint_stride: usize,
+    /// Metres per normalized unit before min-max scaling (NoMaD's
+    /// `metric_waypoint_spacing`). Default 0.25 = `v_max · stride · dt`.
+    pub spacing_m: f32,
+    /// Lower end of the per-step delta `(dx, dy)` in spacings, mapped to -1.
+    pub delta_min: [f32; 2],
+    /// Upper end of the per-step delta `(dx, dy)` in spacings, mapped to +1.
+    pub delta_max: [f32; 2],
+}
+
+impl Default for ActionSpace {
+    fn default() -> Self {
+        Self {
+            horizon: 8,
+            waypoint_stride: 5,
+            spacing_m: 0.25,
+            delta_min: [-0.5, -1.0],
+            delta_max: [1.0, 1.0],
+        }
+    }
+}
+
+impl ActionSpace {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        if self.horizon == 0 || self.waypoint_stride == 0 {
+            return Err(Error::config(
+                "actions.horizon / waypoint_stride",
+                "must be >= 1",
+            ));
+        }
+        if !(self.spacing_m.is_finite() && self.spacing_m > 0.0) {
+            return Err(Error::config(
+                "actions.spacing_m",
+                format!("must be positive, got {}", self.spacing_m),
+            ));
+        }
+        for d in 0..2 {
+            if !(self.delta_min[d].is_finite()
+                && self.delta_max[d].is_finite()
+                && self.delta_max[d] > self.delta_min[d])
+            {
+                return Err(Error::config(
+                    "actions.delta_min / delta_max",
+                    format!(
+                        "need finite delta_min < delta_max, got {:?} and {:?}",
+                        self.delta_min, self.delta_max
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Normalized deltas (`horizon * 2` values in `[-1, 1]`, row-major `[T, 2]`) of
+    /// waypoints in metres. Deltas outside the range are clipped.
+    pub fn encode(&self, waypoints: &[[f32; 2]]) -> Result<Vec<f32>> {
+        if waypoints.len() != self.horizon {
+            return Err(Error::Input {
+                what: "waypoints",
+                reason: format!(
+                    "expected {} waypoints, got {}",
+                    self.horizon,
+                    waypoints.len()
+                ),
+            });
+        }
+        let mut out = Vec::with_capacity(self.horizon * 2);
+        let mut previous = [0.0f32; 2];
+        for w in waypoints {
+            if !(w[0].is_finite() && w[1].is_finite()) {
+                return Err(Error::Input {
+                    what: "waypoints",
+                    reason: "non-finite coordinate".into(),
+                });
+            }
+            for d in 0..2 {
+                let delta = (w[d] - previous[d]) / self.spacing_m;
+                let unit = (delta - self.delta_min[d]) / (self.delta_max[d] - self.delta_min[d]);
+                out.push((2.0 * unit - 1.0).clamp(-1.0, 1.0));
+            }
+            previous = *w;
+        }
+        Ok(out)
+    }
+
+    /// Waypoints in metres from normalized deltas (`horizon * 2` values, clipped to
+    /// `[-1, 1]` first, as NoMaD's `clip_sample`).
+    pub fn decode(&self, normalized: &[f32]) -> Result<Vec<[f32; 2]>> {
+        if normalized.len() != self.horizon * 2 {
+            return Err(Error::Input {
+                what: "normalized trajectory",
+                reason: format!(
+                    "expected {} values, got {}",
+                    self.horizon * 2,
+                    normalized.len()
+                ),
+            });
+        }
+        let mut out = Vec::with_capacity(self.horizon);
+        let mut position = [0.0f32; 2];
+        for step in normalized.chunks_exact(2) {
+            for d in 0..2 {
+                position[d] += self.delta_metres(step[d], d);
+            }
+            out.push(position);
+        }
+        Ok(out)
+    }
+
+    fn delta_metres(&self, normalized: f32, d: usize) -> f32 {
+        let unit = (normalized.clamp(-1.0, 1.0) + 1.0) * 0.5;
+        (self.delta_min[d] + unit * (self.delta_max[d] - self.delta_min[d])) * self.spacing_m
+    }
+
+    /// [`decode`](Self::decode) on a tensor `[..., T, 2]` of rank `R` (the last two axes
+    /// are the trajectory); the result has the same shape, in metres.
+    pub fn decode_tensor<const R: usize>(&self, normalized: Tensor<R>) -> Tensor<R> {
+        let device = normalized.device();
+        let mut bshape = [1usize; R];
+        bshape[R - 1] = 2;
+        let lo = Tensor::<1>::from_floats(
+            [
+                self.delta_min[0] * self.spacing_m,
+                self.delta_min[1] * self.spacing_m,
+            ],
+            &device,
+        )
+        .reshape(bshape);
+        let span = Tensor::<1>::from_floats(
+            [
+                (self.delta_max[0] - self.delta_min[0]) * self.spacing_m,
+                (self.delta_max[1] - self.delta_min[1]) * self.spacing_m,
+            ],
+            &device,
+        )
+        .reshape(bshape);
+        let unit = normalized.clamp(-1.0, 1.0).add_scalar(1.0).mul_scalar(0.5);
+        (unit * span + lo).cumsum(R - 2)
+    }
+
+    /// The expert's next `horizon` waypoints from frame `i` of a demonstration with
+    /// `poses` at 10 Hz, in metres in the robot frame at `poses[i]`. Past the end of the
+    /// demonstration the final pose repeats (the robot has stopped at its goal).
+    pub fn future_waypoints(&self, poses: &[Pose2], i: usize) -> Result<Vec<[f32; 2]>> {
+        if i >= poses.len() {
+            return Err(Error::Input {
+                what: "frame index",
+                reason: format!("{i} is past the {} poses", poses.len()),
+            });
+        }
+        let last = poses.len() - 1;
+        Ok((1..=self.horizon)
+            .map(|k| to_robot_frame(poses[i], poses[(i + k * self.waypoint_stride).min(last)]))
+            .collect())
+    }
+}
+
+/// The position of `target` in the frame of `origin` (x forward, y left), metres.
+pub fn to_robot_frame(origin: Pose2, target: Pose2) -> [f32; 2] {
+    let (s, c) = origin.yaw.sin_cos();
+    let dx = target.x - origin.x;
+    let dy = target.y - origin.y;
+    [c * dx + s * dy, -s * dx + c * dy]
+}
+
+/// The world position of the robot-frame point `p` seen from `origin`.
+pub fn to_world_frame(origin: Pose2, p: [f32; 2]) -> [f32; 2] {
+    let (s, c) = origin.yaw.sin_cos();
+    [
+        origin.x + c * p[0] - s * p[1],
+        origin.y + s * p[0] + c * p[1],
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Device, TensorData};
+
+    #[test]
+    fn encode_decode_round_trip() {
+        let space = ActionSpace::default();
+        let w: Vec<[f32; 2]> = (1..=8)
+            .map(|k| [0.2 * k as f32, -0.05 * (k * k) as f32 * 0.1])
+            .collect();
+        let n = space.encode(&w).unwrap();
+        let back = space.decode(&n).unwrap();
+        for (a, b) in w.iter().zip(&back) {
+            assert!(
+                (a[0] - b[0]).abs() < 1e-5 && (a[1] - b[1]).abs() < 1e-5,
+                "{a:?} {b:?}"
+            );
+        }
+        // Standing still is dx = 0 -> normalized -1/3 with the default range.
+        let still = space.encode(&[[0.0, 0.0]; 8]).unwrap();
+        assert!((still[0] + 1.0 / 3.0).abs() < 1e-6 && still[1].abs() < 1e-6);
+    }
+
+    #[test]
+    fn tensor_decode_matches_host_decode() {
+        let space = ActionSpace::default();
+        let values: Vec<f32> = (0..32)
+            .map(|i| ((i * 37 % 17) as f32 / 8.0) - 1.0)
+            .collect();
+        let t = Tensor::<4>::from_data(
+            TensorData::new(values.clone(), [2, 1, 8, 2]),
+            &Device::flex(),
+        );
+        let m = space
+            .decode_tensor(t)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        for b in 0..2 {
+            let host = space.decode(&values[b * 16..(b + 1) * 16]).unwrap();
+            for k in 0..8 {
+                for d in 0..2 {
+                    assert!((host[k][d] - m[b * 16 + k * 2 + d]).abs() < 1e-5);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn frames_round_trip_and_waypoints_pad() {
+        let origin = Pose2::new(1.0, 2.0, 0.7);
+        let p = to_world_frame(origin, [0.5, -0.3]);
+        let back = to_robot_frame(origin, Pose2::new(p[0], p[1], 0.0));
+        assert!((back[0] - 0.5).abs() < 1e-5 && (back[1] + 0.3).abs() < 1e-5);
+
+        let poses: Vec<Pose2> = (0..12)
+            .map(|k| Pose2::new(0.05 * k as f32, 0.0, 0.0))
+            .collect();
+        let space = ActionSpace::default();
+        let w = space.future_waypoints(&poses, 0).unwrap();
+        assert!((w[0][0] - 0.25).abs() < 1e-6);
+        assert!((w[1][0] - 0.5).abs() < 1e-6);
+        assert!((w[7][0] - 0.55).abs() < 1e-6, "padded with the final pose");
+        assert!(space.future_waypoints(&poses, 12).is_err());
+        assert!(space.encode(&w[..3]).is_err());
+    }
+}

@@ -1,0 +1,467 @@
+//! The RoamFlow policy: the observation encoder, the MeanFlow generator, the trajectory
+//! evaluator and the temporal-distance head, composed (the paper's Section III-A).
+//!
+//! [`RoamFlowPolicy::act`] encodes the current RGB-D frame with the goal image into `C_t`,
+//! draws `N` candidate trajectories in one batched generator pass, scores them with the
+//! evaluator and returns them all with the chosen one (the highest score), in metres in
+//! the robot frame. [`RoamFlowPolicy::save`] writes one checkpoint file (weights and
+//! configuration, with a format version); [`RoamFlowPolicy::load`] rebuilds the policy
+//! from it.
+//!
+//! ```
+//! use burn::tensor::Device;
+//! use rand::SeedableRng;
+//! use roamflow::policy::{Observation, PolicyConfig};
+//!
+//! let config = PolicyConfig::tiny(); // 32x32 images
+//! let policy = config.init(&Device::flex())?;
+//! let rgb = vec![90u8; 32 * 32 * 3];
+//! let depth = vec![3.0f32; 32 * 32];
+//! let goal = vec![60u8; 32 * 32 * 3];
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+//! let action = policy.act(&Observation { rgb: &rgb, depth: &depth }, &goal, 8, &mut rng)?;
+//! assert_eq!(action.candidates.len(), 8);
+//! assert_eq!(action.waypoints().len(), 8); // T = 8 waypoints (x, y) in metres
+//! # Ok::<(), roamflow::Error>(())
+//! ```
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device, Tensor};
+use rand::Rng;
+use roamflow_encoder::preprocess::{depth_to_tensor, rgb_to_tensor};
+use roamflow_encoder::{EncoderConfig, EncoderInput, ObservationEncoder};
+use roamflow_evaluator::{EvaluatorConfig, EvaluatorHead, select_best};
+use roamflow_meanflow::{ConditionalUnet1D, Sampler, UnetConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::actions::ActionSpace;
+use crate::checkpoint::{self, CHECKPOINT_VERSION};
+use crate::error::{Error, Result};
+
+/// Everything that fixes a policy's architecture and its action representation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PolicyConfig {
+    /// The backbones and the fusion Transformer (`C_t` has `encoder.d_model` values).
+    pub encoder: EncoderConfig,
+    /// The conditional UNet predicting the average velocity.
+    pub generator: UnetConfig,
+    /// The evaluator MLP.
+    pub evaluator: EvaluatorConfig,
+    /// Waypoint spacing and normalization.
+    pub actions: ActionSpace,
+    /// MeanFlow steps at inference. Default 1 (one network pass).
+    pub sampler_steps: usize,
+    /// Depth is divided by this many metres before the encoder (the camera's range).
+    /// Default 10.
+    pub max_depth_m: f32,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl PolicyConfig {
+    /// The paper's sizes: B0 backbones at 96x96, 256-d `C_t`, NoMaD's UNet.
+    pub fn paper() -> Self {
+        Self::with_parts(EncoderConfig::paper(), UnetConfig::paper(), vec![256, 256])
+    }
+
+    /// Trainable on a 2-core CPU in about an hour: width/depth 0.5 backbones at 64x64,
+    /// 128-d `C_t`, the half-width UNet.
+    pub fn small() -> Self {
+        Self::with_parts(EncoderConfig::small(), UnetConfig::small(), vec![128, 128])
+    }
+
+    /// For tests (32x32 images, 32-d `C_t`, a 60 k-parameter UNet).
+    pub fn tiny() -> Self {
+        Self::with_parts(EncoderConfig::tiny(), UnetConfig::tiny(), vec![64, 64])
+    }
+
+    /// `tiny`, `small` or `paper`.
+    pub fn named(name: &str) -> Result<Self> {
+        named_scale(name, Self::tiny, Self::small, Self::paper)
+    }
+
+    fn with_parts(encoder: EncoderConfig, generator: UnetConfig, hidden: Vec<usize>) -> Self {
+        let actions = ActionSpace::default();
+        let d = encoder.d_model;
+        Self {
+            generator: UnetConfig {
+                cond_dim: d,
+                horizon: actions.horizon,
+                action_dim: 2,
+                ..generator
+            },
+            evaluator: EvaluatorConfig {
+                cond_dim: d,
+                horizon: actions.horizon,
+                action_dim: 2,
+                hidden,
+                // Waypoints are at most a couple of metres; scale them to about unit size.
+                trajectory_scale: 1.0,
+            },
+            encoder,
+            actions,
+            sampler_steps: 1,
+            max_depth_m: 10.0,
+        }
+    }
+
+    /// The input image size `[height, width]`.
+    pub fn image_size(&self) -> [usize; 2] {
+        self.encoder.image_size
+    }
+
+    /// Checks that the parts fit together.
+    pub fn validate(&self) -> Result<()> {
+        self.actions.validate()?;
+        let d = self.encoder.d_model;
+        let check = |field: &str, got: usize, want: usize| {
+            if got == want {
+                Ok(())
+            } else {
+                Err(Error::config(
+                    field,
+                    format!("is {got}, must equal {want} to fit the other parts"),
+                ))
+            }
+        };
+        check("generator.cond_dim", self.generator.cond_dim, d)?;
+        check("evaluator.cond_dim", self.evaluator.cond_dim, d)?;
+        check(
+            "generator.horizon",
+            self.generator.horizon,
+            self.actions.horizon,
+        )?;
+        check(
+            "evaluator.horizon",
+            self.evaluator.horizon,
+            self.actions.horizon,
+        )?;
+        check("generator.action_dim", self.generator.action_dim, 2)?;
+        check("evaluator.action_dim", self.evaluator.action_dim, 2)?;
+        if self.sampler_steps == 0 {
+            return Err(Error::config("sampler_steps", "must be >= 1"));
+        }
+        if !(self.max_depth_m.is_finite() && self.max_depth_m > 0.0) {
+            return Err(Error::config("max_depth_m", "must be positive"));
+        }
+        Ok(())
+    }
+
+    /// Builds the policy with freshly initialised (seeded) weights on `device`.
+    pub fn init(&self, device: &Device) -> Result<RoamFlowPolicy> {
+        self.validate()?;
+        Ok(RoamFlowPolicy {
+            encoder: self.encoder.init(device)?,
+            generator: self.generator.init(device)?,
+            evaluator: self.evaluator.init(device)?,
+            config: self.clone(),
+        })
+    }
+}
+
+/// The current observation: an RGB frame (`u8`, HWC) and its depth (metres), both of
+/// the policy's image size.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    /// `height * width * 3` bytes.
+    pub rgb: &'a [u8],
+    /// `height * width` depths in metres (beyond the range is fine, NaN is an error).
+    pub depth: &'a [f32],
+}
+
+impl<'a> From<&'a roamflow_world::RgbdFrame> for Observation<'a> {
+    fn from(frame: &'a roamflow_world::RgbdFrame) -> Self {
+        Self {
+            rgb: frame.rgb(),
+            depth: frame.depth(),
+        }
+    }
+}
+
+/// What [`RoamFlowPolicy::act`] decided.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Action {
+    /// Every candidate: `T` waypoints `(x, y)` in metres in the robot frame.
+    pub candidates: Vec<Vec<[f32; 2]>>,
+    /// The evaluator's score of each candidate (higher is better).
+    pub scores: Vec<f32>,
+    /// Index of the chosen candidate (the highest score).
+    pub chosen: usize,
+    /// The distance head's estimate of the steps to the goal (in waypoint strides).
+    pub distance: f32,
+}
+
+impl Action {
+    /// The chosen trajectory.
+    pub fn waypoints(&self) -> &[[f32; 2]] {
+        &self.candidates[self.chosen]
+    }
+}
+
+/// The composed policy (see the [module docs](self)).
+#[derive(Module, Debug)]
+pub struct RoamFlowPolicy {
+    /// Backbones, fusion Transformer and distance head.
+    pub encoder: ObservationEncoder,
+    /// The MeanFlow generator `u_θ(z, r, t | C_t)`.
+    pub generator: ConditionalUnet1D,
+    /// The evaluator `s_φ(C_t, τ)`.
+    pub evaluator: EvaluatorHead,
+    /// The configuration it was built from.
+    #[module(skip)]
+    pub config: PolicyConfig,
+}
+
+/// The header of a policy checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PolicyHeader {
+    /// [`CHECKPOINT_VERSION`].
+    pub format_version: u32,
+    /// `"policy"` (weights only) or `"stage1"` (weights, optimizer and training state).
+    pub kind: String,
+    /// The architecture.
+    pub config: PolicyConfig,
+    /// Training state for a resumable checkpoint.
+    #[serde(default)]
+    pub training: Option<serde_json::Value>,
+}
+
+impl RoamFlowPolicy {
+    /// The device the weights live on.
+    pub fn device(&self) -> Device {
+        self.devices().into_iter().next().unwrap_or_default()
+    }
+
+    /// Preprocesses a batch of observations and goals into the encoder's input on `device`.
+    pub fn encoder_input(
+        &self,
+        observations: &[Observation<'_>],
+        goals: &[&[u8]],
+        device: &Device,
+    ) -> Result<EncoderInput> {
+        if observations.len() != goals.len() {
+            return Err(Error::Input {
+                what: "batch",
+                reason: format!(
+                    "{} observations but {} goals",
+                    observations.len(),
+                    goals.len()
+                ),
+            });
+        }
+        let [h, w] = self.config.image_size();
+        let rgb: Vec<&[u8]> = observations.iter().map(|o| o.rgb).collect();
+        let depth: Vec<&[f32]> = observations.iter().map(|o| o.depth).collect();
+        Ok(EncoderInput::new(
+            rgb_to_tensor(&rgb, h, w, device)?,
+            depth_to_tensor(&depth, h, w, self.config.max_depth_m, device)?,
+            rgb_to_tensor(goals, h, w, device)?,
+        ))
+    }
+
+    /// Proposes `candidates` trajectories toward `goal` (an RGB image of the policy's
+    /// size) from `observation`, scores them and picks the best. Noise comes from `rng`.
+    ///
+    /// Call it on a policy on a plain device (`policy.valid()` after training): on an
+    /// autodiff device it works but records a graph.
+    pub fn act(
+        &self,
+        observation: &Observation<'_>,
+        goal: &[u8],
+        candidates: usize,
+        rng: &mut impl Rng,
+    ) -> Result<Action> {
+        let mut actions = self.act_batch(&[*observation], &[goal], candidates, rng)?;
+        Ok(actions.pop().expect("one action per observation"))
+    }
+
+    /// [`act`](Self::act) for a batch of observations, in one pass of each network.
+    pub fn act_batch(
+        &self,
+        observations: &[Observation<'_>],
+        goals: &[&[u8]],
+        candidates: usize,
+        rng: &mut impl Rng,
+    ) -> Result<Vec<Action>> {
+        if candidates == 0 {
+            return Err(Error::config("candidates", "must be >= 1"));
+        }
+        let device = self.device();
+        let input = self.encoder_input(observations, goals, &device)?;
+        let context = self.encoder.forward(&input)?.context;
+        let sampler = Sampler::MeanFlow {
+            steps: self.config.sampler_steps,
+        };
+        let normalized = sampler.generate(&self.generator, context.clone(), candidates, rng)?;
+        let metres = self.config.actions.decode_tensor(normalized);
+        let scores = self.evaluator.forward(context.clone(), metres.clone())?;
+        let distance = self.encoder.distance(context)?;
+        let metres = to_vec(metres)?;
+        let scores = to_vec(scores)?;
+        let distance = to_vec(distance)?;
+        let t = self.config.actions.horizon;
+        let mut out = Vec::with_capacity(observations.len());
+        for b in 0..observations.len() {
+            let proposals: Vec<Vec<[f32; 2]>> = (0..candidates)
+                .map(|n| {
+                    let base = (b * candidates + n) * t * 2;
+                    (0..t)
+                        .map(|k| [metres[base + 2 * k], metres[base + 2 * k + 1]])
+                        .collect()
+                })
+                .collect();
+            let s = scores[b * candidates..(b + 1) * candidates].to_vec();
+            let chosen = select_best(&s)?.index;
+            out.push(Action {
+                candidates: proposals,
+                scores: s,
+                chosen,
+                distance: distance[b],
+            });
+        }
+        Ok(out)
+    }
+
+    /// The weights as burnpack bytes.
+    pub fn weight_bytes(&self) -> Result<Vec<u8>> {
+        let bytes = self
+            .clone()
+            .into_record()
+            .into_bytes()
+            .map_err(|e| Error::checkpoint("<memory>", e.to_string()))?;
+        Ok(bytes.to_vec())
+    }
+
+    /// Loads burnpack `bytes` (from [`weight_bytes`](Self::weight_bytes)) into this
+    /// policy; `path` names the source in errors.
+    pub fn with_weight_bytes(self, bytes: Vec<u8>, path: &Path) -> Result<Self> {
+        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
+            .map_err(|e| Error::checkpoint(path, format!("weights: {e}")))?;
+        self.try_load_record(record)
+            .map_err(|e| Error::checkpoint(path, format!("weights do not fit the model: {e}")))
+    }
+
+    /// Writes a weights-only checkpoint (weights and configuration) to `path`.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let header = PolicyHeader {
+            format_version: CHECKPOINT_VERSION,
+            kind: "policy".into(),
+            config: self.config.clone(),
+            training: None,
+        };
+        let header = serde_json::to_string_pretty(&header)
+            .map_err(|e| Error::checkpoint(path.as_ref(), e.to_string()))?;
+        checkpoint::write(path.as_ref(), &header, &[&self.weight_bytes()?])
+    }
+
+    /// Loads a policy (its configuration and weights) from a checkpoint written by
+    /// [`save`](Self::save) or by the Stage I trainer, onto `device`.
+    pub fn load(path: impl AsRef<Path>, device: &Device) -> Result<Self> {
+        let (header, sections) = read_policy_checkpoint(path.as_ref())?;
+        let policy = header.config.init(device)?;
+        let weights = sections
+            .into_iter()
+            .next()
+            .ok_or_else(|| Error::checkpoint(path.as_ref(), "the file holds no weights section"))?;
+        policy.with_weight_bytes(weights, path.as_ref())
+    }
+
+    /// [`load`](Self::load), failing unless the checkpoint's configuration is `expected`.
+    pub fn load_expecting(
+        path: impl AsRef<Path>,
+        expected: &PolicyConfig,
+        device: &Device,
+    ) -> Result<Self> {
+        let (header, _) = read_policy_checkpoint(path.as_ref())?;
+        if &header.config != expected {
+            return Err(Error::checkpoint(
+                path.as_ref(),
+                format!(
+                    "its configuration differs from the expected one in: {}",
+                    config_differences(&header.config, expected).join(", ")
+                ),
+            ));
+        }
+        Self::load(path, device)
+    }
+}
+
+/// Picks one of the named scales `tiny`, `small`, `paper`; anything else is an error
+/// listing them.
+pub fn named_scale<T>(
+    name: &str,
+    tiny: impl FnOnce() -> T,
+    small: impl FnOnce() -> T,
+    paper: impl FnOnce() -> T,
+) -> Result<T> {
+    match name {
+        "tiny" => Ok(tiny()),
+        "small" => Ok(small()),
+        "paper" => Ok(paper()),
+        other => Err(Error::config(
+            "config",
+            format!("unknown configuration `{other}`: expected tiny, small or paper"),
+        )),
+    }
+}
+
+/// Reads and checks a policy checkpoint's header; returns it with the binary sections.
+pub fn read_policy_checkpoint(path: &Path) -> Result<(PolicyHeader, Vec<Vec<u8>>)> {
+    let container = checkpoint::read(path)?;
+    let header: PolicyHeader = serde_json::from_str(&container.header)
+        .map_err(|e| Error::checkpoint(path, format!("header: {e}")))?;
+    if header.format_version != CHECKPOINT_VERSION {
+        return Err(Error::checkpoint(
+            path,
+            format!(
+                "header format version {}, this build reads {CHECKPOINT_VERSION}",
+                header.format_version
+            ),
+        ));
+    }
+    header
+        .config
+        .validate()
+        .map_err(|e| Error::checkpoint(path, format!("its configuration is invalid: {e}")))?;
+    Ok((header, container.sections))
+}
+
+/// The top-level parts in which two configurations differ.
+pub fn config_differences(a: &PolicyConfig, b: &PolicyConfig) -> Vec<&'static str> {
+    let mut out = Vec::new();
+    if a.encoder != b.encoder {
+        out.push("encoder");
+    }
+    if a.generator != b.generator {
+        out.push("generator");
+    }
+    if a.evaluator != b.evaluator {
+        out.push("evaluator");
+    }
+    if a.actions != b.actions {
+        out.push("actions");
+    }
+    if a.sampler_steps != b.sampler_steps {
+        out.push("sampler_steps");
+    }
+    if a.max_depth_m != b.max_depth_m {
+        out.push("max_depth_m");
+    }
+    out
+}
+
+/// Reads a tensor back to the host.
+pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
+    t.into_data().try_to_vec::<f32>().map_err(|e| Error::Input {
+        what: "tensor data",
+        reason: format!("{e:?}"),
+    })
+}

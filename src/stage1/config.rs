@@ -1,0 +1,158 @@
+//! Stage I settings, with the named scales.
+
+use roamflow_evaluator::TargetConfig;
+use roamflow_meanflow::MeanFlowConfig;
+use serde::{Deserialize, Serialize};
+
+use super::samples::SampleConfig;
+use crate::error::{Error, Result};
+use crate::policy::{PolicyConfig, named_scale};
+
+/// Everything a Stage I run depends on. The same configuration, data and seed give the
+/// same training curve and weights, whether the run is interrupted and resumed or not.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Stage1Config {
+    /// The policy being trained.
+    pub policy: PolicyConfig,
+    /// AdamW learning rate (constant after warm-up).
+    pub learning_rate: f64,
+    /// Linear warm-up steps.
+    pub warmup_steps: usize,
+    /// AdamW weight decay.
+    pub weight_decay: f32,
+    /// Global gradient-norm clip.
+    pub grad_clip_norm: Option<f32>,
+    /// Samples per step.
+    pub batch_size: usize,
+    /// Passes over the training samples.
+    pub epochs: usize,
+    /// Stop after this many steps in total (for tests and budgets); `None`: all epochs.
+    pub max_steps: Option<usize>,
+    /// The MeanFlow objective.
+    pub meanflow: MeanFlowConfig,
+    /// Weight of the distance head's squared error (NoMaD's `alpha` splits the loss).
+    pub distance_weight: f32,
+    /// Weight of the evaluator's regression loss.
+    pub evaluator_weight: f32,
+    /// Proposals per sample from the current generator for the evaluator's regression.
+    pub train_candidates: usize,
+    /// Constants of the evaluator's target score.
+    pub target: TargetConfig,
+    /// Target scores are clamped below at this value, so that a few absurd early
+    /// proposals do not dominate the regression (ranking among trajectories worse than
+    /// this does not matter for selection).
+    pub target_floor: f32,
+    /// Goal sampling and augmentation.
+    pub samples: SampleConfig,
+    /// Write a resumable checkpoint every this many steps (and at each epoch end).
+    pub checkpoint_every: usize,
+    /// Held-out samples evaluated at each epoch end (evenly spread over the val set).
+    pub val_samples: usize,
+    /// Candidates per sample in the offline metrics.
+    pub eval_candidates: usize,
+    /// Robot radius for the offline close-call share, metres.
+    pub robot_radius: f32,
+    /// Seed of every random choice of the run (order, goals, noise, times, augmentation).
+    pub seed: u64,
+}
+
+impl Default for Stage1Config {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl Stage1Config {
+    /// The paper's Stage I: AdamW, lr 1e-5, batch 128, 25 epochs.
+    pub fn paper() -> Self {
+        Self {
+            policy: PolicyConfig::paper(),
+            learning_rate: 1e-5,
+            warmup_steps: 0,
+            weight_decay: 1e-6,
+            grad_clip_norm: Some(1.0),
+            batch_size: 128,
+            epochs: 25,
+            max_steps: None,
+            meanflow: MeanFlowConfig::default(),
+            distance_weight: 0.01,
+            evaluator_weight: 1.0,
+            train_candidates: 8,
+            target: TargetConfig::default(),
+            target_floor: -20.0,
+            samples: SampleConfig::default(),
+            checkpoint_every: 500,
+            val_samples: 512,
+            eval_candidates: 8,
+            robot_radius: 0.18,
+            seed: 0,
+        }
+    }
+
+    /// For this CPU (about an hour on 2 cores for ~15 k samples): the `small` policy,
+    /// a higher learning rate for the short run, batch 32, 4 epochs.
+    pub fn small() -> Self {
+        Self {
+            policy: PolicyConfig::small(),
+            learning_rate: 3e-4,
+            warmup_steps: 100,
+            batch_size: 32,
+            epochs: 4,
+            checkpoint_every: 100,
+            val_samples: 256,
+            ..Self::paper()
+        }
+    }
+
+    /// For tests: the `tiny` policy, batch 8, a fast learning rate.
+    pub fn tiny() -> Self {
+        Self {
+            policy: PolicyConfig::tiny(),
+            learning_rate: 2e-3,
+            warmup_steps: 0,
+            batch_size: 8,
+            epochs: 2,
+            checkpoint_every: 20,
+            val_samples: 32,
+            train_candidates: 4,
+            eval_candidates: 4,
+            ..Self::paper()
+        }
+    }
+
+    /// `tiny`, `small` or `paper`.
+    pub fn named(name: &str) -> Result<Self> {
+        named_scale(name, Self::tiny, Self::small, Self::paper)
+    }
+
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        self.policy.validate()?;
+        self.samples.validate()?;
+        self.target.validate()?;
+        self.meanflow.validate()?;
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(Error::config("learning_rate", "must be positive"));
+        }
+        if self.batch_size < 2 {
+            return Err(Error::config(
+                "batch_size",
+                "must be >= 2 (BatchNorm needs batch statistics)",
+            ));
+        }
+        if self.epochs == 0 || self.train_candidates < 2 || self.eval_candidates == 0 {
+            return Err(Error::config(
+                "epochs / train_candidates / eval_candidates",
+                "need epochs >= 1, train_candidates >= 2, eval_candidates >= 1",
+            ));
+        }
+        if self.checkpoint_every == 0 {
+            return Err(Error::config("checkpoint_every", "must be >= 1"));
+        }
+        if !self.target_floor.is_finite() {
+            return Err(Error::config("target_floor", "must be finite"));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,155 @@
+//! Offline metrics of a policy on held-out demonstrations (no closed loop).
+//!
+//! For each sample the policy proposes `N` candidates and chooses one. Reported:
+//! - the average displacement error (ADE, mean waypoint distance to the expert's, metres)
+//!   of the chosen candidate and of the best of the `N` (an oracle choice), and the final
+//!   displacement error of the chosen one;
+//! - the evaluator's ranking quality: Spearman's correlation between its scores and the
+//!   target scores of the same candidates (the paper's Eq. 5), averaged over samples;
+//! - the share of chosen trajectories whose path (the polyline from the robot through the
+//!   waypoints, checked every 5 cm) comes closer than the robot radius to an obstacle;
+//! - the distance head's mean absolute error in strides.
+
+use rand::Rng;
+use roamflow_evaluator::{ClearanceField, TargetConfig, spearman, target_scores};
+use roamflow_world::{DistanceField, Pose2};
+use serde::{Deserialize, Serialize};
+
+use super::samples::{Sample, batch_images};
+use crate::actions::to_world_frame;
+use crate::dataset::Dataset;
+use crate::error::Result;
+use crate::policy::RoamFlowPolicy;
+
+/// The offline metrics of one evaluation.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct OfflineMetrics {
+    /// Samples evaluated.
+    pub samples: usize,
+    /// Candidates per sample.
+    pub candidates: usize,
+    /// ADE of the chosen candidate, metres.
+    pub chosen_ade_m: f64,
+    /// FDE of the chosen candidate, metres.
+    pub chosen_fde_m: f64,
+    /// ADE of the best candidate (oracle), metres.
+    pub best_ade_m: f64,
+    /// ADE of a uniformly random candidate (the first drawn), metres.
+    pub random_ade_m: f64,
+    /// Mean Spearman correlation of the evaluator's scores with the target scores.
+    pub spearman: f64,
+    /// Share of chosen trajectories closer than the robot radius to an obstacle.
+    pub chosen_close_share: f64,
+    /// The same share for the first candidate (no selection), for comparison.
+    pub random_close_share: f64,
+    /// Mean absolute error of the distance head, strides.
+    pub distance_mae: f64,
+}
+
+/// A clearance field seen from the robot: robot-frame points through the pose.
+pub(crate) struct RobotFrameClearance<'a> {
+    pub field: &'a DistanceField,
+    pub pose: Pose2,
+}
+
+impl ClearanceField for RobotFrameClearance<'_> {
+    fn clearance(&self, p: [f32; 2]) -> f32 {
+        let w = to_world_frame(self.pose, p);
+        self.field.distance(roamflow_world::Vec2::new(w[0], w[1]))
+    }
+}
+
+/// Smallest clearance along the polyline origin → waypoints, sampled every `step` metres.
+pub(crate) fn path_clearance(c: &impl ClearanceField, waypoints: &[[f32; 2]], step: f32) -> f32 {
+    let mut min = c.clearance([0.0, 0.0]);
+    let mut a = [0.0f32, 0.0];
+    for &b in waypoints {
+        let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+        let n = (len / step).ceil().max(1.0) as usize;
+        for k in 1..=n {
+            let s = k as f32 / n as f32;
+            min = min.min(c.clearance([a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])]));
+        }
+        a = b;
+    }
+    min
+}
+
+fn ade(a: &[[f32; 2]], b: &[[f32; 2]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)) as f64).sqrt())
+        .sum::<f64>()
+        / a.len().max(1) as f64
+}
+
+/// Evaluates `policy` (on a plain device) on `samples` of `dataset`, whose scenes have the
+/// distance fields `fields` (one per `dataset.scenes` entry).
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
+    policy: &RoamFlowPolicy,
+    dataset: &Dataset,
+    fields: &[DistanceField],
+    samples: &[Sample],
+    candidates: usize,
+    target: &TargetConfig,
+    robot_radius: f32,
+    batch_size: usize,
+    rng: &mut impl Rng,
+) -> Result<OfflineMetrics> {
+    let mut m = OfflineMetrics {
+        candidates,
+        ..OfflineMetrics::default()
+    };
+    let mut spearman_sum = 0.0;
+    let mut spearman_n = 0usize;
+    for chunk in samples.chunks(batch_size.max(1)) {
+        let images = batch_images(dataset, chunk, None, rng);
+        let (observations, goals) = images.views();
+        let actions = policy.act_batch(&observations, &goals, candidates, rng)?;
+        for (s, a) in chunk.iter().zip(&actions) {
+            let scene = dataset.trajectories[s.index.trajectory].scene;
+            let clearance = RobotFrameClearance {
+                field: &fields[scene],
+                pose: s.pose,
+            };
+            let errors: Vec<f64> = a.candidates.iter().map(|c| ade(c, &s.waypoints)).collect();
+            m.chosen_ade_m += errors[a.chosen];
+            m.best_ade_m += errors.iter().cloned().fold(f64::INFINITY, f64::min);
+            m.random_ade_m += errors[0];
+            let chosen = a.waypoints();
+            let (cl, sl) = (chosen[chosen.len() - 1], s.waypoints[s.waypoints.len() - 1]);
+            m.chosen_fde_m += (((cl[0] - sl[0]).powi(2) + (cl[1] - sl[1]).powi(2)) as f64).sqrt();
+            if path_clearance(&clearance, chosen, 0.05) < robot_radius {
+                m.chosen_close_share += 1.0;
+            }
+            if path_clearance(&clearance, &a.candidates[0], 0.05) < robot_radius {
+                m.random_close_share += 1.0;
+            }
+            let flat: Vec<f32> = a.candidates.iter().flatten().flatten().copied().collect();
+            let targets = target_scores(&flat, s.waypoints.len(), &clearance, target)?;
+            if let Ok(rho) = spearman(&a.scores, &targets)
+                && rho.is_finite()
+            {
+                spearman_sum += rho as f64;
+                spearman_n += 1;
+            }
+            m.distance_mae += (a.distance - s.distance).abs() as f64;
+            m.samples += 1;
+        }
+    }
+    let n = m.samples.max(1) as f64;
+    m.chosen_ade_m /= n;
+    m.chosen_fde_m /= n;
+    m.best_ade_m /= n;
+    m.random_ade_m /= n;
+    m.chosen_close_share /= n;
+    m.random_close_share /= n;
+    m.distance_mae /= n;
+    m.spearman = if spearman_n > 0 {
+        spearman_sum / spearman_n as f64
+    } else {
+        f64::NAN
+    };
+    Ok(m)
+}

@@ -1,0 +1,36 @@
+//! Stage I: imitation of the Hybrid A* expert (the paper's Section III-B and Algorithm 1).
+//!
+//! - [`Stage1Config`]: the run's settings, with the `tiny`, `small` and `paper` scales;
+//! - [`samples`]: training samples (observation, goal, waypoints, distance) and
+//!   augmentation;
+//! - [`Stage1Trainer`]: the training loop with resumable checkpoints, curves (CSV, PNG) and
+//!   validation on held-out scenes;
+//! - [`metrics`]: offline metrics (waypoint errors, the evaluator's rank correlation, close
+//!   calls).
+//!
+//! ```no_run
+//! use burn::tensor::Device;
+//! use roamflow::dataset::Dataset;
+//! use roamflow::stage1::{Stage1Config, Stage1Trainer};
+//!
+//! let config = Stage1Config::small();
+//! let size = config.policy.image_size();
+//! let train = Dataset::load_resized("data/train", size)?;
+//! let val = Dataset::load_resized("data/val", size)?;
+//! let mut trainer = Stage1Trainer::new(config, &train, Some(&val), &Device::flex().autodiff())?;
+//! let summary = trainer.run("runs/small", true)?;
+//! println!("{summary:?}");
+//! # Ok::<(), roamflow::Error>(())
+//! ```
+
+pub mod config;
+pub mod metrics;
+pub mod samples;
+pub mod trainer;
+
+pub use config::Stage1Config;
+pub use metrics::{OfflineMetrics, evaluate};
+pub use samples::{Augmentation, Sample, SampleConfig, SampleIndex, draw_sample, sample_indices};
+pub use trainer::{
+    EpochRecord, History, RunSummary, Stage1Trainer, StepRecord, distance_fields, write_curves,
+};

@@ -1,0 +1,878 @@
+//! The Stage I trainer (the paper's Algorithm 1, first loop).
+//!
+//! Each step, on a batch of demonstration samples:
+//! 1. encode observation and goal into `C_t` (gradients reach the encoder);
+//! 2. the MeanFlow loss of the expert's normalized trajectory under `C_t` (generator and
+//!    encoder);
+//! 3. the distance head's squared error on the temporal distance (head and encoder);
+//! 4. proposals from the *current* generator (one MeanFlow step, no gradient), their
+//!    target scores from the scene's distance field (Eq. 5), and the evaluator's regression
+//!    on them given the detached `C_t` (evaluator only: the evaluator learns to rank, the
+//!    representation is shaped by imitation);
+//! 5. one AdamW step on the weighted sum.
+//!
+//! Every random choice is drawn from a ChaCha stream fixed by `(seed, step)` (or
+//! `(seed, epoch)` for the sample order), and the resumable checkpoint holds the weights,
+//! the optimizer state and the history, so a run resumed from a checkpoint takes exactly
+//! the steps the uninterrupted run would have taken.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::record::OptimizerRecord;
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use roamflow_evaluator::target_scores;
+use roamflow_meanflow::{MeanFlow, Sampler};
+use roamflow_world::collision::CollisionWorld;
+use roamflow_world::{DistanceField, distance_field::DEFAULT_CELL};
+use serde::{Deserialize, Serialize};
+
+use super::config::Stage1Config;
+use super::metrics::{OfflineMetrics, RobotFrameClearance, evaluate};
+use super::samples::{BatchImages, Sample, SampleIndex, batch_images, draw_sample, sample_indices};
+use crate::checkpoint::{self, CHECKPOINT_VERSION};
+use crate::dataset::Dataset;
+use crate::error::{Error, Result};
+use crate::plot::{Chart, Figure};
+use crate::policy::{PolicyHeader, RoamFlowPolicy, read_policy_checkpoint, to_vec};
+
+/// The numbers of one training step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// Step index (0-based).
+    pub step: usize,
+    /// Epoch of the step.
+    pub epoch: usize,
+    /// The optimised sum.
+    pub loss: f64,
+    /// MeanFlow loss (adaptively weighted).
+    pub meanflow_loss: f64,
+    /// MeanFlow unweighted mean squared error.
+    pub meanflow_mse: f64,
+    /// Distance head's mean squared error (strides²).
+    pub distance_loss: f64,
+    /// Evaluator's mean squared error.
+    pub evaluator_loss: f64,
+    /// Mean target score of the proposals.
+    pub target_mean: f64,
+    /// Learning rate used.
+    pub learning_rate: f64,
+    /// Wall time of the step, seconds.
+    pub seconds: f64,
+}
+
+/// The numbers of one end-of-epoch validation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochRecord {
+    /// Epoch (0-based) just finished.
+    pub epoch: usize,
+    /// Steps taken so far.
+    pub step: usize,
+    /// MeanFlow MSE on the held-out samples.
+    pub val_meanflow_mse: f64,
+    /// Distance MSE on the held-out samples.
+    pub val_distance_loss: f64,
+    /// Evaluator MSE on proposals for the held-out samples.
+    pub val_evaluator_loss: f64,
+    /// Offline metrics on the held-out samples.
+    pub metrics: OfflineMetrics,
+}
+
+/// The curves of a run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct History {
+    /// One record per step.
+    pub steps: Vec<StepRecord>,
+    /// One record per epoch with a validation set.
+    pub epochs: Vec<EpochRecord>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct TrainingState {
+    step: usize,
+    stage1: Stage1Config,
+    train_samples: usize,
+    history: History,
+}
+
+/// What a finished [`Stage1Trainer::run`] reports.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Steps taken in total.
+    pub steps: usize,
+    /// Final validation metrics (if there is a validation set).
+    pub final_metrics: Option<OfflineMetrics>,
+    /// The weights-only policy file.
+    pub policy_path: PathBuf,
+}
+
+const STEP_STREAM: u64 = 1 << 32;
+const EPOCH_STREAM: u64 = 2 << 32;
+const VAL_STREAM: u64 = 3 << 32;
+
+fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+/// Distance fields of every scene of a dataset (for the evaluator's targets).
+pub fn distance_fields(dataset: &Dataset) -> Result<Vec<DistanceField>> {
+    dataset
+        .scenes
+        .iter()
+        .map(|s| {
+            s.scene.validate()?;
+            let collision = CollisionWorld::new(s.scene.solids());
+            Ok(DistanceField::from_collision(
+                &collision,
+                s.scene.bounds,
+                DEFAULT_CELL,
+            )?)
+        })
+        .collect()
+}
+
+struct Losses {
+    total: Tensor<1>,
+    meanflow: roamflow_meanflow::MeanFlowLoss,
+    distance: Tensor<1>,
+    evaluator: Tensor<1>,
+    target_mean: f64,
+}
+
+/// Trains a [`RoamFlowPolicy`] on expert demonstrations (see the [module docs](self)).
+pub struct Stage1Trainer<'a> {
+    config: Stage1Config,
+    train: &'a Dataset,
+    val: Option<&'a Dataset>,
+    train_fields: Vec<DistanceField>,
+    val_fields: Vec<DistanceField>,
+    indices: Vec<SampleIndex>,
+    val_set: Vec<Sample>,
+    policy: Option<RoamFlowPolicy>,
+    optimizer: ModuleOptimizer,
+    evaluator_optimizer: ModuleOptimizer,
+    objective: MeanFlow,
+    device: Device,
+    step: usize,
+    history: History,
+    order: Option<(usize, Vec<usize>)>,
+}
+
+impl<'a> Stage1Trainer<'a> {
+    /// A fresh run: the policy is initialised from `config.policy` on `device` (an
+    /// autodiff device, for example `Device::flex().autodiff()`).
+    pub fn new(
+        config: Stage1Config,
+        train: &'a Dataset,
+        val: Option<&'a Dataset>,
+        device: &Device,
+    ) -> Result<Self> {
+        config.validate()?;
+        if !device.is_autodiff() {
+            return Err(Error::config(
+                "device",
+                "training needs an autodiff device (Device::flex().autodiff())",
+            ));
+        }
+        let policy = config.policy.init(device)?;
+        Self::build(
+            config,
+            train,
+            val,
+            device,
+            policy,
+            None,
+            0,
+            History::default(),
+        )
+    }
+
+    /// Continues the run saved in the resumable checkpoint `path` (written by
+    /// [`save_checkpoint`](Self::save_checkpoint) or [`run`](Self::run)); `train` must be
+    /// the dataset it was trained on.
+    pub fn resume(
+        path: impl AsRef<Path>,
+        train: &'a Dataset,
+        val: Option<&'a Dataset>,
+        device: &Device,
+    ) -> Result<Self> {
+        let path = path.as_ref();
+        let (header, mut sections) = read_policy_checkpoint(path)?;
+        if header.kind != "stage1" || sections.len() != 3 {
+            return Err(Error::checkpoint(
+                path,
+                format!(
+                    "a `{}` checkpoint with {} sections is not resumable (need a Stage I \
+                     training checkpoint: weights and optimizer state)",
+                    header.kind,
+                    sections.len()
+                ),
+            ));
+        }
+        let state: TrainingState = serde_json::from_value(header.training.unwrap_or_default())
+            .map_err(|e| Error::checkpoint(path, format!("training state: {e}")))?;
+        if state.stage1.policy != header.config {
+            return Err(Error::checkpoint(
+                path,
+                "training state and policy configuration disagree",
+            ));
+        }
+        let n = sample_indices(train).len();
+        if n != state.train_samples {
+            return Err(Error::checkpoint(
+                path,
+                format!(
+                    "it was trained on {} samples, the dataset given has {n}: resume with the same dataset",
+                    state.train_samples
+                ),
+            ));
+        }
+        let record = |bytes: Vec<u8>| {
+            OptimizerRecord::from_bytes(Bytes::from_bytes_vec(bytes))
+                .map_err(|e| Error::checkpoint(path, format!("optimizer state: {e}")))
+        };
+        let evaluator_record = record(sections.pop().expect("three sections"))?;
+        let main_record = record(sections.pop().expect("three sections"))?;
+        let weights = sections.pop().expect("three sections");
+        let policy = state
+            .stage1
+            .policy
+            .init(device)?
+            .with_weight_bytes(weights, path)?;
+        Self::build(
+            state.stage1,
+            train,
+            val,
+            device,
+            policy,
+            Some((main_record, evaluator_record)),
+            state.step,
+            state.history,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        config: Stage1Config,
+        train: &'a Dataset,
+        val: Option<&'a Dataset>,
+        device: &Device,
+        policy: RoamFlowPolicy,
+        optimizer_records: Option<(OptimizerRecord, OptimizerRecord)>,
+        step: usize,
+        history: History,
+    ) -> Result<Self> {
+        let [h, w] = config.policy.image_size();
+        for (name, d) in std::iter::once(("training", train)).chain(val.map(|v| ("validation", v)))
+        {
+            if d.image_size() != [h, w] {
+                return Err(Error::config(
+                    "policy.encoder.image_size",
+                    format!(
+                        "is {h}x{w} but the {name} dataset {} has {:?} frames: load it with \
+                         Dataset::load_resized",
+                        d.root.display(),
+                        d.image_size()
+                    ),
+                ));
+            }
+        }
+        let indices = sample_indices(train);
+        if indices.len() < config.batch_size {
+            return Err(Error::config(
+                "batch_size",
+                format!(
+                    "{} is more than the {} training samples",
+                    config.batch_size,
+                    indices.len()
+                ),
+            ));
+        }
+        let mut adamw = AdamWConfig::new().with_weight_decay(config.weight_decay);
+        if let Some(c) = config.grad_clip_norm {
+            adamw = adamw.with_grad_clipping(Some(GradientClippingConfig::Norm(c)));
+        }
+        let mut optimizer = adamw.clone().init();
+        let mut evaluator_optimizer = adamw.init();
+        if let Some((main, evaluator)) = optimizer_records {
+            optimizer = optimizer.load_record(main);
+            evaluator_optimizer = evaluator_optimizer.load_record(evaluator);
+        }
+        let train_fields = distance_fields(train)?;
+        let (val_fields, val_set) = match val {
+            Some(v) => {
+                let fields = distance_fields(v)?;
+                let all = sample_indices(v);
+                let n = config.val_samples.min(all.len());
+                let mut rng = stream(config.seed, VAL_STREAM);
+                let set = (0..n)
+                    .map(|k| {
+                        let index = all[k * all.len() / n.max(1)];
+                        draw_sample(v, &config.policy.actions, &config.samples, index, &mut rng)
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                (fields, set)
+            }
+            None => (Vec::new(), Vec::new()),
+        };
+        Ok(Self {
+            objective: MeanFlow::new(config.meanflow.clone())?,
+            config,
+            train,
+            val,
+            train_fields,
+            val_fields,
+            indices,
+            val_set,
+            policy: Some(policy),
+            optimizer,
+            evaluator_optimizer,
+            device: device.clone(),
+            step,
+            history,
+            order: None,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Stage1Config {
+        &self.config
+    }
+
+    /// Steps taken so far.
+    pub fn steps_done(&self) -> usize {
+        self.step
+    }
+
+    /// Steps per epoch (the last partial batch of an epoch is dropped).
+    pub fn steps_per_epoch(&self) -> usize {
+        self.indices.len() / self.config.batch_size
+    }
+
+    /// Steps the run takes in total.
+    pub fn total_steps(&self) -> usize {
+        let all = self.steps_per_epoch() * self.config.epochs;
+        self.config.max_steps.map_or(all, |m| m.min(all))
+    }
+
+    /// Changes where the run stops (a resumed run may go further or stop earlier than
+    /// the original budget; the steps themselves are unchanged).
+    pub fn set_max_steps(&mut self, max_steps: Option<usize>) {
+        self.config.max_steps = max_steps;
+    }
+
+    /// Changes the number of epochs (to extend a finished run from its checkpoint; the
+    /// sample order of each epoch depends only on the seed and the epoch).
+    pub fn set_epochs(&mut self, epochs: usize) -> Result<()> {
+        if epochs == 0 {
+            return Err(Error::config("epochs", "must be >= 1"));
+        }
+        self.config.epochs = epochs;
+        Ok(())
+    }
+
+    /// The curves so far.
+    pub fn history(&self) -> &History {
+        &self.history
+    }
+
+    /// The policy being trained (on the autodiff device).
+    pub fn policy(&self) -> &RoamFlowPolicy {
+        self.policy
+            .as_ref()
+            .expect("the policy is put back after every step")
+    }
+
+    /// The trained policy, moved to the plain device for inference.
+    pub fn into_policy(mut self) -> RoamFlowPolicy {
+        self.policy
+            .take()
+            .expect("the policy is put back after every step")
+            .valid()
+    }
+
+    fn learning_rate(&self) -> f64 {
+        let w = self.config.warmup_steps;
+        if w == 0 {
+            self.config.learning_rate
+        } else {
+            self.config.learning_rate * ((self.step + 1) as f64 / w as f64).min(1.0)
+        }
+    }
+
+    fn batch_order(&mut self, epoch: usize) -> &[usize] {
+        if self.order.as_ref().is_none_or(|(e, _)| *e != epoch) {
+            let mut order: Vec<usize> = (0..self.indices.len()).collect();
+            order.shuffle(&mut stream(self.config.seed, EPOCH_STREAM + epoch as u64));
+            self.order = Some((epoch, order));
+        }
+        &self.order.as_ref().expect("just set").1
+    }
+
+    fn losses(
+        &self,
+        policy: &RoamFlowPolicy,
+        dataset: &Dataset,
+        fields: &[DistanceField],
+        samples: &[Sample],
+        images: &BatchImages,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Losses> {
+        let device = policy.device();
+        let b = samples.len();
+        let t = self.config.policy.actions.horizon;
+        let (observations, goals) = images.views();
+        let input = policy.encoder_input(&observations, &goals, &device)?;
+        let context = policy.encoder.forward(&input)?.context;
+
+        let expert: Vec<f32> = samples
+            .iter()
+            .flat_map(|s| s.normalized.iter().copied())
+            .collect();
+        let x = Tensor::<3>::from_data(TensorData::new(expert, [b, t, 2]), &device);
+        let meanflow = self
+            .objective
+            .loss(&policy.generator, x, context.clone(), rng)?;
+
+        let distance_target: Vec<f32> = samples.iter().map(|s| s.distance).collect();
+        let distance_target =
+            Tensor::<1>::from_data(TensorData::new(distance_target, [b]), &device);
+        let distance = (policy.encoder.distance(context.clone())? - distance_target)
+            .powi_scalar(2)
+            .mean();
+
+        // Proposals from the current generator, without a graph.
+        let n = self.config.train_candidates;
+        let plain_context = context.clone().detach().inner();
+        let generator = policy.generator.clone().valid();
+        let proposals =
+            Sampler::MeanFlow { steps: 1 }.generate(&generator, plain_context, n, rng)?;
+        let metres = to_vec(self.config.policy.actions.decode_tensor(proposals))?;
+        let mut targets = Vec::with_capacity(b * n);
+        for (k, s) in samples.iter().enumerate() {
+            let scene = dataset.trajectories[s.index.trajectory].scene;
+            let clearance = RobotFrameClearance {
+                field: &fields[scene],
+                pose: s.pose,
+            };
+            let chunk = &metres[k * n * t * 2..(k + 1) * n * t * 2];
+            targets.extend(
+                target_scores(chunk, t, &clearance, &self.config.target)?
+                    .into_iter()
+                    .map(|v| v.max(self.config.target_floor)),
+            );
+        }
+        let target_mean = targets.iter().map(|&v| v as f64).sum::<f64>() / targets.len() as f64;
+        let trajectories = Tensor::<4>::from_data(TensorData::new(metres, [b, n, t, 2]), &device);
+        let targets = Tensor::<2>::from_data(TensorData::new(targets, [b, n]), &device);
+        let evaluator = policy
+            .evaluator
+            .loss(context.detach(), trajectories, targets)?;
+
+        let total = meanflow.loss.clone()
+            + distance.clone().mul_scalar(self.config.distance_weight)
+            + evaluator.clone().mul_scalar(self.config.evaluator_weight);
+        Ok(Losses {
+            total,
+            meanflow,
+            distance,
+            evaluator,
+            target_mean,
+        })
+    }
+
+    /// Takes one optimiser step; returns its record (also appended to the history).
+    pub fn step(&mut self) -> Result<StepRecord> {
+        let started = Instant::now();
+        let spe = self.steps_per_epoch();
+        let epoch = self.step / spe;
+        let position = self.step % spe;
+        let batch = self.config.batch_size;
+        let order = self.batch_order(epoch)[position * batch..(position + 1) * batch].to_vec();
+        let picked: Vec<SampleIndex> = order.iter().map(|&i| self.indices[i]).collect();
+        let mut rng = stream(self.config.seed, STEP_STREAM + self.step as u64);
+        // Dropout and stochastic depth draw from the device's generator.
+        self.device
+            .seed(self.config.seed ^ (self.step as u64).wrapping_mul(0x9E37_79B9));
+        let samples = picked
+            .into_iter()
+            .map(|i| {
+                draw_sample(
+                    self.train,
+                    &self.config.policy.actions,
+                    &self.config.samples,
+                    i,
+                    &mut rng,
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let images = batch_images(
+            self.train,
+            &samples,
+            Some(&self.config.samples.augment),
+            &mut rng,
+        );
+        let policy = self
+            .policy
+            .take()
+            .expect("the policy is put back after every step");
+        let losses = match self.losses(
+            &policy,
+            self.train,
+            &self.train_fields,
+            &samples,
+            &images,
+            &mut rng,
+        ) {
+            Ok(l) => l,
+            Err(e) => {
+                self.policy = Some(policy);
+                return Err(e);
+            }
+        };
+        let values = to_vec(Tensor::cat(
+            vec![
+                losses.total.clone().detach().inner(),
+                losses.meanflow.loss.clone().detach().inner(),
+                losses.meanflow.mse.clone().inner(),
+                losses.distance.clone().detach().inner(),
+                losses.evaluator.clone().detach().inner(),
+            ],
+            0,
+        ));
+        let values = match values {
+            Ok(v) if v.iter().all(|x| x.is_finite()) => v,
+            Ok(v) => {
+                self.policy = Some(policy);
+                return Err(Error::Input {
+                    what: "training loss",
+                    reason: format!(
+                        "not finite at step {} (total, meanflow, mse, distance, evaluator = {v:?}); \
+                         lower the learning rate",
+                        self.step
+                    ),
+                });
+            }
+            Err(e) => {
+                self.policy = Some(policy);
+                return Err(e);
+            }
+        };
+        let lr = self.learning_rate();
+        // Two updates, as in Algorithm 1: θ (and the encoder, the distance head) by the
+        // imitation losses, φ by the regression, each with its own AdamW state and
+        // gradient clipping (the evaluator's larger gradients must not shrink the others').
+        let mut grads = losses.total.backward();
+        let evaluator_grads = GradientsParams::from_module(&mut grads, &policy.evaluator);
+        let main_grads = GradientsParams::from_module(&mut grads, &policy);
+        let policy = self.optimizer.step(lr, policy, main_grads);
+        let policy = self.evaluator_optimizer.step(lr, policy, evaluator_grads);
+        self.policy = Some(policy);
+        let record = StepRecord {
+            step: self.step,
+            epoch,
+            loss: values[0] as f64,
+            meanflow_loss: values[1] as f64,
+            meanflow_mse: values[2] as f64,
+            distance_loss: values[3] as f64,
+            evaluator_loss: values[4] as f64,
+            target_mean: losses.target_mean,
+            learning_rate: lr,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        self.history.steps.push(record.clone());
+        self.step += 1;
+        Ok(record)
+    }
+
+    /// Validation losses and offline metrics on the held-out samples (`None` without a
+    /// validation set). Deterministic for a given policy and epoch.
+    pub fn validate(&self, epoch: usize) -> Result<Option<EpochRecord>> {
+        let Some(val) = self.val else {
+            return Ok(None);
+        };
+        if self.val_set.is_empty() {
+            return Ok(None);
+        }
+        let policy = self.policy().clone().valid();
+        let mut rng = stream(self.config.seed, VAL_STREAM + 1 + epoch as u64);
+        let (mut mf, mut dist, mut eval, mut n) = (0.0, 0.0, 0.0, 0.0);
+        for chunk in self.val_set.chunks(self.config.batch_size) {
+            let images = batch_images(val, chunk, None, &mut rng);
+            let l = self.losses(&policy, val, &self.val_fields, chunk, &images, &mut rng)?;
+            let v = to_vec(Tensor::cat(
+                vec![l.meanflow.mse, l.distance, l.evaluator],
+                0,
+            ))?;
+            let w = chunk.len() as f64;
+            mf += v[0] as f64 * w;
+            dist += v[1] as f64 * w;
+            eval += v[2] as f64 * w;
+            n += w;
+        }
+        let metrics = evaluate(
+            &policy,
+            val,
+            &self.val_fields,
+            &self.val_set,
+            self.config.eval_candidates,
+            &self.config.target,
+            self.config.robot_radius,
+            self.config.batch_size,
+            &mut rng,
+        )?;
+        Ok(Some(EpochRecord {
+            epoch,
+            step: self.step,
+            val_meanflow_mse: mf / n,
+            val_distance_loss: dist / n,
+            val_evaluator_loss: eval / n,
+            metrics,
+        }))
+    }
+
+    /// Writes a resumable checkpoint (weights, optimizer state, configuration, history).
+    pub fn save_checkpoint(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        let state = TrainingState {
+            step: self.step,
+            stage1: self.config.clone(),
+            train_samples: self.indices.len(),
+            history: self.history.clone(),
+        };
+        let header = PolicyHeader {
+            format_version: CHECKPOINT_VERSION,
+            kind: "stage1".into(),
+            config: self.config.policy.clone(),
+            training: Some(
+                serde_json::to_value(&state).map_err(|e| Error::checkpoint(path, e.to_string()))?,
+            ),
+        };
+        let header =
+            serde_json::to_string(&header).map_err(|e| Error::checkpoint(path, e.to_string()))?;
+        // From the inference view: it carries the BatchNorm running statistics as the
+        // training forward passes left them (the autodiff module's record did not).
+        let weights = self.policy().clone().valid().weight_bytes()?;
+        let record = |o: &ModuleOptimizer| {
+            o.to_record()
+                .into_bytes()
+                .map_err(|e| Error::checkpoint(path, format!("optimizer state: {e}")))
+        };
+        let main = record(&self.optimizer)?;
+        let evaluator = record(&self.evaluator_optimizer)?;
+        checkpoint::write(path, &header, &[&weights, &main, &evaluator])
+    }
+
+    /// Runs to the end (or to `max_steps`), writing into `out`:
+    /// `checkpoint.rfp` (resumable, every `checkpoint_every` steps and at each epoch end),
+    /// `train.csv` and `val.csv` (curves), `curves.png`, and at the end `policy.rfp`
+    /// (weights only) and `metrics.json` (the last validation).
+    pub fn run(&mut self, out: impl AsRef<Path>, progress: bool) -> Result<RunSummary> {
+        let out = out.as_ref();
+        std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+        let total = self.total_steps();
+        let spe = self.steps_per_epoch();
+        let bar = if progress {
+            ProgressBar::new(total as u64)
+        } else {
+            ProgressBar::hidden()
+        };
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({eta} left) {msg}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        bar.set_position(self.step as u64);
+        // In a log file the bar does not draw: print a line now and then instead.
+        let log_lines = progress && !std::io::stderr().is_terminal();
+        let checkpoint_path = out.join("checkpoint.rfp");
+        while self.step < total {
+            let record = self.step()?;
+            let message = format!(
+                "epoch {} loss {:.4} mf {:.4} dist {:.2} eval {:.3}",
+                record.epoch,
+                record.loss,
+                record.meanflow_mse,
+                record.distance_loss,
+                record.evaluator_loss
+            );
+            if log_lines && (self.step.is_multiple_of(50) || self.step == total) {
+                println!(
+                    "step {}/{total} ({:.2} s/step): {message}",
+                    self.step, record.seconds
+                );
+            }
+            bar.set_message(message);
+            bar.inc(1);
+            let epoch_end = self.step.is_multiple_of(spe) || self.step == total;
+            if epoch_end && let Some(e) = self.validate(record.epoch)? {
+                let line = format!(
+                    "epoch {}: val mf {:.4}, ADE chosen {:.3} m / best {:.3} m, spearman {:.3}, close {:.1}%",
+                    e.epoch,
+                    e.val_meanflow_mse,
+                    e.metrics.chosen_ade_m,
+                    e.metrics.best_ade_m,
+                    e.metrics.spearman,
+                    100.0 * e.metrics.chosen_close_share
+                );
+                if log_lines {
+                    println!("{line}");
+                } else if progress {
+                    bar.println(line);
+                }
+                self.history.epochs.push(e);
+            }
+            if epoch_end || self.step.is_multiple_of(self.config.checkpoint_every) {
+                self.save_checkpoint(&checkpoint_path)?;
+                write_curves(&self.history, out)?;
+            }
+        }
+        bar.finish_and_clear();
+        write_curves(&self.history, out)?;
+        let policy_path = out.join("policy.rfp");
+        self.policy().clone().valid().save(&policy_path)?;
+        let final_metrics = self.history.epochs.last().map(|e| e.metrics.clone());
+        let summary = RunSummary {
+            steps: self.step,
+            final_metrics,
+            policy_path,
+        };
+        let metrics_path = out.join("metrics.json");
+        std::fs::write(
+            &metrics_path,
+            serde_json::to_string_pretty(&summary).expect("serializable"),
+        )
+        .map_err(|e| Error::io(&metrics_path, e))?;
+        Ok(summary)
+    }
+}
+
+/// Writes `train.csv`, `val.csv` and `curves.png` for `history` into `out`.
+pub fn write_curves(history: &History, out: &Path) -> Result<()> {
+    let mut train = String::from(
+        "step,epoch,loss,meanflow_loss,meanflow_mse,distance_loss,evaluator_loss,target_mean,learning_rate,seconds\n",
+    );
+    for s in &history.steps {
+        train.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{:.4}\n",
+            s.step,
+            s.epoch,
+            s.loss,
+            s.meanflow_loss,
+            s.meanflow_mse,
+            s.distance_loss,
+            s.evaluator_loss,
+            s.target_mean,
+            s.learning_rate,
+            s.seconds
+        ));
+    }
+    let mut val = String::from(
+        "epoch,step,val_meanflow_mse,val_distance_loss,val_evaluator_loss,chosen_ade_m,chosen_fde_m,best_ade_m,random_ade_m,spearman,chosen_close_share,random_close_share,distance_mae\n",
+    );
+    for e in &history.epochs {
+        let m = &e.metrics;
+        val.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            e.epoch,
+            e.step,
+            e.val_meanflow_mse,
+            e.val_distance_loss,
+            e.val_evaluator_loss,
+            m.chosen_ade_m,
+            m.chosen_fde_m,
+            m.best_ade_m,
+            m.random_ade_m,
+            m.spearman,
+            m.chosen_close_share,
+            m.random_close_share,
+            m.distance_mae
+        ));
+    }
+    for (name, text) in [("train.csv", train), ("val.csv", val)] {
+        let path = out.join(name);
+        std::fs::write(&path, text).map_err(|e| Error::io(&path, e))?;
+    }
+    curves_figure(history).save_png(out.join("curves.png"))?;
+    Ok(())
+}
+
+/// Moving average over a window, for readable per-step curves.
+fn smooth(points: &[(f64, f64)], window: usize) -> Vec<(f64, f64)> {
+    let w = window.max(1);
+    (0..points.len())
+        .map(|i| {
+            let lo = i.saturating_sub(w - 1);
+            let slice = &points[lo..=i];
+            (
+                points[i].0,
+                slice.iter().map(|p| p.1).sum::<f64>() / slice.len() as f64,
+            )
+        })
+        .collect()
+}
+
+fn curves_figure(history: &History) -> Figure {
+    let window = (history.steps.len() / 50).max(1);
+    let per_step = |f: fn(&StepRecord) -> f64| -> Vec<(f64, f64)> {
+        smooth(
+            &history
+                .steps
+                .iter()
+                .map(|s| (s.step as f64, f(s)))
+                .collect::<Vec<_>>(),
+            window,
+        )
+    };
+    let per_epoch = |f: fn(&EpochRecord) -> f64| -> Vec<(f64, f64)> {
+        history
+            .epochs
+            .iter()
+            .map(|e| (e.step as f64, f(e)))
+            .collect()
+    };
+    Figure {
+        columns: 2,
+        charts: vec![
+            Chart::new("MeanFlow MSE", "step", "mse")
+                .series("train", per_step(|s| s.meanflow_mse))
+                .series("val", per_epoch(|e| e.val_meanflow_mse))
+                .log_y(true),
+            Chart::new("Evaluator MSE", "step", "mse")
+                .series("train", per_step(|s| s.evaluator_loss))
+                .series("val", per_epoch(|e| e.val_evaluator_loss))
+                .log_y(true),
+            Chart::new("Distance head MSE", "step", "strides^2")
+                .series("train", per_step(|s| s.distance_loss))
+                .series("val", per_epoch(|e| e.val_distance_loss))
+                .log_y(true),
+            Chart::new("Val waypoint error (ADE)", "step", "metres")
+                .series("chosen", per_epoch(|e| e.metrics.chosen_ade_m))
+                .series("best of N", per_epoch(|e| e.metrics.best_ade_m))
+                .series(
+                    "first (no selection)",
+                    per_epoch(|e| e.metrics.random_ade_m),
+                ),
+            Chart::new("Val evaluator rank correlation", "step", "spearman")
+                .series("spearman", per_epoch(|e| e.metrics.spearman)),
+            Chart::new("Val close calls (< robot radius)", "step", "share")
+                .series("chosen", per_epoch(|e| e.metrics.chosen_close_share))
+                .series(
+                    "first (no selection)",
+                    per_epoch(|e| e.metrics.random_close_share),
+                ),
+        ],
+    }
+}

@@ -1,0 +1,260 @@
+//! End-to-end tests of `roamflow::dataset`: collect small datasets, load them back,
+//! check them against the simulator, and break files on purpose.
+
+mod common;
+
+use common::TempDir;
+use roamflow::dataset::{
+    CollectConfig, Dataset, DatasetError, FORMAT_VERSION, collect, frame_file,
+};
+use roamflow_world::{Camera, CameraConfig, ExpertConfig, expert};
+
+fn small_config(threads: usize) -> CollectConfig {
+    CollectConfig {
+        episodes: 3,
+        episodes_per_scene: 2,
+        seed: 3,
+        camera: CameraConfig {
+            width: 32,
+            height: 32,
+            ..CameraConfig::default()
+        },
+        threads,
+        ..CollectConfig::default()
+    }
+}
+
+fn collect_small(tag: &str, threads: usize) -> TempDir {
+    let dir = TempDir::new(tag);
+    let summary = collect(&small_config(threads), dir.path()).expect("collection succeeds");
+    assert_eq!(summary.trajectories, 3);
+    assert!(summary.frames >= 3 * 2, "{summary:?}");
+    assert!((1..=3).contains(&summary.scenes), "{summary:?}");
+    dir
+}
+
+#[test]
+fn collected_trajectories_match_the_simulator() {
+    let dir = collect_small("sim", 2);
+    let dataset = Dataset::load(dir.path()).expect("loads");
+    assert_eq!(dataset.trajectories.len(), 3);
+    assert_eq!(dataset.image_size(), [32, 32]);
+    assert_eq!(dataset.frames(), dataset.info.frames);
+    let tolerance = ExpertConfig::default().goal_position_tolerance;
+
+    for t in &dataset.trajectories {
+        let world = dataset.world(t.scene).expect("the scene rebuilds");
+        // The recorded poses are exactly what the commands drive the robot through.
+        let (replayed, collisions) = expert::replay(&world, t.poses[0], &t.commands).unwrap();
+        assert_eq!(collisions, 0, "{}", t.name);
+        assert_eq!(replayed, t.poses, "{}", t.name);
+        assert_eq!(t.frames.len(), t.poses.len(), "{}", t.name);
+        assert_eq!(t.timestamps.len(), t.poses.len());
+        for (k, &ts) in t.timestamps.iter().enumerate() {
+            assert!((ts - k as f64 * 0.1).abs() < 1e-9, "timestamp {k}: {ts}");
+        }
+        let end = *t.poses.last().unwrap();
+        assert!(
+            end.distance(&t.goal) <= tolerance + 1e-3,
+            "{}: {end:?}",
+            t.name
+        );
+
+        // Frames equal a fresh render: colour exactly, depth within the 1 mm quantum.
+        let camera = Camera::new(world.scene(), t.camera).unwrap();
+        for k in [0, t.poses.len() / 2, t.poses.len() - 1] {
+            let fresh = camera.render(t.poses[k]).unwrap();
+            assert_eq!(t.frames[k].rgb, fresh.rgb(), "{} frame {k}", t.name);
+            for (a, b) in t.frames[k].depth.iter().zip(fresh.depth()) {
+                assert!(
+                    (a - b).abs() <= 0.0005 + 1e-6,
+                    "{} frame {k}: {a} vs {b}",
+                    t.name
+                );
+            }
+        }
+        // The goal image is the view from the final pose.
+        let goal = t.goal_frame().unwrap();
+        assert_eq!(goal, t.frames.last().unwrap());
+        assert_eq!(goal.rgb, camera.render(end).unwrap().rgb());
+    }
+}
+
+#[test]
+fn output_is_identical_for_any_thread_count() {
+    let one = collect_small("t1", 1);
+    let two = collect_small("t2", 2);
+    let read = |dir: &TempDir, file: &str| std::fs::read(dir.path().join(file)).unwrap();
+    assert_eq!(read(&one, "dataset.json"), read(&two, "dataset.json"));
+    let dataset = Dataset::load(one.path()).unwrap();
+    let last = &dataset.trajectories[2].name;
+    for file in [
+        format!("{last}/meta.json"),
+        format!("{last}/rgb/{}", frame_file(5)),
+        format!("{last}/depth/{}", frame_file(5)),
+    ] {
+        assert_eq!(read(&one, &file), read(&two, &file), "{file}");
+    }
+    // No stray folders: the root holds the index, the scenes and the listed trajectories.
+    for dir in [&one, &two] {
+        let entries = std::fs::read_dir(dir.path()).unwrap().count();
+        assert_eq!(entries, 2 + dataset.trajectories.len());
+        let scenes = std::fs::read_dir(dir.path().join("scenes"))
+            .unwrap()
+            .count();
+        assert_eq!(scenes, dataset.scenes.len());
+    }
+}
+
+#[test]
+fn resized_loading_averages_blocks() {
+    let dir = collect_small("resize", 0);
+    let full = Dataset::load(dir.path()).unwrap();
+    let small = Dataset::load_resized(dir.path(), [16, 16]).unwrap();
+    assert_eq!(small.image_size(), [16, 16]);
+    let (a, b) = (
+        &full.trajectories[0].frames[0],
+        &small.trajectories[0].frames[0],
+    );
+    assert_eq!(b.rgb.len(), 16 * 16 * 3);
+    assert_eq!(b.depth.len(), 16 * 16);
+    // Output pixel (0, 0) is the mean of input pixels (0..2, 0..2).
+    let mean_depth = (a.depth[0] + a.depth[1] + a.depth[32] + a.depth[33]) / 4.0;
+    assert!((b.depth[0] - mean_depth).abs() < 1e-5);
+    let mean_red = (a.rgb[0] as f32 + a.rgb[3] as f32 + a.rgb[96] as f32 + a.rgb[99] as f32) / 4.0;
+    assert_eq!(b.rgb[0], mean_red.round() as u8);
+    // Upsampling goes through bilinear interpolation and keeps values in range.
+    let mut big = full.clone();
+    big.resize([40, 48]).unwrap();
+    assert_eq!(big.image_size(), [40, 48]);
+    let f = &big.trajectories[0].frames[0];
+    assert_eq!(f.depth.len(), 40 * 48);
+    let max = a.depth.iter().copied().fold(0.0, f32::max);
+    assert!(f.depth.iter().all(|&d| (0.0..=max + 1e-4).contains(&d)));
+    assert!(Dataset::load_resized(dir.path(), [0, 16]).is_err());
+}
+
+#[test]
+fn broken_files_are_errors_naming_them() {
+    let dir = collect_small("broken", 0);
+    let dataset = Dataset::load(dir.path()).unwrap();
+    let name = dataset.trajectories[1].name.clone();
+    let traj = dir.path().join(&name);
+
+    // A truncated PNG.
+    let png = traj.join("rgb").join(frame_file(3));
+    let bytes = std::fs::read(&png).unwrap();
+    std::fs::write(&png, &bytes[..bytes.len() / 2]).unwrap();
+    let err = Dataset::load(dir.path()).unwrap_err();
+    assert!(matches!(err, DatasetError::PngDecode { .. }), "{err}");
+    assert!(
+        err.to_string().contains(&png.display().to_string()),
+        "{err}"
+    );
+    std::fs::write(&png, &bytes).unwrap();
+
+    // A frame missing on disk.
+    let depth = traj.join("depth").join(frame_file(0));
+    let depth_bytes = std::fs::read(&depth).unwrap();
+    std::fs::remove_file(&depth).unwrap();
+    let err = Dataset::load(dir.path()).unwrap_err();
+    assert!(matches!(err, DatasetError::FrameCount { .. }), "{err}");
+    assert!(err.to_string().contains(&name), "{err}");
+    std::fs::write(&depth, &depth_bytes).unwrap();
+
+    // Another format version in meta.json.
+    let meta = traj.join("meta.json");
+    let text = std::fs::read_to_string(&meta).unwrap();
+    let old = format!("\"format_version\": {FORMAT_VERSION}");
+    assert!(text.contains(&old));
+    std::fs::write(&meta, text.replacen(&old, "\"format_version\": 7", 1)).unwrap();
+    let err = Dataset::load(dir.path()).unwrap_err().to_string();
+    assert!(err.contains(&meta.display().to_string()), "{err}");
+    assert!(err.contains("format version 7"), "{err}");
+    assert!(err.contains("version 1"), "{err}");
+
+    // An unknown scene.
+    let scene = format!(
+        "\"scene\": \"{}\"",
+        dataset.scenes[dataset.trajectories[1].scene].name
+    );
+    std::fs::write(
+        &meta,
+        text.replacen(&scene, "\"scene\": \"nowhere_000001\"", 1),
+    )
+    .unwrap();
+    let err = Dataset::load(dir.path()).unwrap_err();
+    assert!(matches!(err, DatasetError::UnknownScene { .. }), "{err}");
+    assert!(err.to_string().contains("nowhere_000001"), "{err}");
+
+    // Invalid JSON.
+    std::fs::write(&meta, &text[..text.len() / 2]).unwrap();
+    let err = Dataset::load(dir.path()).unwrap_err();
+    assert!(matches!(err, DatasetError::Json { .. }), "{err}");
+    assert!(
+        err.to_string().contains(&meta.display().to_string()),
+        "{err}"
+    );
+    std::fs::write(&meta, &text).unwrap();
+    Dataset::load(dir.path()).expect("the repaired dataset loads again");
+
+    // No dataset.json: an interrupted collection.
+    let index = dir.path().join("dataset.json");
+    std::fs::remove_file(&index).unwrap();
+    let err = Dataset::load(dir.path()).unwrap_err();
+    assert!(matches!(err, DatasetError::NotADataset { .. }), "{err}");
+    let err = err.to_string();
+    assert!(
+        err.contains(&index.display().to_string()) && err.contains("interrupted"),
+        "{err}"
+    );
+
+    // Collecting into a folder that holds files is refused.
+    let err = collect(&small_config(1), dir.path()).unwrap_err();
+    assert!(matches!(err, DatasetError::OutputNotEmpty { .. }), "{err}");
+}
+
+#[test]
+fn failed_plans_are_skipped_and_infeasible_settings_fail() {
+    // A tiny search budget makes the expert fail on longer episodes.
+    let mut config = small_config(2);
+    config.expert.max_expansions = 50;
+    config.expert.fallback_max_expansions = 10;
+    config.episodes_per_scene = 1;
+    config.attempts_per_episode = 20;
+    let dir = TempDir::new("rejects");
+    let summary = collect(&config, dir.path()).expect("collection succeeds");
+    assert_eq!(summary.trajectories, 3);
+    assert!(summary.rejected_episodes > 0, "{summary:?}");
+    let dataset = Dataset::load(dir.path()).unwrap();
+    assert_eq!(dataset.info.config.expert.max_expansions, 50);
+    // The same rejections, counted the same way, with one thread.
+    config.threads = 1;
+    let again = TempDir::new("rejects1");
+    let summary1 = collect(&config, again.path()).unwrap();
+    assert_eq!(summary1.rejected_episodes, summary.rejected_episodes);
+    assert_eq!(
+        std::fs::read(dir.path().join("dataset.json")).unwrap(),
+        std::fs::read(again.path().join("dataset.json")).unwrap()
+    );
+
+    // Episodes longer than any scene: nothing to collect, and no dataset.json.
+    let mut config = small_config(2);
+    config.episode.min_geodesic = 500.0;
+    config.episode.max_geodesic = 600.0;
+    config.episode.max_attempts = 20;
+    let dir = TempDir::new("infeasible");
+    let err = collect(&config, dir.path()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            DatasetError::NotEnoughTrajectories {
+                got: 0,
+                wanted: 3,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(!dir.path().join("dataset.json").exists());
+}

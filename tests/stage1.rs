@@ -1,0 +1,276 @@
+//! End to end at the `tiny` scale: collect demonstrations, train the policy by imitation,
+//! check that it learns, that checkpoints round-trip, and that a resumed run is the
+//! uninterrupted one.
+
+mod common;
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::tensor::Device;
+use common::TempDir;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use roamflow::dataset::{CollectConfig, Dataset, collect};
+use roamflow::policy::{Observation, PolicyConfig, RoamFlowPolicy};
+use roamflow::stage1::{Stage1Config, Stage1Trainer};
+use roamflow_world::{CameraConfig, Split};
+
+fn collect_tiny(dir: &Path, split: Split, episodes: usize) -> Dataset {
+    let config = CollectConfig {
+        split,
+        episodes,
+        episodes_per_scene: 2,
+        seed: 11,
+        camera: CameraConfig {
+            width: 32,
+            height: 32,
+            ..CameraConfig::default()
+        },
+        ..CollectConfig::default()
+    };
+    collect(&config, dir).expect("collection succeeds");
+    Dataset::load(dir).expect("the dataset loads")
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn tiny_stage1_learns_and_checkpoints_round_trip() {
+    let tmp = TempDir::new("e2e");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 4);
+    let val = collect_tiny(&tmp.path().join("val"), Split::Val, 2);
+
+    let config = Stage1Config {
+        max_steps: Some(60),
+        val_samples: 16,
+        ..Stage1Config::tiny()
+    };
+    let device = Device::flex().autodiff();
+    let mut trainer = Stage1Trainer::new(config, &train, Some(&val), &device).unwrap();
+    let out = tmp.path().join("run");
+    let summary = trainer.run(&out, false).unwrap();
+    assert_eq!(summary.steps, 60);
+
+    // The losses fall: the first ten steps against the last ten.
+    let steps = &trainer.history().steps;
+    let first = |f: fn(&roamflow::stage1::StepRecord) -> f64| {
+        mean(&steps[..10].iter().map(f).collect::<Vec<_>>())
+    };
+    let last = |f: fn(&roamflow::stage1::StepRecord) -> f64| {
+        mean(&steps[steps.len() - 10..].iter().map(f).collect::<Vec<_>>())
+    };
+    assert!(
+        last(|s| s.loss) < 0.6 * first(|s| s.loss),
+        "total loss {} -> {}",
+        first(|s| s.loss),
+        last(|s| s.loss)
+    );
+    assert!(
+        last(|s| s.meanflow_mse) < 0.9 * first(|s| s.meanflow_mse),
+        "meanflow mse {} -> {}",
+        first(|s| s.meanflow_mse),
+        last(|s| s.meanflow_mse)
+    );
+    // Validation ran at the end and its metrics are finite.
+    let e = trainer
+        .history()
+        .epochs
+        .last()
+        .expect("a validation record");
+    assert_eq!(e.metrics.samples, 16);
+    assert!(e.metrics.chosen_ade_m.is_finite() && e.metrics.best_ade_m <= e.metrics.chosen_ade_m);
+    for f in [
+        "checkpoint.rfp",
+        "policy.rfp",
+        "train.csv",
+        "val.csv",
+        "curves.png",
+        "metrics.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} written");
+    }
+    let csv = std::fs::read_to_string(out.join("train.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 61, "a header and one row per step");
+
+    // Checkpoint round trip: the same seed gives identical actions.
+    let policy = trainer.into_policy();
+    let path = tmp.path().join("policy.rfp");
+    policy.save(&path).unwrap();
+    let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
+    let frame = &train.trajectories[0].frames[0];
+    let goal = &train.trajectories[0].goal_frame().unwrap().rgb;
+    let obs = Observation {
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+    };
+    let a = policy
+        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
+        .unwrap();
+    let b = loaded
+        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
+        .unwrap();
+    assert_eq!(a, b);
+    assert_eq!(a.candidates.len(), 8);
+    assert!(
+        a.candidates
+            .iter()
+            .flatten()
+            .flatten()
+            .all(|v| v.is_finite())
+    );
+    // The training checkpoint also loads as a policy, with the same weights.
+    let from_training = RoamFlowPolicy::load(out.join("checkpoint.rfp"), &Device::flex()).unwrap();
+    let c = from_training
+        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
+        .unwrap();
+    assert_eq!(a, c);
+
+    // A checkpoint of another configuration is refused, naming what differs.
+    let err = RoamFlowPolicy::load_expecting(&path, &PolicyConfig::small(), &Device::flex())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("encoder") && err.contains("policy.rfp"),
+        "{err}"
+    );
+    // A damaged checkpoint is an error naming the file, not a panic.
+    let mut bytes = std::fs::read(&path).unwrap();
+    let n = bytes.len();
+    bytes[n / 2] ^= 0xff;
+    let broken = tmp.path().join("broken.rfp");
+    std::fs::write(&broken, &bytes).unwrap();
+    let err = RoamFlowPolicy::load(&broken, &Device::flex())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("broken.rfp"), "{err}");
+    std::fs::write(&broken, &bytes[..n / 3]).unwrap();
+    assert!(RoamFlowPolicy::load(&broken, &Device::flex()).is_err());
+    // Weights-only checkpoints cannot be resumed.
+    let err = Stage1Trainer::resume(&path, &train, None, &device)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("not resumable"), "{err}");
+
+    // Bad observations are errors.
+    let short = vec![0u8; 10];
+    assert!(
+        loaded
+            .act(
+                &Observation {
+                    rgb: &short,
+                    depth: &frame.depth
+                },
+                goal,
+                4,
+                &mut ChaCha8Rng::seed_from_u64(0)
+            )
+            .is_err()
+    );
+    let mut nan_depth = frame.depth.clone();
+    nan_depth[3] = f32::NAN;
+    assert!(
+        loaded
+            .act(
+                &Observation {
+                    rgb: &frame.rgb,
+                    depth: &nan_depth
+                },
+                goal,
+                4,
+                &mut ChaCha8Rng::seed_from_u64(0)
+            )
+            .is_err()
+    );
+}
+
+#[test]
+fn resumed_run_equals_uninterrupted_run() {
+    let tmp = TempDir::new("resume");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let config = Stage1Config {
+        // Crosses an epoch boundary (a new sample order) after the resume point.
+        max_steps: None,
+        epochs: 2,
+        ..Stage1Config::tiny()
+    };
+    let device = Device::flex().autodiff();
+
+    let mut straight = Stage1Trainer::new(config.clone(), &train, None, &device).unwrap();
+    let spe = straight.steps_per_epoch();
+    let total = (spe + 4).min(straight.total_steps());
+    let stop = spe - 3;
+    assert!(stop > 0 && total > spe, "{spe} steps per epoch");
+    straight.set_max_steps(Some(total));
+    straight.run(tmp.path().join("straight"), false).unwrap();
+
+    let mut first = Stage1Trainer::new(config, &train, None, &device).unwrap();
+    first.set_max_steps(Some(stop));
+    first.run(tmp.path().join("split"), false).unwrap();
+    let mut second = Stage1Trainer::resume(
+        tmp.path().join("split/checkpoint.rfp"),
+        &train,
+        None,
+        &device,
+    )
+    .unwrap();
+    drop(first);
+    assert_eq!(second.steps_done(), stop);
+    second.set_max_steps(Some(total));
+    second.run(tmp.path().join("split"), false).unwrap();
+
+    // Same weights: identical actions from every part of the network (ParamIds differ
+    // between the two runs, so the burnpack bytes are not compared).
+    let frame = &train.trajectories[1].frames[7];
+    let goal = &train.trajectories[1].goal_frame().unwrap().rgb;
+    let obs = Observation {
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+    };
+    let a = straight
+        .policy()
+        .clone()
+        .valid()
+        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(9))
+        .unwrap();
+    let b = second
+        .policy()
+        .clone()
+        .valid()
+        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(9))
+        .unwrap();
+    // Flex is deterministic up to float rounding: an occasional last-bit difference in a
+    // reduction can grow over the steps after the resume point, far below what a lost
+    // optimizer state, RNG stream, sample order or BatchNorm statistic gives (>= 1e-3).
+    let max_diff = a
+        .candidates
+        .iter()
+        .flatten()
+        .flatten()
+        .zip(b.candidates.iter().flatten().flatten())
+        .map(|(x, y)| (x - y).abs())
+        .chain(a.scores.iter().zip(&b.scores).map(|(x, y)| (x - y).abs()))
+        .fold(0.0f32, f32::max);
+    eprintln!("largest difference between the resumed and the uninterrupted run: {max_diff:e}");
+    assert!(
+        max_diff < 1e-4,
+        "resumed weights differ from the uninterrupted run by {max_diff}"
+    );
+    // The same curve. Flex's parallel reductions may round a reported loss differently in
+    // the last bit from one run to the next (the weights above are bit-identical).
+    let (x, y) = (&straight.history().steps, &second.history().steps);
+    assert_eq!(x.len(), y.len());
+    for (a, b) in x.iter().zip(y) {
+        assert_eq!(a.step, b.step);
+        assert!(
+            (a.loss - b.loss).abs() <= 1e-6 * a.loss.abs().max(1.0),
+            "step {}: {} vs {}",
+            a.step,
+            a.loss,
+            b.loss
+        );
+    }
+}
