@@ -16,6 +16,8 @@
 //!   head, with `act` and one-file checkpoints.
 //! - [`stage1`]: imitation learning (the paper's Stage I) with resumable checkpoints,
 //!   curves and offline metrics.
+//! - [`navigation`]: the topological graph, the closed-loop navigation at 10 Hz and the
+//!   evaluation harness (SR, SPL, CR, inference time; expert and straight-line rows).
 //! - [`plot`]: PNG line charts of training curves.
 //!
 //! ## Quick start
@@ -42,6 +44,7 @@ pub mod checkpoint;
 pub mod dataset;
 pub mod device;
 pub mod error;
+pub mod navigation;
 pub mod plot;
 pub mod policy;
 pub mod stage1;

@@ -330,6 +330,36 @@ impl RoamFlowPolicy {
         Ok(out)
     }
 
+    /// The distance head's estimate (waypoint strides) from each observation to its goal
+    /// image, in one batched pass.
+    pub fn distances(&self, observations: &[Observation<'_>], goals: &[&[u8]]) -> Result<Vec<f32>> {
+        let device = self.device();
+        let input = self.encoder_input(observations, goals, &device)?;
+        let context = self.encoder.forward(&input)?.context;
+        to_vec(self.encoder.distance(context)?)
+    }
+
+    /// The distance head's estimate from one observation to each of `goals`, running the
+    /// observation's backbones once ([`ObservationEncoder::forward_one_to_many`]).
+    pub fn distances_to_many(
+        &self,
+        observation: &Observation<'_>,
+        goals: &[&[u8]],
+    ) -> Result<Vec<f32>> {
+        if goals.is_empty() {
+            return Ok(Vec::new());
+        }
+        let device = self.device();
+        let [h, w] = self.config.image_size();
+        let current = roamflow_encoder::fusion::Frame {
+            rgb: rgb_to_tensor(&[observation.rgb], h, w, &device)?,
+            depth: depth_to_tensor(&[observation.depth], h, w, self.config.max_depth_m, &device)?,
+        };
+        let goals = rgb_to_tensor(goals, h, w, &device)?;
+        let context = self.encoder.forward_one_to_many(&current, goals)?.context;
+        to_vec(self.encoder.distance(context)?)
+    }
+
     /// The weights as burnpack bytes.
     pub fn weight_bytes(&self) -> Result<Vec<u8>> {
         let bytes = self

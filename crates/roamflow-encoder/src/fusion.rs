@@ -453,6 +453,58 @@ impl ObservationEncoder {
         })
     }
 
+    /// The contexts of one current frame (`rgb [1, 3, H, W]`, `depth [1, 1, H, W]`, no past
+    /// frames) against `G` goal images `[G, 3, H, W]`: the same numbers as
+    /// [`forward`](Self::forward) on the frame repeated `G` times, but the RGB and depth
+    /// backbones run once instead of `G` times (what localizing one observation against
+    /// many graph nodes needs).
+    pub fn forward_one_to_many(&self, current: &Frame, goals: Tensor<4>) -> Result<EncoderOutput> {
+        let g = goals.dims()[0];
+        if self.config.context_frames != 0 {
+            return Err(EncoderError::InvalidConfig(
+                "forward_one_to_many needs context_frames = 0".into(),
+            ));
+        }
+        let hw = self.config.image_size;
+        check_image("current RGB", &current.rgb, 1, 3, hw)?;
+        check_image("current depth", &current.depth, 1, 1, hw)?;
+        check_image("goal images", &goals, g.max(1), 3, hw)?;
+        check_finite("current RGB", &current.rgb)?;
+        check_finite("current depth", &current.depth)?;
+        check_finite("goal images", &goals)?;
+        let device = current.rgb.device();
+        let d = self.config.d_model;
+        let feats = Tensor::cat(
+            vec![
+                self.rgb.forward_unchecked(current.rgb.clone()),
+                self.depth.forward_unchecked(current.depth.clone()),
+            ],
+            1,
+        );
+        let obs = self
+            .head
+            .obs_proj
+            .forward(feats)
+            .reshape([1, 1, d])
+            .repeat_dim(0, g);
+        let stacked = Tensor::cat(vec![current.rgb.clone().repeat_dim(0, g), goals], 1);
+        let goal = self
+            .head
+            .goal_proj
+            .forward(self.goal.forward_unchecked(stacked))
+            .reshape([g, 1, d]);
+        let tokens =
+            Tensor::cat(vec![obs, goal], 1) + sinusoidal_positions(2, d, &device).unsqueeze::<3>();
+        let out = self
+            .head
+            .transformer
+            .forward(TransformerEncoderInput::new(tokens));
+        Ok(EncoderOutput {
+            context: out.clone().mean_dim(1).reshape([g, d]),
+            tokens: out,
+        })
+    }
+
     /// Predicted temporal distance (steps) from a context `[B, d_model]` computed with the
     /// goal visible.
     pub fn distance(&self, context: Tensor<2>) -> Result<Tensor<1>> {

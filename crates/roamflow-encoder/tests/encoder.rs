@@ -233,3 +233,32 @@ fn checkpoint_round_trip_is_exact_and_truncation_is_an_error() {
     assert!(load_weights(wider, &path).is_err());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn one_to_many_equals_the_repeated_batch() {
+    use burn::module::Module;
+    let device = Device::flex();
+    let config = EncoderConfig {
+        norm: roamflow_encoder::NormKind::Group,
+        ..EncoderConfig::tiny()
+    };
+    let encoder = config.init(&device).unwrap().valid();
+    let one = random_input(&config, 1, 21, &device);
+    let goals = random_input(&config, 5, 22, &device).goal;
+    let shared = encoder
+        .forward_one_to_many(&one.current, goals.clone())
+        .unwrap()
+        .context;
+    let repeated = EncoderInput::new(
+        one.current.rgb.clone().repeat_dim(0, 5),
+        one.current.depth.clone().repeat_dim(0, 5),
+        goals,
+    );
+    let full = encoder.forward(&repeated).unwrap().context;
+    for (a, b) in values(shared).iter().zip(values(full)) {
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    }
+    // A batch of two current frames is an error, not a silent broadcast.
+    let two = random_input(&config, 2, 23, &device);
+    assert!(encoder.forward_one_to_many(&two.current, two.goal).is_err());
+}

@@ -1,0 +1,140 @@
+//! Closed-loop image-goal navigation on the test split: SR, SPL, CR and inference time.
+//!
+//! ```sh
+//! cargo run --release --example navigate -- --family apartment --split test --episodes 20 --out out/navigate
+//! ```
+//!
+//! Without `--checkpoint` it uses the small Stage I policy shipped in `checkpoints/`.
+//! Writes `episodes.jsonl`, `summary.json` and top-down figures into `--out`; the last line
+//! printed is the summary JSON of the first method.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use roamflow::RoamFlowPolicy;
+use roamflow::device::DeviceSpec;
+use roamflow::navigation::{Benchmark, HarnessConfig, Method, Selection, Summary};
+use roamflow_world::{SceneFamily, Split};
+
+/// The policy shipped with the repository (see `checkpoints/README.md`).
+const SHIPPED: &str = "checkpoints/roamflow-small-il.rfp";
+
+#[derive(Parser, Debug)]
+#[command(about = "Evaluate RoamFlow-rs in closed loop on a topological graph")]
+struct Args {
+    /// Policy checkpoint (default: the shipped small Stage I policy).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Scene family (`apartment` or `office`).
+    #[arg(long, default_value = "apartment")]
+    family: String,
+    /// Seed split (`train`, `val` or `test`).
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 20)]
+    episodes: usize,
+    /// Seed of the episodes, graphs and sampling noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "out/navigate")]
+    out: PathBuf,
+    /// Compute device: flex, ndarray, cuda[:N], wgpu.
+    #[arg(long, default_value = "flex")]
+    device: String,
+    /// Candidate trajectories per decision.
+    #[arg(long, default_value_t = 8)]
+    candidates: usize,
+    /// `evaluator` (the paper's) or `random` (its ablation).
+    #[arg(long, default_value = "evaluator")]
+    selection: String,
+    /// Comma-separated methods: `policy`, `expert`, `straight`.
+    #[arg(long, default_value = "policy")]
+    methods: String,
+    /// Top-down figures for this many episodes.
+    #[arg(long, default_value_t = 6)]
+    figures: usize,
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let device = DeviceSpec::parse(&args.device)?.device(false)?;
+    let methods: Vec<&str> = args.methods.split(',').map(str::trim).collect();
+    let policy = if methods.contains(&"policy") {
+        let path = args
+            .checkpoint
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(SHIPPED));
+        Some(RoamFlowPolicy::load(&path, &device)?)
+    } else {
+        None
+    };
+    let image_size = policy.as_ref().map_or(64, |p| p.config.image_size()[0]);
+    let config = HarnessConfig {
+        family: SceneFamily::parse(&args.family)?,
+        split: Split::parse(&args.split)?,
+        episodes: args.episodes,
+        seed: args.seed,
+        image_size,
+        figures: args.figures,
+        ..HarnessConfig::default()
+    };
+    let bench = Benchmark::prepare(config)?;
+    eprintln!(
+        "{} episodes in {} scenes",
+        bench.episodes.len(),
+        bench.scenes.len()
+    );
+    std::fs::create_dir_all(&args.out)?;
+    let mut jsonl = std::fs::File::create(args.out.join("episodes.jsonl"))?;
+    let mut summaries = Vec::new();
+    for name in &methods {
+        let method = match *name {
+            "policy" => Method::Policy {
+                policy: policy.as_ref().expect("loaded above"),
+                candidates: args.candidates,
+                selection: Selection::parse(&args.selection)?,
+            },
+            "expert" => Method::Expert,
+            "straight" => Method::Straight,
+            other => {
+                return Err(format!(
+                    "unknown method `{other}`: expected policy, expert or straight"
+                )
+                .into());
+            }
+        };
+        let bar = indicatif::ProgressBar::new(bench.episodes.len() as u64);
+        let mut successes = 0;
+        let results = bench.run(&method, Some(&args.out.join("figures")), |r| {
+            successes += usize::from(r.success);
+            bar.set_message(format!("{}: {successes} successes", r.method));
+            bar.inc(1);
+        })?;
+        bar.finish_and_clear();
+        for r in &results {
+            writeln!(jsonl, "{}", serde_json::to_string(r)?)?;
+        }
+        let summary = Summary::of(&method.name(), &results);
+        eprintln!("{}", serde_json::to_string(&summary)?);
+        summaries.push(summary);
+    }
+    std::fs::write(
+        args.out.join("summary.json"),
+        serde_json::to_string_pretty(&summaries)?,
+    )?;
+    println!("{}", serde_json::to_string(&summaries[0])?);
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,227 @@
+//! Episode outcomes and the paper's metrics (Section IV-A).
+//!
+//! Success: the agent issues Stop within [`SuccessCriterion::distance_m`] (1.0 m) of the
+//! goal position and [`SuccessCriterion::heading_deg`] (30°) of the goal heading. SPL is
+//! Anderson et al.'s `S · l / max(p, l)` with `l` the geodesic start–goal distance and `p`
+//! the length of the path travelled. A collision is a step whose motion the world
+//! shortened; CR is the share of episodes with at least one.
+
+use roamflow_world::{Pose2, wrap_angle};
+use serde::{Deserialize, Serialize};
+
+/// When an episode counts as a success.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SuccessCriterion {
+    /// Largest distance to the goal position at Stop, metres. Default 1.0.
+    pub distance_m: f32,
+    /// Largest heading error at Stop, degrees. Default 30.
+    pub heading_deg: f32,
+}
+
+impl Default for SuccessCriterion {
+    fn default() -> Self {
+        Self {
+            distance_m: 1.0,
+            heading_deg: 30.0,
+        }
+    }
+}
+
+impl SuccessCriterion {
+    /// Whether stopping at `pose` succeeds for `goal`.
+    pub fn is_success(&self, stopped: bool, pose: Pose2, goal: Pose2) -> bool {
+        stopped
+            && pose.distance(&goal) <= self.distance_m
+            && wrap_angle(pose.yaw - goal.yaw).abs().to_degrees() <= self.heading_deg
+    }
+}
+
+/// Anderson et al.'s success weighted by path length.
+pub fn spl(success: bool, geodesic_m: f32, path_m: f32) -> f64 {
+    if !success {
+        return 0.0;
+    }
+    let l = geodesic_m as f64;
+    let p = path_m as f64;
+    if l <= 0.0 {
+        return 1.0;
+    }
+    l / p.max(l)
+}
+
+/// One episode's record (a line of `episodes.jsonl`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    /// Episode index.
+    pub episode: usize,
+    /// Scene name.
+    pub scene: String,
+    /// Which agent ran it.
+    pub method: String,
+    /// Start pose.
+    pub start: Pose2,
+    /// Goal pose.
+    pub goal: Pose2,
+    /// Final pose.
+    pub end: Pose2,
+    /// Whether the agent issued Stop (rather than running out of steps).
+    pub stopped: bool,
+    /// Success by the criterion.
+    pub success: bool,
+    /// SPL.
+    pub spl: f64,
+    /// Geodesic start–goal distance, metres.
+    pub geodesic_m: f32,
+    /// Path travelled, metres.
+    pub path_m: f32,
+    /// Distance to the goal at the end, metres.
+    pub final_distance_m: f32,
+    /// Heading error at the end, degrees.
+    pub final_heading_error_deg: f32,
+    /// Steps taken.
+    pub steps: usize,
+    /// Steps whose motion the world shortened.
+    pub collisions: usize,
+    /// Milliseconds of each `act` call.
+    pub inference_ms: Vec<f64>,
+    /// Localizations done and how many picked the node nearest the true position.
+    pub localizations: usize,
+    /// Of those, correct ones (the true nearest node, or a node within 1 m of the robot).
+    pub localizations_correct: usize,
+}
+
+/// The summary of a set of episodes (`summary.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Which agent.
+    pub method: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Success rate.
+    pub sr: f64,
+    /// Mean SPL.
+    pub spl: f64,
+    /// Share of episodes with at least one collision.
+    pub cr: f64,
+    /// Mean milliseconds of `act` (0 for agents that do not infer).
+    pub inference_ms_mean: f64,
+    /// 95th percentile milliseconds of `act`.
+    pub inference_ms_p95: f64,
+    /// Share of localizations that were correct (NaN for agents that do not localize).
+    pub localization_accuracy: f64,
+    /// Mean distance to the goal at the end, metres.
+    pub final_distance_m_mean: f64,
+    /// Share of episodes where the agent issued Stop.
+    pub stop_rate: f64,
+}
+
+impl Summary {
+    /// Summarizes `results` of one method.
+    pub fn of(method: &str, results: &[EpisodeResult]) -> Self {
+        let n = results.len().max(1) as f64;
+        let mut times: Vec<f64> = results
+            .iter()
+            .flat_map(|r| r.inference_ms.iter().copied())
+            .collect();
+        times.sort_by(f64::total_cmp);
+        let mean = if times.is_empty() {
+            0.0
+        } else {
+            times.iter().sum::<f64>() / times.len() as f64
+        };
+        let p95 = if times.is_empty() {
+            0.0
+        } else {
+            times[((times.len() as f64 * 0.95).ceil() as usize).clamp(1, times.len()) - 1]
+        };
+        let locs: usize = results.iter().map(|r| r.localizations).sum();
+        let correct: usize = results.iter().map(|r| r.localizations_correct).sum();
+        Self {
+            method: method.to_string(),
+            episodes: results.len(),
+            sr: results.iter().filter(|r| r.success).count() as f64 / n,
+            spl: results.iter().map(|r| r.spl).sum::<f64>() / n,
+            cr: results.iter().filter(|r| r.collisions > 0).count() as f64 / n,
+            inference_ms_mean: mean,
+            inference_ms_p95: p95,
+            localization_accuracy: if locs == 0 {
+                f64::NAN
+            } else {
+                correct as f64 / locs as f64
+            },
+            final_distance_m_mean: results
+                .iter()
+                .map(|r| r.final_distance_m as f64)
+                .sum::<f64>()
+                / n,
+            stop_rate: results.iter().filter(|r| r.stopped).count() as f64 / n,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spl_matches_hand_computation() {
+        // Geodesic 4 m, travelled 5 m: 0.8. Shorter than geodesic (cannot happen) caps at 1.
+        assert!((spl(true, 4.0, 5.0) - 0.8).abs() < 1e-12);
+        assert_eq!(spl(true, 4.0, 3.0), 1.0);
+        assert_eq!(spl(false, 4.0, 4.0), 0.0);
+    }
+
+    #[test]
+    fn success_needs_stop_distance_and_heading() {
+        let c = SuccessCriterion::default();
+        let goal = Pose2::new(0.0, 0.0, 0.0);
+        assert!(c.is_success(true, Pose2::new(0.9, 0.0, 0.4), goal));
+        assert!(
+            !c.is_success(true, Pose2::new(1.1, 0.0, 0.0), goal),
+            "1.1 m away"
+        );
+        assert!(
+            !c.is_success(true, Pose2::new(0.2, 0.0, 40f32.to_radians()), goal),
+            "facing 40° away"
+        );
+        assert!(!c.is_success(true, Pose2::new(0.2, 0.0, -40f32.to_radians()), goal));
+        assert!(!c.is_success(false, goal, goal), "no Stop");
+        // Heading wraps: 359° is 1° off.
+        assert!(c.is_success(true, Pose2::new(0.0, 0.0, 359f32.to_radians()), goal));
+    }
+
+    #[test]
+    fn summary_counts() {
+        let r = |success: bool, collisions: usize, ms: Vec<f64>| EpisodeResult {
+            episode: 0,
+            scene: "s".into(),
+            method: "m".into(),
+            start: Pose2::default(),
+            goal: Pose2::default(),
+            end: Pose2::default(),
+            stopped: success,
+            success,
+            spl: if success { 0.5 } else { 0.0 },
+            geodesic_m: 1.0,
+            path_m: 2.0,
+            final_distance_m: 0.0,
+            final_heading_error_deg: 0.0,
+            steps: 1,
+            collisions,
+            inference_ms: ms,
+            localizations: 2,
+            localizations_correct: 1,
+        };
+        let s = Summary::of(
+            "m",
+            &[r(true, 0, vec![1.0, 2.0]), r(false, 3, vec![3.0, 10.0])],
+        );
+        assert_eq!(s.sr, 0.5);
+        assert_eq!(s.spl, 0.25);
+        assert_eq!(s.cr, 0.5);
+        assert_eq!(s.inference_ms_mean, 4.0);
+        assert_eq!(s.inference_ms_p95, 10.0);
+        assert_eq!(s.localization_accuracy, 0.5);
+    }
+}

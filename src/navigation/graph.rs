@@ -1,0 +1,262 @@
+//! Building the topological graph of a scene from coverage traversals.
+//!
+//! A traversal is a tour through random navmesh points along shortest paths, as a person
+//! recording the graph would walk; a node is placed every [`GraphConfig::node_spacing_m`]
+//! metres. Traversals are joined where they pass the same place (within
+//! [`GraphConfig::connect_radius_m`] with a free line of sight), so the graph covers the
+//! scene and localization is a real problem, not a walk along the episode's own route.
+//!
+//! Each node stores [`GraphConfig::views`] RGB views at evenly spaced headings. The edges
+//! are undirected, but an image faces one way: for the edge `a → b` the subgoal image is
+//! the view of `b` closest to the direction from `a` to `b` (fixed when the graph is
+//! built, from the recording's poses, as a recorded route would be). Localization compares
+//! the observation with the views along the recording (at most two per node).
+
+use std::collections::BTreeMap;
+
+use rand::Rng;
+use roamflow_topomap::{Pose, TopoMap};
+use roamflow_world::{Camera, Pose2, Vec2, World, wrap_angle};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// How the graph of a scene is recorded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GraphConfig {
+    /// Number of tours. Default 3.
+    pub traversals: usize,
+    /// Random destinations per tour. Default 6.
+    pub stops_per_traversal: usize,
+    /// Metres between consecutive nodes. Default 1.0.
+    pub node_spacing_m: f32,
+    /// Nodes of different tours closer than this, with a free line of sight, are joined.
+    /// Default 1.2 m.
+    pub connect_radius_m: f32,
+    /// Views per node at evenly spaced headings. Default 8.
+    pub views: usize,
+}
+
+impl Default for GraphConfig {
+    fn default() -> Self {
+        Self {
+            traversals: 3,
+            stops_per_traversal: 6,
+            node_spacing_m: 1.0,
+            connect_radius_m: 1.2,
+            views: 8,
+        }
+    }
+}
+
+/// The images of a node.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodeViews {
+    /// RGB images (HWC), view `k` at heading `2πk / views` (world frame).
+    pub views: Vec<Vec<u8>>,
+    /// The depth images (metres) of the same views.
+    pub depths: Vec<Vec<f32>>,
+    /// The views localization compares against (those the traversal's own edges use).
+    pub localization_views: Vec<usize>,
+}
+
+/// A scene's topological graph with its directed edge images.
+#[derive(Clone, Debug)]
+pub struct NavGraph {
+    /// The graph; node payloads are the views, node poses are evaluation-only metadata.
+    pub map: TopoMap<NodeViews>,
+    /// For each directed edge `(a, b)`, the view of `b` used as the subgoal image.
+    pub edge_view: BTreeMap<(usize, usize), usize>,
+    /// Views per node.
+    pub views: usize,
+}
+
+impl NavGraph {
+    /// The subgoal image when travelling from node `from` to node `to` (the best-facing
+    /// view of `to`; the first view if the two are not joined by an edge).
+    pub fn subgoal_image(&self, from: usize, to: usize) -> Option<&[u8]> {
+        let node = self.map.node(to)?;
+        let k = self.edge_view.get(&(from, to)).copied().unwrap_or(0);
+        node.image.views.get(k).map(|v| v.as_slice())
+    }
+
+    /// The heading of view `k`.
+    pub fn view_yaw(&self, k: usize) -> f32 {
+        std::f32::consts::TAU * k as f32 / self.views as f32
+    }
+
+    /// The node whose recorded position is nearest to `p` (evaluation only: the agent
+    /// never calls this).
+    pub fn nearest_node(&self, p: Vec2) -> Option<usize> {
+        self.map
+            .nodes()
+            .iter()
+            .filter_map(|n| n.pose.map(|q| (n.id, (q.x - p.x).hypot(q.y - p.y))))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(id, _)| id)
+    }
+}
+
+/// Nodes along a polyline: every vertex (so that the chord between consecutive nodes
+/// stays on the path, which the navmesh keeps clear of the robot) and extra points so that
+/// no two consecutive nodes are more than `spacing` apart. Each comes with the heading of
+/// its segment.
+fn resample(points: &[Vec2], spacing: f32) -> Vec<(Vec2, f32)> {
+    let mut out: Vec<(Vec2, f32)> = Vec::new();
+    for w in points.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let len = a.distance(b);
+        if len < 1e-3 {
+            continue;
+        }
+        let yaw = (b.y - a.y).atan2(b.x - a.x);
+        // A vertex closer than a fifth of the spacing to the previous node adds nothing.
+        if out
+            .last()
+            .is_none_or(|(p, _)| p.distance(a) > 0.2 * spacing)
+        {
+            out.push((a, yaw));
+        }
+        let pieces = (len / spacing).ceil() as usize;
+        for k in 1..pieces {
+            out.push((a + (b - a) * (k as f32 / pieces as f32), yaw));
+        }
+    }
+    if let (Some(&last), Some(&(_, yaw))) = (points.last(), out.last()) {
+        out.push((last, yaw));
+    }
+    out
+}
+
+/// Records the graph of `world` with `camera` (whose image size is the policy's).
+pub fn build_graph(
+    world: &World,
+    camera: &Camera,
+    config: &GraphConfig,
+    rng: &mut impl Rng,
+) -> Result<NavGraph> {
+    if config.traversals == 0 || config.stops_per_traversal == 0 || config.views == 0 {
+        return Err(Error::config(
+            "graph",
+            "traversals, stops_per_traversal and views must be >= 1",
+        ));
+    }
+    if !(config.node_spacing_m > 0.0 && config.connect_radius_m >= 0.0) {
+        return Err(Error::config("graph.node_spacing_m", "must be positive"));
+    }
+    let navmesh = world.navmesh();
+    // All tours stay on the largest-area piece the first point falls in.
+    let anchor = navmesh
+        .sample_point(rng)
+        .ok_or_else(|| Error::config("graph", "the scene has no free space"))?;
+    let piece = navmesh.piece_of(anchor);
+    // Nodes (position, recording heading, traversal) first, then the edges, then the
+    // views each directed edge uses; the map is assembled at the end.
+    let mut poses: Vec<Pose2> = Vec::new();
+    let mut traversal_of: Vec<usize> = Vec::new();
+    let mut edges: Vec<(usize, usize, f32)> = Vec::new();
+    for t in 0..config.traversals {
+        let mut stops = Vec::new();
+        let mut tries = 0;
+        while stops.len() < config.stops_per_traversal + 1 && tries < 200 {
+            tries += 1;
+            if let Some(p) = navmesh.sample_point(rng)
+                && navmesh.piece_of(p) == piece
+            {
+                stops.push(p);
+            }
+        }
+        let mut route: Vec<Vec2> = Vec::new();
+        for w in stops.windows(2) {
+            if let Some(path) = world.shortest_path(w[0], w[1]) {
+                route.extend(path.into_iter().skip(usize::from(!route.is_empty())));
+            }
+        }
+        let first = poses.len();
+        for (p, yaw) in resample(&route, config.node_spacing_m) {
+            if poses.len() > first {
+                edges.push((poses.len() - 1, poses.len(), 1.0));
+            }
+            poses.push(Pose2::new(p.x, p.y, yaw));
+            traversal_of.push(t);
+        }
+    }
+    if poses.is_empty() {
+        return Err(Error::config("graph", "no traversal could be recorded"));
+    }
+    let collision = world.collision();
+    let robot_radius = world.robot().radius;
+    let before = edges.len();
+    for a in 0..poses.len() {
+        for b in a + 1..poses.len() {
+            if traversal_of[a] == traversal_of[b] {
+                continue;
+            }
+            let (pa, pb) = (poses[a].position(), poses[b].position());
+            let d = pa.distance(pb);
+            if d <= config.connect_radius_m && collision.segment_is_free(pa, pb, robot_radius) {
+                edges.push((a, b, d.max(0.05) / config.node_spacing_m));
+            }
+        }
+    }
+    let proximity_edges = edges.len() - before;
+    let views = config.views;
+    let view_yaw = |k: usize| std::f32::consts::TAU * k as f32 / views as f32;
+    let nearest_view = |yaw: f32| {
+        (0..views)
+            .min_by(|&a, &b| {
+                wrap_angle(view_yaw(a) - yaw)
+                    .abs()
+                    .total_cmp(&wrap_angle(view_yaw(b) - yaw).abs())
+            })
+            .unwrap_or(0)
+    };
+    let mut edge_view = BTreeMap::new();
+    let mut used: Vec<Vec<usize>> = vec![Vec::new(); poses.len()];
+    let chain_edges = edges.len() - proximity_edges;
+    for (i, &(a, b, _)) in edges.iter().enumerate() {
+        for (from, to) in [(a, b), (b, a)] {
+            let (p, q) = (poses[from].position(), poses[to].position());
+            let yaw = if p.distance(q) > 1e-3 {
+                (q.y - p.y).atan2(q.x - p.x)
+            } else {
+                poses[to].yaw
+            };
+            let k = nearest_view(yaw);
+            edge_view.insert((from, to), k);
+            // Localization compares with the views along the recorded traversal (forward
+            // and backward): at most two per node, which keeps it affordable.
+            if i < chain_edges && !used[to].contains(&k) {
+                used[to].push(k);
+            }
+        }
+    }
+    let mut map: TopoMap<NodeViews> = TopoMap::new();
+    for (pose, mut localization_views) in poses.iter().zip(used) {
+        if localization_views.is_empty() {
+            localization_views.push(nearest_view(pose.yaw));
+        }
+        localization_views.sort_unstable();
+        let frames = (0..views)
+            .map(|k| Ok(camera.render(Pose2::new(pose.x, pose.y, view_yaw(k)))?))
+            .collect::<Result<Vec<_>>>()?;
+        map.add_node(
+            NodeViews {
+                views: frames.iter().map(|f| f.rgb().to_vec()).collect(),
+                depths: frames.iter().map(|f| f.depth().to_vec()).collect(),
+                localization_views,
+            },
+            Some(Pose::new(pose.x, pose.y, pose.yaw)),
+        );
+    }
+    for (a, b, cost) in edges {
+        map.add_edge(a, b, cost)
+            .map_err(|e| Error::config("graph", e.to_string()))?;
+    }
+    Ok(NavGraph {
+        map,
+        edge_view,
+        views,
+    })
+}

@@ -1,0 +1,860 @@
+//! The closed-loop evaluation harness.
+//!
+//! [`Benchmark::prepare`] draws the episodes of a family's split (scenes, start and goal
+//! poses, goal images and topological graphs) from a seed, so every method sees exactly
+//! the same ones; [`Benchmark::run`] drives one [`Method`] through them at 10 Hz and
+//! returns one [`EpisodeResult`] each.
+//!
+//! The learned agent never sees a ground-truth pose: it localizes the goal image on the
+//! graph, localizes itself among the nodes near its last estimate with the policy's
+//! temporal-distance head, takes the next node's image as the subgoal (the goal image
+//! itself once the goal node is reached), calls `act`, tracks the chosen trajectory with
+//! the proportional controller, and issues Stop when the distance head puts the goal
+//! within [`HarnessConfig::stop_distance`] strides. Two reference rows go through the same
+//! loop and scoring: the Hybrid A* expert replaying its plan, and a privileged agent that
+//! localizes by position and drives straight at the subgoal node.
+
+use std::path::Path;
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use roamflow_topomap::{BoxError, DistanceModel, Navigator, NavigatorConfig, TopoMap};
+use roamflow_world::raster::TopDown;
+use roamflow_world::tracker::{TrackerConfig, WaypointTracker};
+use roamflow_world::{
+    Camera, CameraConfig, EpisodeConfig, ExpertConfig, HybridAStar, Pose2, RgbdFrame, SceneFamily,
+    Split, Vec2, World, WorldConfig, generate, wrap_angle,
+};
+use serde::{Deserialize, Serialize};
+
+use super::episode::{EpisodeResult, SuccessCriterion, spl};
+use super::graph::{GraphConfig, NavGraph, NodeViews, build_graph};
+use crate::actions::{to_robot_frame, to_world_frame};
+use crate::error::{Error, Result};
+use crate::policy::{Observation, RoamFlowPolicy};
+
+/// How candidates are chosen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// The evaluator's best (the paper's method).
+    Evaluator,
+    /// A uniformly random candidate (the paper's ablation).
+    Random,
+}
+
+impl Selection {
+    /// Parses `evaluator` or `random`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "evaluator" => Ok(Self::Evaluator),
+            "random" => Ok(Self::Random),
+            other => Err(Error::config(
+                "selection",
+                format!("unknown selection `{other}`: expected evaluator or random"),
+            )),
+        }
+    }
+}
+
+/// An agent the harness can drive.
+pub enum Method<'a> {
+    /// The learned policy.
+    Policy {
+        /// The policy, on a plain device.
+        policy: &'a RoamFlowPolicy,
+        /// Candidates per decision.
+        candidates: usize,
+        /// How one is chosen.
+        selection: Selection,
+    },
+    /// The Hybrid A* expert replaying its plan (privileged reference).
+    Expert,
+    /// Localizes by true position and drives straight at the subgoal node (privileged
+    /// reference).
+    Straight,
+}
+
+impl Method<'_> {
+    /// The name used in the results.
+    pub fn name(&self) -> String {
+        match self {
+            Method::Policy { selection, .. } => match selection {
+                Selection::Evaluator => "roamflow_il".into(),
+                Selection::Random => "roamflow_il_random_selection".into(),
+            },
+            Method::Expert => "expert".into(),
+            Method::Straight => "straight".into(),
+        }
+    }
+}
+
+/// Settings of an evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct HarnessConfig {
+    /// Scene family.
+    pub family: SceneFamily,
+    /// Seed split.
+    pub split: Split,
+    /// Episodes in total.
+    pub episodes: usize,
+    /// Episodes per scene.
+    pub episodes_per_scene: usize,
+    /// Seed of scenes, episodes, graphs and the agents' noise.
+    pub seed: u64,
+    /// Camera image size (the policy's).
+    pub image_size: usize,
+    /// Step limit per episode (10 Hz). Default 500 (50 s; the expert needs at most about
+    /// 250 for the 10 m episodes).
+    pub max_steps: usize,
+    /// Decide (localize and act) every this many steps. Default 5 (2 Hz, one waypoint).
+    pub replan_every: usize,
+    /// Localize on the graph every this many steps (a multiple of `replan_every`).
+    /// Default 10 (1 Hz).
+    pub localize_every: usize,
+    /// Which waypoint of the chosen trajectory the controller tracks. Default 1.
+    pub track_index: usize,
+    /// Stop when the distance head puts the goal image within this many strides.
+    pub stop_distance: f32,
+    /// Episode sampler.
+    pub episode: EpisodeConfig,
+    /// Graph recording.
+    pub graph: GraphConfig,
+    /// Localization and subgoal rule.
+    pub navigator: NavigatorConfig,
+    /// The success test.
+    pub success: SuccessCriterion,
+    /// Waypoint controller.
+    pub tracker: TrackerConfig,
+    /// Top-down figures for the first this many episodes.
+    pub figures: usize,
+}
+
+impl Default for HarnessConfig {
+    fn default() -> Self {
+        Self {
+            family: SceneFamily::Apartment,
+            split: Split::Test,
+            episodes: 100,
+            episodes_per_scene: 2,
+            seed: 0,
+            image_size: 64,
+            max_steps: 500,
+            replan_every: 5,
+            localize_every: 10,
+            track_index: 1,
+            stop_distance: 2.0,
+            episode: EpisodeConfig::default(),
+            graph: GraphConfig::default(),
+            // NoMaD's window is 4 nodes; ours are denser (a node at every path vertex).
+            navigator: NavigatorConfig {
+                radius: 3,
+                ..NavigatorConfig::default()
+            },
+            success: SuccessCriterion::default(),
+            tracker: TrackerConfig::default(),
+            figures: 6,
+        }
+    }
+}
+
+/// One prepared episode.
+pub struct PreparedEpisode {
+    /// Index in the benchmark.
+    pub index: usize,
+    /// Index into [`Benchmark::scenes`].
+    pub scene: usize,
+    /// Start pose.
+    pub start: Pose2,
+    /// Goal pose.
+    pub goal: Pose2,
+    /// Geodesic start–goal distance.
+    pub geodesic_m: f32,
+    /// The goal image (RGB at the goal pose).
+    pub goal_rgb: Vec<u8>,
+}
+
+/// A scene of the benchmark with what the agents use there.
+pub struct PreparedScene {
+    /// Scene name.
+    pub name: String,
+    /// The simulator.
+    pub world: World,
+    /// The camera at the policy's image size.
+    pub camera: Camera,
+    /// The topological graph.
+    pub graph: NavGraph,
+}
+
+/// The episodes every method runs.
+pub struct Benchmark {
+    /// Settings.
+    pub config: HarnessConfig,
+    /// The scenes.
+    pub scenes: Vec<PreparedScene>,
+    /// The episodes.
+    pub episodes: Vec<PreparedEpisode>,
+}
+
+fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+impl Benchmark {
+    /// Draws scenes, episodes, goal images and graphs (deterministic in the seed).
+    pub fn prepare(config: HarnessConfig) -> Result<Self> {
+        if config.episodes == 0
+            || config.episodes_per_scene == 0
+            || config.replan_every == 0
+            || config.localize_every == 0
+        {
+            return Err(Error::config(
+                "harness",
+                "episodes, episodes_per_scene and replan_every must be >= 1",
+            ));
+        }
+        let camera_config = CameraConfig {
+            width: config.image_size,
+            height: config.image_size,
+            ..CameraConfig::default()
+        };
+        let mut scenes = Vec::new();
+        let mut episodes = Vec::new();
+        let mut k = 0u64;
+        while episodes.len() < config.episodes {
+            if k > 4 * config.episodes as u64 + 16 {
+                return Err(Error::config(
+                    "harness",
+                    format!("only {} episodes could be drawn", episodes.len()),
+                ));
+            }
+            let seed = config
+                .split
+                .seed((config.seed.wrapping_mul(7919) + k) % 1000)?;
+            k += 1;
+            let Ok(scene) = generate(config.family, seed) else {
+                continue;
+            };
+            let name = scene.name.clone();
+            let Ok(world) = World::new(scene, WorldConfig::default()) else {
+                continue;
+            };
+            let camera = Camera::new(world.scene(), camera_config)?;
+            let mut rng = stream(config.seed, seed);
+            let graph = build_graph(&world, &camera, &config.graph, &mut rng)?;
+            let scene_index = scenes.len();
+            let mut added = 0;
+            let mut attempts = 0;
+            while added < config.episodes_per_scene
+                && episodes.len() < config.episodes
+                && attempts < 20
+            {
+                attempts += 1;
+                let Ok(e) = world.sample_episode(&config.episode, &mut rng) else {
+                    continue;
+                };
+                // The graph was recorded on one connected piece: keep episodes on it.
+                let piece = world.navmesh().piece_of(graph_anchor(&graph));
+                if world.navmesh().piece_of(e.start.position()) != piece
+                    || world.navmesh().piece_of(e.goal.position()) != piece
+                {
+                    continue;
+                }
+                episodes.push(PreparedEpisode {
+                    index: episodes.len(),
+                    scene: scene_index,
+                    start: e.start,
+                    goal: e.goal,
+                    geodesic_m: e.geodesic_distance,
+                    goal_rgb: camera.render(e.goal)?.rgb().to_vec(),
+                });
+                added += 1;
+            }
+            scenes.push(PreparedScene {
+                name,
+                world,
+                camera,
+                graph,
+            });
+        }
+        Ok(Self {
+            config,
+            scenes,
+            episodes,
+        })
+    }
+
+    /// Runs `method` on every episode; `figures` (if given) receives top-down pictures of
+    /// the first [`HarnessConfig::figures`] episodes. `progress` is called after each.
+    pub fn run(
+        &self,
+        method: &Method<'_>,
+        figures: Option<&Path>,
+        mut progress: impl FnMut(&EpisodeResult),
+    ) -> Result<Vec<EpisodeResult>> {
+        let mut out = Vec::with_capacity(self.episodes.len());
+        for e in &self.episodes {
+            let draw = figures.filter(|_| e.index < self.config.figures);
+            let r = self.run_episode(method, e, draw)?;
+            progress(&r);
+            out.push(r);
+        }
+        Ok(out)
+    }
+
+    fn run_episode(
+        &self,
+        method: &Method<'_>,
+        e: &PreparedEpisode,
+        figures: Option<&Path>,
+    ) -> Result<EpisodeResult> {
+        let scene = &self.scenes[e.scene];
+        let mut trace = Trace::new(e.start);
+        match method {
+            Method::Expert => self.run_expert(scene, e, &mut trace)?,
+            Method::Straight => self.run_graph_agent(scene, e, &mut trace, &mut StraightDriver)?,
+            Method::Policy {
+                policy,
+                candidates,
+                selection,
+            } => {
+                let mut driver = PolicyDriver {
+                    policy,
+                    candidates: *candidates,
+                    selection: *selection,
+                    rng: stream(self.config.seed ^ 0x5eed, e.index as u64),
+                };
+                self.run_graph_agent(scene, e, &mut trace, &mut driver)?
+            }
+        }
+        let end = trace.pose;
+        let success = self.config.success.is_success(trace.stopped, end, e.goal);
+        let result = EpisodeResult {
+            episode: e.index,
+            scene: scene.name.clone(),
+            method: method.name(),
+            start: e.start,
+            goal: e.goal,
+            end,
+            stopped: trace.stopped,
+            success,
+            spl: spl(success, e.geodesic_m, trace.path_m),
+            geodesic_m: e.geodesic_m,
+            path_m: trace.path_m,
+            final_distance_m: end.distance(&e.goal),
+            final_heading_error_deg: wrap_angle(end.yaw - e.goal.yaw).abs().to_degrees(),
+            steps: trace.steps,
+            collisions: trace.collisions,
+            inference_ms: trace.inference_ms.clone(),
+            localizations: trace.localizations,
+            localizations_correct: trace.localizations_correct,
+        };
+        if let Some(dir) = figures {
+            std::fs::create_dir_all(dir).map_err(|err| Error::io(dir, err))?;
+            let path = dir.join(format!("episode_{:03}_{}.png", e.index, result.method));
+            draw_episode(scene, e, &trace, &path)?;
+        }
+        Ok(result)
+    }
+
+    fn run_expert(
+        &self,
+        scene: &PreparedScene,
+        e: &PreparedEpisode,
+        trace: &mut Trace,
+    ) -> Result<()> {
+        let planner = HybridAStar::new(ExpertConfig::default())?;
+        let Ok(plan) = planner.plan(&scene.world, e.start, e.goal) else {
+            return Ok(()); // no plan: the expert does not stop, the episode fails
+        };
+        for &(v, omega) in plan.commands.iter().take(self.config.max_steps) {
+            trace.step(&scene.world, v, omega)?;
+        }
+        trace.stopped = trace.steps == plan.commands.len();
+        Ok(())
+    }
+
+    fn run_graph_agent(
+        &self,
+        scene: &PreparedScene,
+        e: &PreparedEpisode,
+        trace: &mut Trace,
+        driver: &mut dyn Driver,
+    ) -> Result<()> {
+        let c = &self.config;
+        let graph = &scene.graph;
+        let tracker = WaypointTracker::new(c.tracker)?;
+        let robot = *scene.world.robot();
+        let mut navigator = Navigator::new(c.navigator).map_err(topo)?;
+        let goal_node = driver.localize_goal(&navigator, graph, e)?;
+        let mut frame = scene.camera.render(trace.pose)?;
+        let mut subgoal = driver.start(&mut navigator, graph, &frame, trace.pose, goal_node)?;
+        let mut approaching = false;
+        let mut plan: Option<(Pose2, Vec<[f32; 2]>)> = None;
+        while trace.steps < c.max_steps {
+            if trace.steps.is_multiple_of(c.replan_every) {
+                frame = scene.camera.render(trace.pose)?;
+                let localize = trace.steps.is_multiple_of(c.localize_every.max(1));
+                if trace.steps > 0 && localize {
+                    subgoal = driver.update(&mut navigator, graph, &frame, trace.pose)?;
+                }
+                if localize {
+                    trace.localizations += 1;
+                }
+                let truth = graph.nearest_node(trace.pose.position());
+                let chosen = graph.map.node(subgoal.current).and_then(|n| n.pose);
+                let close =
+                    chosen.is_some_and(|p| (p.x - trace.pose.x).hypot(p.y - trace.pose.y) <= 1.0);
+                if localize && (truth == Some(subgoal.current) || close) {
+                    trace.localizations_correct += 1;
+                }
+                approaching |= subgoal.reached_goal;
+                let target = if approaching {
+                    Target::Goal
+                } else {
+                    Target::Node(subgoal.current, subgoal.node)
+                };
+                match driver.decide(scene, e, trace, &frame, target, c)? {
+                    Decision::Stop => {
+                        trace.stopped = true;
+                        return Ok(());
+                    }
+                    Decision::Follow(waypoints) => plan = Some((trace.pose, waypoints)),
+                    Decision::Command(v, omega) => {
+                        plan = None;
+                        trace.step(&scene.world, v, omega)?;
+                        continue;
+                    }
+                }
+            }
+            let (v, omega) = match &plan {
+                Some((origin, waypoints)) => {
+                    let w = waypoints[c.track_index.min(waypoints.len() - 1)];
+                    let target = to_world_frame(*origin, w);
+                    let local = to_robot_frame(trace.pose, Pose2::new(target[0], target[1], 0.0));
+                    tracker.command(Vec2::new(local[0], local[1]), &robot)?
+                }
+                None => (0.0, 0.0),
+            };
+            trace.step(&scene.world, v, omega)?;
+        }
+        Ok(())
+    }
+}
+
+fn graph_anchor(graph: &NavGraph) -> Vec2 {
+    graph
+        .map
+        .nodes()
+        .first()
+        .and_then(|n| n.pose)
+        .map_or(Vec2::ZERO, |p| Vec2::new(p.x, p.y))
+}
+
+fn topo(e: roamflow_topomap::TopoMapError) -> Error {
+    Error::Input {
+        what: "topological navigation",
+        reason: e.to_string(),
+    }
+}
+
+/// What the agent heads for.
+#[derive(Clone, Copy, Debug)]
+enum Target {
+    /// The node `to`, coming from `from`.
+    Node(usize, usize),
+    /// The goal image itself.
+    Goal,
+}
+
+enum Decision {
+    Stop,
+    Follow(Vec<[f32; 2]>),
+    Command(f32, f32),
+}
+
+/// A decision as the figure shows it: where the robot was, its candidates (robot frame)
+/// and the index of the chosen one.
+type Snapshot = (Pose2, Vec<Vec<[f32; 2]>>, usize);
+
+/// The state of a running episode, and what the figure shows.
+struct Trace {
+    pose: Pose2,
+    poses: Vec<Pose2>,
+    steps: usize,
+    collisions: usize,
+    path_m: f32,
+    stopped: bool,
+    inference_ms: Vec<f64>,
+    localizations: usize,
+    localizations_correct: usize,
+    /// Candidates and the chosen one at some decisions, for the figure.
+    snapshots: Vec<Snapshot>,
+}
+
+impl Trace {
+    fn new(start: Pose2) -> Self {
+        Self {
+            pose: start,
+            poses: vec![start],
+            steps: 0,
+            collisions: 0,
+            path_m: 0.0,
+            stopped: false,
+            inference_ms: Vec::new(),
+            localizations: 0,
+            localizations_correct: 0,
+            snapshots: Vec::new(),
+        }
+    }
+
+    fn step(&mut self, world: &World, v: f32, omega: f32) -> Result<()> {
+        let out = world.step(self.pose, v, omega)?;
+        self.path_m += self.pose.position().distance(out.pose.position());
+        self.collisions += usize::from(out.collided);
+        self.pose = out.pose;
+        self.poses.push(out.pose);
+        self.steps += 1;
+        Ok(())
+    }
+}
+
+/// The parts of a graph-following agent.
+trait Driver {
+    fn localize_goal(
+        &mut self,
+        nav: &Navigator,
+        graph: &NavGraph,
+        e: &PreparedEpisode,
+    ) -> Result<usize>;
+    fn start(
+        &mut self,
+        nav: &mut Navigator,
+        graph: &NavGraph,
+        frame: &RgbdFrame,
+        pose: Pose2,
+        goal_node: usize,
+    ) -> Result<roamflow_topomap::Subgoal>;
+    fn update(
+        &mut self,
+        nav: &mut Navigator,
+        graph: &NavGraph,
+        frame: &RgbdFrame,
+        pose: Pose2,
+    ) -> Result<roamflow_topomap::Subgoal>;
+    fn decide(
+        &mut self,
+        scene: &PreparedScene,
+        e: &PreparedEpisode,
+        trace: &mut Trace,
+        frame: &RgbdFrame,
+        target: Target,
+        config: &HarnessConfig,
+    ) -> Result<Decision>;
+}
+
+/// The policy's distance head as the graph's distance model: a node's distance is the
+/// smallest over its localization views.
+struct HeadDistance<'a> {
+    policy: &'a RoamFlowPolicy,
+}
+
+/// What a distance is measured from: the current frame, or (for goal localization) the
+/// node's own view against the goal image.
+enum Query<'a> {
+    Frame(&'a RgbdFrame),
+    GoalImage(&'a [u8]),
+}
+
+impl DistanceModel<NodeViews, Query<'_>> for HeadDistance<'_> {
+    fn distances(
+        &mut self,
+        query: &Query<'_>,
+        images: &[&NodeViews],
+    ) -> std::result::Result<Vec<f32>, BoxError> {
+        let mut owners = Vec::new();
+        let mut observations = Vec::new();
+        let mut goals: Vec<&[u8]> = Vec::new();
+        for (i, node) in images.iter().enumerate() {
+            for &k in &node.localization_views {
+                owners.push(i);
+                match query {
+                    Query::Frame(f) => {
+                        observations.push(Observation::from(*f));
+                        goals.push(&node.views[k]);
+                    }
+                    Query::GoalImage(g) => {
+                        observations.push(Observation {
+                            rgb: &node.views[k],
+                            depth: &node.depths[k],
+                        });
+                        goals.push(g);
+                    }
+                }
+            }
+        }
+        let mut best = vec![f32::INFINITY; images.len()];
+        for (chunk_o, (chunk_g, chunk_i)) in observations
+            .chunks(64)
+            .zip(goals.chunks(64).zip(owners.chunks(64)))
+        {
+            let d = match query {
+                Query::Frame(f) => self
+                    .policy
+                    .distances_to_many(&Observation::from(*f), chunk_g)?,
+                Query::GoalImage(_) => self.policy.distances(chunk_o, chunk_g)?,
+            };
+            for (&i, v) in chunk_i.iter().zip(d) {
+                best[i] = best[i].min(v);
+            }
+        }
+        Ok(best)
+    }
+}
+
+struct PolicyDriver<'a> {
+    policy: &'a RoamFlowPolicy,
+    candidates: usize,
+    selection: Selection,
+    rng: ChaCha8Rng,
+}
+
+impl Driver for PolicyDriver<'_> {
+    fn localize_goal(
+        &mut self,
+        nav: &Navigator,
+        graph: &NavGraph,
+        e: &PreparedEpisode,
+    ) -> Result<usize> {
+        let mut model = HeadDistance {
+            policy: self.policy,
+        };
+        Ok(nav
+            .localize_goal(&graph.map, &mut model, &Query::GoalImage(&e.goal_rgb))
+            .map_err(topo)?
+            .node)
+    }
+
+    fn start(
+        &mut self,
+        nav: &mut Navigator,
+        graph: &NavGraph,
+        frame: &RgbdFrame,
+        _pose: Pose2,
+        goal_node: usize,
+    ) -> Result<roamflow_topomap::Subgoal> {
+        let mut model = HeadDistance {
+            policy: self.policy,
+        };
+        nav.start(&graph.map, &mut model, &Query::Frame(frame), goal_node)
+            .map_err(topo)
+    }
+
+    fn update(
+        &mut self,
+        nav: &mut Navigator,
+        graph: &NavGraph,
+        frame: &RgbdFrame,
+        _pose: Pose2,
+    ) -> Result<roamflow_topomap::Subgoal> {
+        let mut model = HeadDistance {
+            policy: self.policy,
+        };
+        nav.update(&graph.map, &mut model, &Query::Frame(frame))
+            .map_err(topo)
+    }
+
+    fn decide(
+        &mut self,
+        scene: &PreparedScene,
+        e: &PreparedEpisode,
+        trace: &mut Trace,
+        frame: &RgbdFrame,
+        target: Target,
+        config: &HarnessConfig,
+    ) -> Result<Decision> {
+        let image = match target {
+            Target::Goal => e.goal_rgb.as_slice(),
+            Target::Node(from, to) => scene
+                .graph
+                .subgoal_image(from, to)
+                .ok_or_else(|| Error::config("graph", format!("no node {to}")))?,
+        };
+        let started = Instant::now();
+        let action = self.policy.act(
+            &Observation::from(frame),
+            image,
+            self.candidates,
+            &mut self.rng,
+        )?;
+        trace
+            .inference_ms
+            .push(started.elapsed().as_secs_f64() * 1e3);
+        if matches!(target, Target::Goal) && action.distance < config.stop_distance {
+            return Ok(Decision::Stop);
+        }
+        let chosen = match self.selection {
+            Selection::Evaluator => action.chosen,
+            Selection::Random => self.rng.random_range(0..action.candidates.len()),
+        };
+        if trace.snapshots.len() < 64 && (trace.steps / config.replan_every).is_multiple_of(8) {
+            trace
+                .snapshots
+                .push((trace.pose, action.candidates.clone(), chosen));
+        }
+        Ok(Decision::Follow(action.candidates[chosen].clone()))
+    }
+}
+
+/// Privileged reference: localizes by true position (distance in strides of 0.25 m) and
+/// steers straight at the subgoal node; at the goal it turns to the goal heading and stops.
+struct StraightDriver;
+
+const STRIDE_M: f32 = 0.25;
+
+impl StraightDriver {
+    #[allow(clippy::type_complexity)]
+    fn distances(
+        map: &TopoMap<NodeViews>,
+    ) -> impl FnMut(&Pose2, &[&NodeViews]) -> std::result::Result<Vec<f32>, BoxError> + '_ {
+        move |q: &Pose2, images: &[&NodeViews]| {
+            // Node payloads carry no pose: find each node's pose by identity in the map.
+            Ok(images
+                .iter()
+                .map(|img| {
+                    map.nodes()
+                        .iter()
+                        .find(|n| std::ptr::eq(&n.image, *img))
+                        .and_then(|n| n.pose)
+                        .map_or(f32::INFINITY, |np| {
+                            (np.x - q.x).hypot(np.y - q.y) / STRIDE_M
+                        })
+                })
+                .collect())
+        }
+    }
+}
+
+impl Driver for StraightDriver {
+    fn localize_goal(
+        &mut self,
+        _nav: &Navigator,
+        graph: &NavGraph,
+        e: &PreparedEpisode,
+    ) -> Result<usize> {
+        graph
+            .nearest_node(e.goal.position())
+            .ok_or_else(|| Error::config("graph", "empty graph"))
+    }
+
+    fn start(
+        &mut self,
+        nav: &mut Navigator,
+        graph: &NavGraph,
+        _frame: &RgbdFrame,
+        pose: Pose2,
+        goal_node: usize,
+    ) -> Result<roamflow_topomap::Subgoal> {
+        let mut model = Self::distances(&graph.map);
+        nav.start(&graph.map, &mut model, &pose, goal_node)
+            .map_err(topo)
+    }
+
+    fn update(
+        &mut self,
+        nav: &mut Navigator,
+        graph: &NavGraph,
+        _frame: &RgbdFrame,
+        pose: Pose2,
+    ) -> Result<roamflow_topomap::Subgoal> {
+        let mut model = Self::distances(&graph.map);
+        nav.update(&graph.map, &mut model, &pose).map_err(topo)
+    }
+
+    fn decide(
+        &mut self,
+        scene: &PreparedScene,
+        e: &PreparedEpisode,
+        trace: &mut Trace,
+        _frame: &RgbdFrame,
+        target: Target,
+        _config: &HarnessConfig,
+    ) -> Result<Decision> {
+        let goal_point = match target {
+            Target::Goal => e.goal.position(),
+            Target::Node(_, to) => scene
+                .graph
+                .map
+                .node(to)
+                .and_then(|n| n.pose)
+                .map(|p| Vec2::new(p.x, p.y))
+                .ok_or_else(|| Error::config("graph", format!("node {to} has no pose")))?,
+        };
+        let local = to_robot_frame(trace.pose, Pose2::new(goal_point.x, goal_point.y, 0.0));
+        if matches!(target, Target::Goal) && trace.pose.distance(&e.goal) < 0.3 {
+            let error = wrap_angle(e.goal.yaw - trace.pose.yaw);
+            if error.abs() < 10f32.to_radians() {
+                return Ok(Decision::Stop);
+            }
+            let robot = scene.world.robot();
+            return Ok(Decision::Command(
+                0.0,
+                (error / robot.dt).clamp(-robot.omega_max, robot.omega_max),
+            ));
+        }
+        // Straight at the point: one waypoint repeated.
+        Ok(Decision::Follow(vec![local; 2]))
+    }
+}
+
+const GREY: [u8; 3] = [150, 150, 150];
+const BLUE: [u8; 3] = [0, 114, 178];
+const ORANGE: [u8; 3] = [230, 159, 0];
+const GREEN: [u8; 3] = [0, 158, 115];
+const RED: [u8; 3] = [213, 94, 0];
+
+/// The paper's Fig. 4 style: candidates in grey and the chosen one in orange at some
+/// decisions, the executed path in blue, graph nodes as small dots, start green, goal red.
+fn draw_episode(
+    scene: &PreparedScene,
+    e: &PreparedEpisode,
+    trace: &Trace,
+    path: &Path,
+) -> Result<()> {
+    let mut top = TopDown::new(scene.world.scene(), 40.0);
+    top.draw_navmesh(scene.world.navmesh(), [225, 238, 225]);
+    for edge in scene.graph.map.edges() {
+        let (a, b) = (scene.graph.map.node(edge.a), scene.graph.map.node(edge.b));
+        if let (Some(pa), Some(pb)) = (a.and_then(|n| n.pose), b.and_then(|n| n.pose)) {
+            top.draw_path(
+                &[Vec2::new(pa.x, pa.y), Vec2::new(pb.x, pb.y)],
+                [200, 200, 230],
+                1.0,
+            );
+        }
+    }
+    for (pose, candidates, chosen) in &trace.snapshots {
+        for (i, c) in candidates.iter().enumerate() {
+            if i != *chosen {
+                let w: Vec<Vec2> = c.iter().map(|p| Vec2::new(p[0], p[1])).collect();
+                top.draw_trajectory(*pose, &w, GREY);
+            }
+        }
+        let w: Vec<Vec2> = candidates[*chosen]
+            .iter()
+            .map(|p| Vec2::new(p[0], p[1]))
+            .collect();
+        top.draw_trajectory(*pose, &w, ORANGE);
+    }
+    let executed: Vec<Vec2> = trace.poses.iter().map(|p| p.position()).collect();
+    top.draw_path(&executed, BLUE, 2.5);
+    top.draw_marker(e.start.position(), GREEN);
+    top.draw_marker(e.goal.position(), RED);
+    top.draw_robot(trace.pose, scene.world.robot().radius, BLUE);
+    top.save_png(path)?;
+    Ok(())
+}

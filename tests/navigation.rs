@@ -1,0 +1,86 @@
+//! The evaluation harness end to end on a few small episodes: the expert reference reaches
+//! its bars, every method runs through the same episodes, and the outputs are sane.
+
+mod common;
+
+use burn::tensor::Device;
+use common::TempDir;
+use roamflow::PolicyConfig;
+use roamflow::navigation::{Benchmark, HarnessConfig, Method, Selection, Summary};
+
+fn bench(episodes: usize) -> Benchmark {
+    Benchmark::prepare(HarnessConfig {
+        episodes,
+        image_size: 32,
+        seed: 3,
+        figures: 1,
+        max_steps: 300,
+        ..HarnessConfig::default()
+    })
+    .expect("episodes are drawn")
+}
+
+#[test]
+fn expert_reference_reaches_its_bars() {
+    let bench = bench(6);
+    assert_eq!(bench.episodes.len(), 6);
+    let results = bench.run(&Method::Expert, None, |_| {}).unwrap();
+    let s = Summary::of("expert", &results);
+    assert!(s.sr >= 0.95, "expert SR {}", s.sr);
+    assert!(s.spl >= 0.9, "expert SPL {}", s.spl);
+    assert_eq!(s.cr, 0.0, "the expert's plans are collision-free");
+    // SPL is geodesic over travelled: the expert's path is never shorter than the geodesic.
+    for r in &results {
+        assert!(r.path_m + 1e-3 >= r.geodesic_m, "{r:?}");
+        assert!((r.spl - r.geodesic_m as f64 / r.path_m as f64).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn every_method_runs_the_same_episodes() {
+    let tmp = TempDir::new("nav");
+    let bench = bench(2);
+    // The same seed draws the same episodes.
+    let again = self::bench(2);
+    for (a, b) in bench.episodes.iter().zip(&again.episodes) {
+        assert_eq!(
+            (a.start, a.goal, &a.goal_rgb),
+            (b.start, b.goal, &b.goal_rgb)
+        );
+    }
+    let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
+    let methods = [
+        Method::Policy {
+            policy: &policy,
+            candidates: 4,
+            selection: Selection::Evaluator,
+        },
+        Method::Policy {
+            policy: &policy,
+            candidates: 4,
+            selection: Selection::Random,
+        },
+        Method::Straight,
+    ];
+    for method in &methods {
+        let results = bench.run(method, Some(tmp.path()), |_| {}).unwrap();
+        assert_eq!(results.len(), 2);
+        for (r, e) in results.iter().zip(&bench.episodes) {
+            assert_eq!((r.start, r.goal), (e.start, e.goal));
+            assert!(r.steps <= 300 && r.path_m.is_finite());
+            assert_eq!(
+                r.success,
+                r.stopped && r.final_distance_m <= 1.0 && r.final_heading_error_deg <= 30.0
+            );
+        }
+        let s = Summary::of(&method.name(), &results);
+        assert!((0.0..=1.0).contains(&s.sr) && (0.0..=1.0).contains(&s.cr));
+        if let Method::Policy { .. } = method {
+            assert!(s.inference_ms_mean > 0.0, "act was timed");
+            assert!(results.iter().all(|r| r.localizations > 0));
+        }
+    }
+    let figure = tmp.path().join("episode_000_roamflow_il.png");
+    let img = image::open(&figure).expect("the figure is a PNG");
+    assert!(img.width() > 100 && img.height() > 100);
+}
