@@ -51,6 +51,12 @@ struct Args {
     /// `evaluator` (the paper's) or `random` (its ablation).
     #[arg(long, default_value = "evaluator")]
     selection: String,
+    /// Localize by the true position (diagnostic: separates localization from control).
+    #[arg(long)]
+    oracle_localization: bool,
+    /// Stop when the distance head puts the goal image within this many strides.
+    #[arg(long, default_value_t = 2.0)]
+    stop_distance: f32,
     /// Comma-separated methods: `policy`, `expert`, `straight`.
     #[arg(long, default_value = "policy")]
     methods: String,
@@ -79,6 +85,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         seed: args.seed,
         image_size,
         figures: args.figures,
+        stop_distance: args.stop_distance,
         ..HarnessConfig::default()
     };
     let bench = Benchmark::prepare(config)?;
@@ -96,6 +103,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 policy: policy.as_ref().expect("loaded above"),
                 candidates: args.candidates,
                 selection: Selection::parse(&args.selection)?,
+                oracle_localization: args.oracle_localization,
             },
             "expert" => Method::Expert,
             "straight" => Method::Straight,
@@ -108,14 +116,20 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         };
         let bar = indicatif::ProgressBar::new(bench.episodes.len() as u64);
         let mut successes = 0;
+        let mut write_error = None;
+        // Each episode is written as it finishes, so a stopped run keeps what it did.
         let results = bench.run(&method, Some(&args.out.join("figures")), |r| {
             successes += usize::from(r.success);
             bar.set_message(format!("{}: {successes} successes", r.method));
             bar.inc(1);
+            let line = serde_json::to_string(r).map_err(std::io::Error::other);
+            if let Err(e) = line.and_then(|l| writeln!(jsonl, "{l}")) {
+                write_error.get_or_insert(e);
+            }
         })?;
         bar.finish_and_clear();
-        for r in &results {
-            writeln!(jsonl, "{}", serde_json::to_string(r)?)?;
+        if let Some(e) = write_error {
+            return Err(e.into());
         }
         let summary = Summary::of(&method.name(), &results);
         eprintln!("{}", serde_json::to_string(&summary)?);

@@ -54,11 +54,13 @@ fn every_method_runs_the_same_episodes() {
             policy: &policy,
             candidates: 4,
             selection: Selection::Evaluator,
+            oracle_localization: false,
         },
         Method::Policy {
             policy: &policy,
             candidates: 4,
             selection: Selection::Random,
+            oracle_localization: true,
         },
         Method::Straight,
     ];

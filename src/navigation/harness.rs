@@ -68,6 +68,9 @@ pub enum Method<'a> {
         candidates: usize,
         /// How one is chosen.
         selection: Selection,
+        /// Localize by the true position instead of the distance head (a diagnostic row:
+        /// separates localization errors from control errors).
+        oracle_localization: bool,
     },
     /// The Hybrid A* expert replaying its plan (privileged reference).
     Expert,
@@ -80,10 +83,21 @@ impl Method<'_> {
     /// The name used in the results.
     pub fn name(&self) -> String {
         match self {
-            Method::Policy { selection, .. } => match selection {
-                Selection::Evaluator => "roamflow_il".into(),
-                Selection::Random => "roamflow_il_random_selection".into(),
-            },
+            Method::Policy {
+                selection,
+                oracle_localization,
+                ..
+            } => {
+                let base = match selection {
+                    Selection::Evaluator => "roamflow_il",
+                    Selection::Random => "roamflow_il_random_selection",
+                };
+                if *oracle_localization {
+                    format!("{base}_oracle_localization")
+                } else {
+                    base.into()
+                }
+            }
             Method::Expert => "expert".into(),
             Method::Straight => "straight".into(),
         }
@@ -321,11 +335,13 @@ impl Benchmark {
                 policy,
                 candidates,
                 selection,
+                oracle_localization,
             } => {
                 let mut driver = PolicyDriver {
                     policy,
                     candidates: *candidates,
                     selection: *selection,
+                    oracle: *oracle_localization,
                     rng: stream(self.config.seed ^ 0x5eed, e.index as u64),
                 };
                 self.run_graph_agent(scene, e, &mut trace, &mut driver)?
@@ -620,6 +636,7 @@ struct PolicyDriver<'a> {
     policy: &'a RoamFlowPolicy,
     candidates: usize,
     selection: Selection,
+    oracle: bool,
     rng: ChaCha8Rng,
 }
 
@@ -630,6 +647,9 @@ impl Driver for PolicyDriver<'_> {
         graph: &NavGraph,
         e: &PreparedEpisode,
     ) -> Result<usize> {
+        if self.oracle {
+            return StraightDriver.localize_goal(nav, graph, e);
+        }
         let mut model = HeadDistance {
             policy: self.policy,
         };
@@ -644,9 +664,12 @@ impl Driver for PolicyDriver<'_> {
         nav: &mut Navigator,
         graph: &NavGraph,
         frame: &RgbdFrame,
-        _pose: Pose2,
+        pose: Pose2,
         goal_node: usize,
     ) -> Result<roamflow_topomap::Subgoal> {
+        if self.oracle {
+            return StraightDriver.start(nav, graph, frame, pose, goal_node);
+        }
         let mut model = HeadDistance {
             policy: self.policy,
         };
@@ -659,8 +682,11 @@ impl Driver for PolicyDriver<'_> {
         nav: &mut Navigator,
         graph: &NavGraph,
         frame: &RgbdFrame,
-        _pose: Pose2,
+        pose: Pose2,
     ) -> Result<roamflow_topomap::Subgoal> {
+        if self.oracle {
+            return StraightDriver.update(nav, graph, frame, pose);
+        }
         let mut model = HeadDistance {
             policy: self.policy,
         };

@@ -15,7 +15,7 @@
 //! let policy = RoamFlowPolicy::load("policy.rfp", &Device::flex())?;
 //! let config = HarnessConfig { episodes: 10, image_size: policy.config.image_size()[0], ..HarnessConfig::default() };
 //! let bench = Benchmark::prepare(config)?;
-//! let method = Method::Policy { policy: &policy, candidates: 8, selection: Selection::Evaluator };
+//! let method = Method::Policy { policy: &policy, candidates: 8, selection: Selection::Evaluator, oracle_localization: false };
 //! let results = bench.run(&method, None, |_| {})?;
 //! println!("{:?}", Summary::of(&method.name(), &results));
 //! # Ok::<(), roamflow::Error>(())
