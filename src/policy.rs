@@ -103,7 +103,7 @@ impl PolicyConfig {
                 horizon: actions.horizon,
                 action_dim: 2,
                 hidden,
-                // Waypoints are at most a couple of metres; scale them to about unit size.
+                // Waypoints are at most 2 m from the robot: metres are already of unit size.
                 trajectory_scale: 1.0,
             },
             encoder,

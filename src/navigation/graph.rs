@@ -83,7 +83,7 @@ impl NavGraph {
 
     /// The heading of view `k`.
     pub fn view_yaw(&self, k: usize) -> f32 {
-        std::f32::consts::TAU * k as f32 / self.views as f32
+        view_yaw(k, self.views)
     }
 
     /// The node whose recorded position is nearest to `p` (evaluation only: the agent
@@ -96,6 +96,11 @@ impl NavGraph {
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(id, _)| id)
     }
+}
+
+/// The heading (world frame) of view `k` of `views`.
+fn view_yaw(k: usize, views: usize) -> f32 {
+    std::f32::consts::TAU * k as f32 / views as f32
 }
 
 /// Nodes along a polyline: every vertex (so that the chord between consecutive nodes
@@ -202,13 +207,12 @@ pub fn build_graph(
     }
     let proximity_edges = edges.len() - before;
     let views = config.views;
-    let view_yaw = |k: usize| std::f32::consts::TAU * k as f32 / views as f32;
     let nearest_view = |yaw: f32| {
         (0..views)
             .min_by(|&a, &b| {
-                wrap_angle(view_yaw(a) - yaw)
+                wrap_angle(view_yaw(a, views) - yaw)
                     .abs()
-                    .total_cmp(&wrap_angle(view_yaw(b) - yaw).abs())
+                    .total_cmp(&wrap_angle(view_yaw(b, views) - yaw).abs())
             })
             .unwrap_or(0)
     };
@@ -239,7 +243,7 @@ pub fn build_graph(
         }
         localization_views.sort_unstable();
         let frames = (0..views)
-            .map(|k| Ok(camera.render(Pose2::new(pose.x, pose.y, view_yaw(k)))?))
+            .map(|k| Ok(camera.render(Pose2::new(pose.x, pose.y, view_yaw(k, views)))?))
             .collect::<Result<Vec<_>>>()?;
         map.add_node(
             NodeViews {

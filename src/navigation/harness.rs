@@ -131,6 +131,7 @@ pub struct HarnessConfig {
     /// Which waypoint of the chosen trajectory the controller tracks. Default 1.
     pub track_index: usize,
     /// Stop when the distance head puts the goal image within this many strides.
+    /// Default 2 (1 s of driving).
     pub stop_distance: f32,
     /// Episode sampler.
     pub episode: EpisodeConfig,
