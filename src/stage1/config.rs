@@ -35,6 +35,9 @@ pub struct Stage1Config {
     pub distance_weight: f32,
     /// Weight of the evaluator's regression loss.
     pub evaluator_weight: f32,
+    /// Weight of the evaluator's ranking term (row-centred squared error, see
+    /// `EvaluatorHead::loss_terms`).
+    pub evaluator_ranking_weight: f32,
     /// Proposals per sample from the current generator for the evaluator's regression.
     pub train_candidates: usize,
     /// Constants of the evaluator's target score.
@@ -47,6 +50,8 @@ pub struct Stage1Config {
     pub samples: SampleConfig,
     /// Write a resumable checkpoint every this many steps (and at each epoch end).
     pub checkpoint_every: usize,
+    /// Also validate every this many steps (0: at epoch ends only).
+    pub val_every: usize,
     /// Held-out samples evaluated at each epoch end (evenly spread over the val set).
     pub val_samples: usize,
     /// Candidates per sample in the offline metrics.
@@ -78,11 +83,13 @@ impl Stage1Config {
             meanflow: MeanFlowConfig::default(),
             distance_weight: 0.01,
             evaluator_weight: 1.0,
+            evaluator_ranking_weight: 4.0,
             train_candidates: 8,
             target: TargetConfig::default(),
             target_floor: -20.0,
             samples: SampleConfig::default(),
             checkpoint_every: 500,
+            val_every: 0,
             val_samples: 512,
             eval_candidates: 8,
             robot_radius: 0.18,
@@ -100,6 +107,7 @@ impl Stage1Config {
             batch_size: 32,
             epochs: 4,
             checkpoint_every: 100,
+            val_every: 500,
             val_samples: 256,
             ..Self::paper()
         }
@@ -149,6 +157,15 @@ impl Stage1Config {
         }
         if self.checkpoint_every == 0 {
             return Err(Error::config("checkpoint_every", "must be >= 1"));
+        }
+        if !(self.distance_weight >= 0.0
+            && self.evaluator_weight >= 0.0
+            && self.evaluator_ranking_weight >= 0.0)
+        {
+            return Err(Error::config(
+                "distance_weight / evaluator_weight / evaluator_ranking_weight",
+                "must be >= 0",
+            ));
         }
         if !self.target_floor.is_finite() {
             return Err(Error::config("target_floor", "must be finite"));

@@ -30,7 +30,11 @@ pub mod trainer;
 
 pub use config::Stage1Config;
 pub use metrics::{OfflineMetrics, evaluate};
-pub use samples::{Augmentation, Sample, SampleConfig, SampleIndex, draw_sample, sample_indices};
+pub use samples::{
+    Augmentation, GoalKind, Sample, SampleConfig, SampleIndex, SceneGeodesic, draw_sample,
+    pose_distance_strides, sample_indices,
+};
 pub use trainer::{
-    EpochRecord, History, RunSummary, Stage1Trainer, StepRecord, distance_fields, write_curves,
+    EpochRecord, History, RunSummary, Stage1Trainer, StepRecord, distance_fields, scene_worlds,
+    write_curves,
 };

@@ -9,12 +9,24 @@
 //! number of waypoint strides to the goal, capped at [`SampleConfig::max_distance`]
 //! (NoMaD's `max_dist_cat`).
 //!
+//! Two more kinds of goal train only the distance head (the imitation loss skips them,
+//! as NoMaD masks the action loss for negative goals):
+//! - a *nearby view* ([`SampleConfig::nearby_goal_prob`]): a frame of another trajectory
+//!   of the same scene, or an earlier frame of the same one, taken within
+//!   [`SampleConfig::nearby_radius_m`] of the observation. Its label is the pose distance
+//!   in strides, `geodesic / spacing + |Δθ| / turn_per_stride`: the time (in strides) the
+//!   robot needs at full speed to get there, the temporal distance's counterpart for views
+//!   that no demonstration joins. The topological graph's nodes come from other traversals,
+//!   so localization asks exactly this question.
+//! - a *negative* ([`SampleConfig::other_scene_goal_prob`]): a frame of another scene,
+//!   labelled with the cap.
+//!
 //! Augmentation (optional, seeded): per-image brightness and contrast jitter on the RGB
 //! observation and goal, and Gaussian noise on the depth.
 
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
-use roamflow_world::Pose2;
+use roamflow_world::{Pose2, Vec2, World, wrap_angle};
 use serde::{Deserialize, Serialize};
 
 use crate::actions::ActionSpace;
@@ -32,6 +44,17 @@ pub struct SampleConfig {
     pub max_goal_strides: usize,
     /// Distance labels are capped here (strides). Default 20.
     pub max_distance: f32,
+    /// Probability that the goal is a nearby view from another traversal (distance head
+    /// only, see the module docs). Default 0.2.
+    pub nearby_goal_prob: f64,
+    /// Nearby views are taken within this straight-line distance, metres. Default 3.
+    pub nearby_radius_m: f32,
+    /// Heading change per stride in the pose-distance label, radians (the robot's 1 rad/s
+    /// over a 0.5 s stride). Default 0.5.
+    pub turn_per_stride: f32,
+    /// Probability that the goal is a frame of another scene (distance head only, label
+    /// `max_distance`). Default 0.1.
+    pub other_scene_goal_prob: f64,
     /// Photometric and depth augmentation.
     pub augment: Augmentation,
 }
@@ -42,6 +65,10 @@ impl Default for SampleConfig {
             final_goal_prob: 0.5,
             max_goal_strides: 20,
             max_distance: 20.0,
+            nearby_goal_prob: 0.2,
+            nearby_radius_m: 3.0,
+            turn_per_stride: 0.5,
+            other_scene_goal_prob: 0.1,
             augment: Augmentation::default(),
         }
     }
@@ -79,6 +106,20 @@ impl SampleConfig {
             return Err(Error::config(
                 "samples.final_goal_prob",
                 "must be in [0, 1]",
+            ));
+        }
+        let (near, other) = (self.nearby_goal_prob, self.other_scene_goal_prob);
+        if !((0.0..=1.0).contains(&near) && (0.0..=1.0).contains(&other) && near + other < 1.0) {
+            return Err(Error::config(
+                "samples.nearby_goal_prob / other_scene_goal_prob",
+                "must be in [0, 1] and sum to less than 1 (some goals must be imitated)",
+            ));
+        }
+        let positive = |v: f32| v.is_finite() && v > 0.0;
+        if !(positive(self.nearby_radius_m) && positive(self.turn_per_stride)) {
+            return Err(Error::config(
+                "samples.nearby_radius_m / turn_per_stride",
+                "must be positive",
             ));
         }
         if self.max_goal_strides == 0 {
@@ -119,28 +160,92 @@ pub fn sample_indices(dataset: &Dataset) -> Vec<SampleIndex> {
         .collect()
 }
 
+/// What the goal of a sample is, and so which losses it trains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum GoalKind {
+    /// The episode's final frame (imitation and distance).
+    Final,
+    /// A frame 1 to `max_goal_strides` strides ahead (imitation and distance).
+    Ahead,
+    /// A view near the observation from another traversal or from the past (distance only).
+    Nearby,
+    /// A frame of another scene (distance only, capped label).
+    OtherScene,
+}
+
+impl GoalKind {
+    /// Whether the expert's waypoints lead to this goal, so the imitation loss applies.
+    pub fn imitated(self) -> bool {
+        matches!(self, GoalKind::Final | GoalKind::Ahead)
+    }
+}
+
 /// A drawn sample: indices and labels (the images stay in the dataset).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sample {
     /// The observation.
     pub index: SampleIndex,
-    /// Frame of the goal image in the same trajectory.
+    /// Trajectory of the goal image (the observation's own for imitated goals).
+    pub goal_trajectory: usize,
+    /// Frame of the goal image in `goal_trajectory`.
     pub goal_frame: usize,
+    /// What the goal is.
+    pub kind: GoalKind,
     /// The robot's pose at the observation (world frame).
     pub pose: Pose2,
     /// The expert's next waypoints in metres, robot frame.
     pub waypoints: Vec<[f32; 2]>,
     /// The same, as normalized deltas (`T * 2` values).
     pub normalized: Vec<f32>,
-    /// Waypoint strides to the goal, capped.
+    /// Distance label in strides, capped: temporal for imitated goals, the pose distance
+    /// for nearby views, the cap for other scenes.
     pub distance: f32,
 }
 
-/// Draws the goal of `index` and computes its labels.
+/// Geodesic distance between two points of a dataset scene (the label of nearby views).
+/// `None`: not connected. Implemented for a slice of worlds, one per `Dataset::scenes`
+/// entry, and for closures.
+pub trait SceneGeodesic {
+    /// Geodesic distance in scene `scene` from `a` to `b`, metres.
+    fn geodesic(&self, scene: usize, a: Vec2, b: Vec2) -> Option<f32>;
+}
+
+impl SceneGeodesic for [World] {
+    fn geodesic(&self, scene: usize, a: Vec2, b: Vec2) -> Option<f32> {
+        self.get(scene)?.geodesic_distance(a, b)
+    }
+}
+
+impl<F: Fn(usize, Vec2, Vec2) -> Option<f32>> SceneGeodesic for F {
+    fn geodesic(&self, scene: usize, a: Vec2, b: Vec2) -> Option<f32> {
+        self(scene, a, b)
+    }
+}
+
+/// The pose-distance label of a goal seen from `goal` for a robot at `at`, in strides.
+pub fn pose_distance_strides(
+    geodesic_m: Option<f32>,
+    at: Pose2,
+    goal: Pose2,
+    spacing_m: f32,
+    config: &SampleConfig,
+) -> f32 {
+    match geodesic_m {
+        Some(d) if d.is_finite() => {
+            let turn = wrap_angle(goal.yaw - at.yaw).abs();
+            (d / spacing_m + turn / config.turn_per_stride).min(config.max_distance)
+        }
+        _ => config.max_distance,
+    }
+}
+
+/// Draws the goal of `index` and computes its labels. `geodesic` answers for the scenes
+/// of `dataset` (only nearby views ask it).
 pub fn draw_sample(
     dataset: &Dataset,
     actions: &ActionSpace,
     config: &SampleConfig,
+    geodesic: &(impl SceneGeodesic + ?Sized),
     index: SampleIndex,
     rng: &mut impl Rng,
 ) -> Result<Sample> {
@@ -159,23 +264,75 @@ pub fn draw_sample(
         });
     }
     let stride = actions.waypoint_stride;
-    let goal_frame = if rng.random_bool(config.final_goal_prob) {
-        last
-    } else {
-        let k = rng.random_range(1..=config.max_goal_strides);
-        (index.frame + k * stride).min(last)
-    };
     let waypoints = actions.future_waypoints(&traj.poses, index.frame)?;
     let normalized = actions.encode(&waypoints)?;
-    let distance = (((goal_frame - index.frame) as f32) / stride as f32).min(config.max_distance);
-    Ok(Sample {
+    let pose = traj.poses[index.frame];
+    let mut sample = Sample {
         index,
-        goal_frame,
-        pose: traj.poses[index.frame],
+        goal_trajectory: index.trajectory,
+        goal_frame: last,
+        kind: GoalKind::Final,
+        pose,
         waypoints,
         normalized,
-        distance,
-    })
+        distance: 0.0,
+    };
+    let u: f64 = rng.random();
+    if u < config.other_scene_goal_prob {
+        let others: Vec<usize> = (0..dataset.trajectories.len())
+            .filter(|&t| dataset.trajectories[t].scene != traj.scene)
+            .collect();
+        if !others.is_empty() {
+            let t = others[rng.random_range(0..others.len())];
+            sample.goal_trajectory = t;
+            sample.goal_frame = rng.random_range(0..dataset.trajectories[t].poses.len());
+            sample.kind = GoalKind::OtherScene;
+            sample.distance = config.max_distance;
+            return Ok(sample);
+        }
+    } else if u < config.other_scene_goal_prob + config.nearby_goal_prob {
+        let radius2 = config.nearby_radius_m * config.nearby_radius_m;
+        let near: Vec<(usize, usize)> = dataset
+            .trajectories
+            .iter()
+            .enumerate()
+            .filter(|(_, other)| other.scene == traj.scene)
+            .flat_map(|(t, other)| {
+                // Another traversal anywhere, or this one's past (its future is imitated).
+                let end = if t == index.trajectory {
+                    index.frame + 1
+                } else {
+                    other.poses.len()
+                };
+                other.poses[..end]
+                    .iter()
+                    .enumerate()
+                    .filter(move |(_, p)| {
+                        (p.x - pose.x).powi(2) + (p.y - pose.y).powi(2) <= radius2
+                    })
+                    .map(move |(f, _)| (t, f))
+            })
+            .collect();
+        if !near.is_empty() {
+            let (t, f) = near[rng.random_range(0..near.len())];
+            let goal = dataset.trajectories[t].poses[f];
+            let d = geodesic.geodesic(traj.scene, pose.position(), goal.position());
+            sample.goal_trajectory = t;
+            sample.goal_frame = f;
+            sample.kind = GoalKind::Nearby;
+            sample.distance = pose_distance_strides(d, pose, goal, actions.spacing_m, config);
+            return Ok(sample);
+        }
+    }
+    // Imitated goals (also the fallback when no other goal exists).
+    if !rng.random_bool(config.final_goal_prob) {
+        let k = rng.random_range(1..=config.max_goal_strides);
+        sample.goal_frame = (index.frame + k * stride).min(last);
+        sample.kind = GoalKind::Ahead;
+    }
+    sample.distance =
+        (((sample.goal_frame - index.frame) as f32) / stride as f32).min(config.max_distance);
+    Ok(sample)
 }
 
 /// Host-side images of a batch, augmented or not, ready for the encoder.
@@ -214,7 +371,7 @@ pub fn batch_images(
     for s in samples {
         let traj = &dataset.trajectories[s.index.trajectory];
         let frame = &traj.frames[s.index.frame];
-        let goal = &traj.frames[s.goal_frame];
+        let goal = &dataset.trajectories[s.goal_trajectory].frames[s.goal_frame];
         let mut rgb = frame.rgb.clone();
         let mut depth = frame.depth.clone();
         let mut goal_rgb = goal.rgb.clone();

@@ -24,7 +24,7 @@ use burn::module::Module;
 use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::record::OptimizerRecord;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -32,7 +32,7 @@ use rand_chacha::ChaCha8Rng;
 use roamflow_evaluator::target_scores;
 use roamflow_meanflow::{MeanFlow, Sampler};
 use roamflow_world::collision::CollisionWorld;
-use roamflow_world::{DistanceField, distance_field::DEFAULT_CELL};
+use roamflow_world::{DistanceField, World, distance_field::DEFAULT_CELL};
 use serde::{Deserialize, Serialize};
 
 use super::config::Stage1Config;
@@ -61,6 +61,9 @@ pub struct StepRecord {
     pub distance_loss: f64,
     /// Evaluator's mean squared error.
     pub evaluator_loss: f64,
+    /// Evaluator's ranking term (row-centred squared error).
+    #[serde(default)]
+    pub evaluator_ranking_loss: f64,
     /// Mean target score of the proposals.
     pub target_mean: f64,
     /// Learning rate used.
@@ -82,6 +85,9 @@ pub struct EpochRecord {
     pub val_distance_loss: f64,
     /// Evaluator MSE on proposals for the held-out samples.
     pub val_evaluator_loss: f64,
+    /// Evaluator ranking term on the held-out samples.
+    #[serde(default)]
+    pub val_evaluator_ranking_loss: f64,
     /// Offline metrics on the held-out samples.
     pub metrics: OfflineMetrics,
 }
@@ -141,11 +147,33 @@ pub fn distance_fields(dataset: &Dataset) -> Result<Vec<DistanceField>> {
         .collect()
 }
 
+/// The worlds of every scene of a dataset (for the geodesic labels of nearby views).
+pub fn scene_worlds(dataset: &Dataset) -> Result<Vec<World>> {
+    (0..dataset.scenes.len())
+        .map(|i| Ok(dataset.world(i)?))
+        .collect()
+}
+
+impl Losses {
+    /// The MeanFlow loss and MSE, zeros for a batch without imitated goals.
+    fn meanflow_terms(&self) -> (Tensor<1>, Tensor<1>) {
+        match &self.meanflow {
+            Some(m) => (m.loss.clone(), m.mse.clone()),
+            None => {
+                let zero = self.distance.zeros_like().detach();
+                (zero.clone(), zero)
+            }
+        }
+    }
+}
+
 struct Losses {
     total: Tensor<1>,
-    meanflow: roamflow_meanflow::MeanFlowLoss,
+    /// `None` when no sample of the batch has an imitated goal.
+    meanflow: Option<roamflow_meanflow::MeanFlowLoss>,
     distance: Tensor<1>,
     evaluator: Tensor<1>,
+    evaluator_ranking: Tensor<1>,
     target_mean: f64,
 }
 
@@ -156,6 +184,7 @@ pub struct Stage1Trainer<'a> {
     val: Option<&'a Dataset>,
     train_fields: Vec<DistanceField>,
     val_fields: Vec<DistanceField>,
+    train_worlds: Vec<World>,
     indices: Vec<SampleIndex>,
     val_set: Vec<Sample>,
     policy: Option<RoamFlowPolicy>,
@@ -309,16 +338,25 @@ impl<'a> Stage1Trainer<'a> {
             evaluator_optimizer = evaluator_optimizer.load_record(evaluator);
         }
         let train_fields = distance_fields(train)?;
+        let train_worlds = scene_worlds(train)?;
         let (val_fields, val_set) = match val {
             Some(v) => {
                 let fields = distance_fields(v)?;
+                let worlds = scene_worlds(v)?;
                 let all = sample_indices(v);
                 let n = config.val_samples.min(all.len());
                 let mut rng = stream(config.seed, VAL_STREAM);
                 let set = (0..n)
                     .map(|k| {
                         let index = all[k * all.len() / n.max(1)];
-                        draw_sample(v, &config.policy.actions, &config.samples, index, &mut rng)
+                        draw_sample(
+                            v,
+                            &config.policy.actions,
+                            &config.samples,
+                            worlds.as_slice(),
+                            index,
+                            &mut rng,
+                        )
                     })
                     .collect::<Result<Vec<_>>>()?;
                 (fields, set)
@@ -332,6 +370,7 @@ impl<'a> Stage1Trainer<'a> {
             val,
             train_fields,
             val_fields,
+            train_worlds,
             indices,
             val_set,
             policy: Some(policy),
@@ -435,14 +474,26 @@ impl<'a> Stage1Trainer<'a> {
         let input = policy.encoder_input(&observations, &goals, &device)?;
         let context = policy.encoder.forward(&input)?.context;
 
-        let expert: Vec<f32> = samples
-            .iter()
-            .flat_map(|s| s.normalized.iter().copied())
-            .collect();
-        let x = Tensor::<3>::from_data(TensorData::new(expert, [b, t, 2]), &device);
-        let meanflow = self
-            .objective
-            .loss(&policy.generator, x, context.clone(), rng)?;
+        // Imitation only where the expert's waypoints lead to the goal.
+        let imitated: Vec<usize> = (0..b).filter(|&k| samples[k].kind.imitated()).collect();
+        let meanflow = if imitated.is_empty() {
+            None
+        } else {
+            let expert: Vec<f32> = imitated
+                .iter()
+                .flat_map(|&k| samples[k].normalized.iter().copied())
+                .collect();
+            let m = imitated.len();
+            let x = Tensor::<3>::from_data(TensorData::new(expert, [m, t, 2]), &device);
+            let rows: Vec<i64> = imitated.iter().map(|&k| k as i64).collect();
+            let rows = Tensor::<1, Int>::from_data(TensorData::new(rows, [m]), &device);
+            let cond = if m == b {
+                context.clone()
+            } else {
+                context.clone().select(0, rows)
+            };
+            Some(self.objective.loss(&policy.generator, x, cond, rng)?)
+        };
 
         let distance_target: Vec<f32> = samples.iter().map(|s| s.distance).collect();
         let distance_target =
@@ -477,16 +528,26 @@ impl<'a> Stage1Trainer<'a> {
         let targets = Tensor::<2>::from_data(TensorData::new(targets, [b, n]), &device);
         let evaluator = policy
             .evaluator
-            .loss(context.detach(), trajectories, targets)?;
+            .loss_terms(context.detach(), trajectories, targets)?;
 
-        let total = meanflow.loss.clone()
-            + distance.clone().mul_scalar(self.config.distance_weight)
-            + evaluator.clone().mul_scalar(self.config.evaluator_weight);
+        let mut total = distance.clone().mul_scalar(self.config.distance_weight)
+            + evaluator
+                .mse
+                .clone()
+                .mul_scalar(self.config.evaluator_weight)
+            + evaluator
+                .ranking
+                .clone()
+                .mul_scalar(self.config.evaluator_ranking_weight);
+        if let Some(m) = &meanflow {
+            total = total + m.loss.clone();
+        }
         Ok(Losses {
             total,
             meanflow,
             distance,
-            evaluator,
+            evaluator: evaluator.mse,
+            evaluator_ranking: evaluator.ranking,
             target_mean,
         })
     }
@@ -501,7 +562,8 @@ impl<'a> Stage1Trainer<'a> {
         let order = self.batch_order(epoch)[position * batch..(position + 1) * batch].to_vec();
         let picked: Vec<SampleIndex> = order.iter().map(|&i| self.indices[i]).collect();
         let mut rng = stream(self.config.seed, STEP_STREAM + self.step as u64);
-        // Dropout and stochastic depth draw from the device's generator.
+        // Dropout and stochastic depth draw from the device's generator. It is one per
+        // process: two trainers stepping concurrently in one process are not reproducible.
         self.device
             .seed(self.config.seed ^ (self.step as u64).wrapping_mul(0x9E37_79B9));
         let samples = picked
@@ -511,6 +573,7 @@ impl<'a> Stage1Trainer<'a> {
                     self.train,
                     &self.config.policy.actions,
                     &self.config.samples,
+                    self.train_worlds.as_slice(),
                     i,
                     &mut rng,
                 )
@@ -540,13 +603,15 @@ impl<'a> Stage1Trainer<'a> {
                 return Err(e);
             }
         };
+        let (mf_loss, mf_mse) = losses.meanflow_terms();
         let values = to_vec(Tensor::cat(
             vec![
                 losses.total.clone().detach().inner(),
-                losses.meanflow.loss.clone().detach().inner(),
-                losses.meanflow.mse.clone().inner(),
+                mf_loss.detach().inner(),
+                mf_mse.inner(),
                 losses.distance.clone().detach().inner(),
                 losses.evaluator.clone().detach().inner(),
+                losses.evaluator_ranking.clone().detach().inner(),
             ],
             0,
         ));
@@ -557,7 +622,8 @@ impl<'a> Stage1Trainer<'a> {
                 return Err(Error::Input {
                     what: "training loss",
                     reason: format!(
-                        "not finite at step {} (total, meanflow, mse, distance, evaluator = {v:?}); \
+                        "not finite at step {} (total, meanflow, mse, distance, evaluator, \
+                         ranking = {v:?}); \
                          lower the learning rate",
                         self.step
                     ),
@@ -586,6 +652,7 @@ impl<'a> Stage1Trainer<'a> {
             meanflow_mse: values[2] as f64,
             distance_loss: values[3] as f64,
             evaluator_loss: values[4] as f64,
+            evaluator_ranking_loss: values[5] as f64,
             target_mean: losses.target_mean,
             learning_rate: lr,
             seconds: started.elapsed().as_secs_f64(),
@@ -606,25 +673,41 @@ impl<'a> Stage1Trainer<'a> {
         }
         let policy = self.policy().clone().valid();
         let mut rng = stream(self.config.seed, VAL_STREAM + 1 + epoch as u64);
-        let (mut mf, mut dist, mut eval, mut n) = (0.0, 0.0, 0.0, 0.0);
+        let (mut mf, mut mf_n, mut dist, mut eval, mut rank, mut n) =
+            (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         for chunk in self.val_set.chunks(self.config.batch_size) {
             let images = batch_images(val, chunk, None, &mut rng);
             let l = self.losses(&policy, val, &self.val_fields, chunk, &images, &mut rng)?;
+            let imitated = chunk.iter().filter(|s| s.kind.imitated()).count() as f64;
             let v = to_vec(Tensor::cat(
-                vec![l.meanflow.mse, l.distance, l.evaluator],
+                vec![
+                    l.meanflow_terms().1,
+                    l.distance,
+                    l.evaluator,
+                    l.evaluator_ranking,
+                ],
                 0,
             ))?;
             let w = chunk.len() as f64;
-            mf += v[0] as f64 * w;
+            mf += v[0] as f64 * imitated;
+            mf_n += imitated;
             dist += v[1] as f64 * w;
             eval += v[2] as f64 * w;
+            rank += v[3] as f64 * w;
             n += w;
         }
+        // Trajectory metrics where the expert's waypoints are the answer.
+        let imitated: Vec<Sample> = self
+            .val_set
+            .iter()
+            .filter(|s| s.kind.imitated())
+            .cloned()
+            .collect();
         let metrics = evaluate(
             &policy,
             val,
             &self.val_fields,
-            &self.val_set,
+            &imitated,
             self.config.eval_candidates,
             &self.config.target,
             self.config.robot_radius,
@@ -634,9 +717,10 @@ impl<'a> Stage1Trainer<'a> {
         Ok(Some(EpochRecord {
             epoch,
             step: self.step,
-            val_meanflow_mse: mf / n,
+            val_meanflow_mse: mf / mf_n.max(1.0),
             val_distance_loss: dist / n,
             val_evaluator_loss: eval / n,
+            val_evaluator_ranking_loss: rank / n,
             metrics,
         }))
     }
@@ -717,7 +801,11 @@ impl<'a> Stage1Trainer<'a> {
             bar.set_message(message);
             bar.inc(1);
             let epoch_end = self.step.is_multiple_of(spe) || self.step == total;
-            if epoch_end && let Some(e) = self.validate(record.epoch)? {
+            let val_due =
+                self.config.val_every > 0 && self.step.is_multiple_of(self.config.val_every);
+            if (epoch_end || val_due)
+                && let Some(e) = self.validate(record.epoch)?
+            {
                 let line = format!(
                     "epoch {}: val mf {:.4}, ADE chosen {:.3} m / best {:.3} m, spearman {:.3}, close {:.1}%",
                     e.epoch,
@@ -762,11 +850,11 @@ impl<'a> Stage1Trainer<'a> {
 /// Writes `train.csv`, `val.csv` and `curves.png` for `history` into `out`.
 pub fn write_curves(history: &History, out: &Path) -> Result<()> {
     let mut train = String::from(
-        "step,epoch,loss,meanflow_loss,meanflow_mse,distance_loss,evaluator_loss,target_mean,learning_rate,seconds\n",
+        "step,epoch,loss,meanflow_loss,meanflow_mse,distance_loss,evaluator_loss,target_mean,learning_rate,seconds,evaluator_ranking_loss\n",
     );
     for s in &history.steps {
         train.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{:.4}\n",
+            "{},{},{},{},{},{},{},{},{},{:.4},{}\n",
             s.step,
             s.epoch,
             s.loss,
@@ -776,16 +864,17 @@ pub fn write_curves(history: &History, out: &Path) -> Result<()> {
             s.evaluator_loss,
             s.target_mean,
             s.learning_rate,
-            s.seconds
+            s.seconds,
+            s.evaluator_ranking_loss
         ));
     }
     let mut val = String::from(
-        "epoch,step,val_meanflow_mse,val_distance_loss,val_evaluator_loss,chosen_ade_m,chosen_fde_m,best_ade_m,random_ade_m,spearman,chosen_close_share,random_close_share,distance_mae\n",
+        "epoch,step,val_meanflow_mse,val_distance_loss,val_evaluator_loss,chosen_ade_m,chosen_fde_m,best_ade_m,random_ade_m,spearman,chosen_close_share,random_close_share,distance_mae,val_evaluator_ranking_loss\n",
     );
     for e in &history.epochs {
         let m = &e.metrics;
         val.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             e.epoch,
             e.step,
             e.val_meanflow_mse,
@@ -798,7 +887,8 @@ pub fn write_curves(history: &History, out: &Path) -> Result<()> {
             m.spearman,
             m.chosen_close_share,
             m.random_close_share,
-            m.distance_mae
+            m.distance_mae,
+            e.val_evaluator_ranking_loss
         ));
     }
     for (name, text) in [("train.csv", train), ("val.csv", val)] {
@@ -850,9 +940,11 @@ fn curves_figure(history: &History) -> Figure {
                 .series("train", per_step(|s| s.meanflow_mse))
                 .series("val", per_epoch(|e| e.val_meanflow_mse))
                 .log_y(true),
-            Chart::new("Evaluator MSE", "step", "mse")
+            Chart::new("Evaluator MSE and ranking term", "step", "mse")
                 .series("train", per_step(|s| s.evaluator_loss))
                 .series("val", per_epoch(|e| e.val_evaluator_loss))
+                .series("train ranking", per_step(|s| s.evaluator_ranking_loss))
+                .series("val ranking", per_epoch(|e| e.val_evaluator_ranking_loss))
                 .log_y(true),
             Chart::new("Distance head MSE", "step", "strides^2")
                 .series("train", per_step(|s| s.distance_loss))

@@ -156,6 +156,21 @@ impl EvaluatorHead {
         trajectories: Tensor<4>,
         targets: Tensor<2>,
     ) -> Result<Tensor<1>> {
+        Ok(self.loss_terms(cond, trajectories, targets)?.mse)
+    }
+
+    /// Eq. 8's mean squared error and a ranking term next to it: the mean squared error
+    /// of the scores and targets after each row (one observation's `N` candidates) is
+    /// centred on its own mean. The plain regression is dominated by how good an
+    /// observation's candidates are on the whole; selection only uses the differences
+    /// within a row, which the centred term isolates. It is zero for scores that equal
+    /// the targets up to a per-row offset.
+    pub fn loss_terms(
+        &self,
+        cond: Tensor<2>,
+        trajectories: Tensor<4>,
+        targets: Tensor<2>,
+    ) -> Result<EvaluatorLoss> {
         let scores = self.forward(cond, trajectories)?;
         if scores.dims() != targets.dims() {
             return Err(shape_error(
@@ -167,11 +182,81 @@ impl EvaluatorHead {
         if targets.clone().contains_nan().into_scalar::<bool>() {
             return Err(EvaluatorError::NonFinite { what: "targets" });
         }
-        Ok((scores - targets).powi_scalar(2).mean())
+        let error = scores - targets;
+        let centred = error.clone() - error.clone().mean_dim(1);
+        Ok(EvaluatorLoss {
+            mse: error.powi_scalar(2).mean(),
+            ranking: centred.powi_scalar(2).mean(),
+        })
     }
 
     /// Number of trainable parameters.
     pub fn num_parameters(&self) -> usize {
         self.num_params()
+    }
+}
+
+/// The two terms of [`EvaluatorHead::loss_terms`], one element each.
+#[derive(Clone, Debug)]
+pub struct EvaluatorLoss {
+    /// Eq. 8: mean squared error of scores and targets.
+    pub mse: Tensor<1>,
+    /// Mean squared error after centring each row: how well the head ranks one
+    /// observation's candidates.
+    pub ranking: Tensor<1>,
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::tensor::{Device, Tensor, TensorData};
+
+    use super::*;
+
+    #[test]
+    fn ranking_term_ignores_a_per_row_offset_and_sees_a_swap() {
+        let device = Device::flex();
+        let head = EvaluatorConfig {
+            cond_dim: 4,
+            horizon: 2,
+            ..EvaluatorConfig::default()
+        }
+        .init(&device)
+        .unwrap();
+        let cond = Tensor::<2>::from_data(TensorData::new(vec![0.3f32; 8], [2, 4]), &device);
+        let traj: Vec<f32> = (0..2 * 3 * 2 * 2).map(|k| 0.1 * k as f32).collect();
+        let traj = Tensor::<4>::from_data(TensorData::new(traj, [2, 3, 2, 2]), &device);
+        let scores: Vec<f32> = head
+            .forward(cond.clone(), traj.clone())
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let value = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
+        // Targets = scores + a different constant per row: MSE > 0, ranking = 0.
+        let shifted: Vec<f32> = scores
+            .iter()
+            .enumerate()
+            .map(|(k, s)| s + if k < 3 { 5.0 } else { -2.0 })
+            .collect();
+        let targets = Tensor::<2>::from_data(TensorData::new(shifted, [2, 3]), &device);
+        let l = head
+            .loss_terms(cond.clone(), traj.clone(), targets)
+            .unwrap();
+        assert!(
+            (value(&l.mse) - (25.0 + 4.0) / 2.0).abs() < 1e-3,
+            "{}",
+            value(&l.mse)
+        );
+        assert!(value(&l.ranking) < 1e-8, "{}", value(&l.ranking));
+        // Swapping two targets of a row changes the ranking term by the hand value.
+        let mut swapped = scores.clone();
+        swapped.swap(0, 1);
+        let d = scores[0] - scores[1];
+        let targets = Tensor::<2>::from_data(TensorData::new(swapped, [2, 3]), &device);
+        let l = head.loss_terms(cond, traj, targets).unwrap();
+        // Row 0 errors: (d, -d, 0), centred the same; mean over 6 entries.
+        let expected = 2.0 * d * d / 6.0;
+        assert!((value(&l.ranking) - expected).abs() < 1e-5 * (1.0 + expected));
+        assert!((value(&l.mse) - expected).abs() < 1e-5 * (1.0 + expected));
     }
 }

@@ -39,6 +39,6 @@ pub mod select;
 pub mod target;
 
 pub use error::{EvaluatorError, Result};
-pub use head::{EvaluatorConfig, EvaluatorHead};
+pub use head::{EvaluatorConfig, EvaluatorHead, EvaluatorLoss};
 pub use select::{Selection, select_best, select_random, spearman};
 pub use target::{ClearanceField, ScoreParts, TargetConfig, target_score, target_scores};

@@ -1,0 +1,137 @@
+//! Goal sampling for Stage I: which goals are imitated, and the distance labels of each kind.
+
+mod common;
+
+use common::TempDir;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use roamflow::actions::ActionSpace;
+use roamflow::dataset::{CollectConfig, Dataset, collect};
+use roamflow::stage1::{
+    GoalKind, SampleConfig, draw_sample, pose_distance_strides, sample_indices, scene_worlds,
+};
+use roamflow_world::{CameraConfig, Pose2, Split};
+
+#[test]
+fn pose_distance_label_by_hand() {
+    let c = SampleConfig::default();
+    let at = Pose2::new(0.0, 0.0, 0.0);
+    let goal = Pose2::new(1.0, 0.0, std::f32::consts::FRAC_PI_2);
+    // 1 m at 0.25 m per stride, a quarter turn at 0.5 rad per stride.
+    let d = pose_distance_strides(Some(1.0), at, goal, 0.25, &c);
+    assert!((d - (4.0 + std::f32::consts::PI)).abs() < 1e-5, "{d}");
+    // Headings wrap: 350° against 10° is a 20° turn.
+    let a = Pose2::new(0.0, 0.0, 350f32.to_radians());
+    let b = Pose2::new(0.0, 0.0, 10f32.to_radians());
+    let d = pose_distance_strides(Some(0.0), a, b, 0.25, &c);
+    assert!((d - 20f32.to_radians() / 0.5).abs() < 1e-4, "{d}");
+    // Unreachable and far goals get the cap.
+    assert_eq!(
+        pose_distance_strides(None, at, goal, 0.25, &c),
+        c.max_distance
+    );
+    assert_eq!(
+        pose_distance_strides(Some(50.0), at, goal, 0.25, &c),
+        c.max_distance
+    );
+}
+
+#[test]
+fn goal_probabilities_are_checked() {
+    let bad = SampleConfig {
+        nearby_goal_prob: 0.6,
+        other_scene_goal_prob: 0.4,
+        ..SampleConfig::default()
+    };
+    assert!(bad.validate().is_err(), "no imitated goals left");
+    let bad = SampleConfig {
+        nearby_radius_m: 0.0,
+        ..SampleConfig::default()
+    };
+    assert!(bad.validate().is_err());
+    SampleConfig::default().validate().unwrap();
+}
+
+#[test]
+fn every_goal_kind_has_its_label() {
+    let tmp = TempDir::new("samples");
+    let config = CollectConfig {
+        split: Split::Train,
+        episodes: 6,
+        episodes_per_scene: 3,
+        seed: 5,
+        camera: CameraConfig {
+            width: 16,
+            height: 16,
+            ..CameraConfig::default()
+        },
+        ..CollectConfig::default()
+    };
+    collect(&config, tmp.path()).unwrap();
+    let data = Dataset::load(tmp.path()).unwrap();
+    assert!(data.scenes.len() >= 2, "negatives need a second scene");
+    let worlds = scene_worlds(&data).unwrap();
+    let actions = ActionSpace::default();
+    let c = SampleConfig::default();
+    let indices = sample_indices(&data);
+    let draw = |seed: u64| {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        indices
+            .iter()
+            .step_by(3)
+            .map(|&i| draw_sample(&data, &actions, &c, worlds.as_slice(), i, &mut rng).unwrap())
+            .collect::<Vec<_>>()
+    };
+    let samples = draw(1);
+    assert_eq!(samples, draw(1), "the same seed draws the same goals");
+    let count = |k: GoalKind| samples.iter().filter(|s| s.kind == k).count();
+    let n = samples.len() as f64;
+    for (kind, p) in [
+        (GoalKind::OtherScene, c.other_scene_goal_prob),
+        (GoalKind::Nearby, c.nearby_goal_prob),
+    ] {
+        let share = count(kind) as f64 / n;
+        assert!(
+            (share - p).abs() < 0.08,
+            "{kind:?}: share {share:.3} of {n} against {p}"
+        );
+    }
+    assert!(count(GoalKind::Final) > 0 && count(GoalKind::Ahead) > 0);
+    let stride = actions.waypoint_stride as f32;
+    for s in &samples {
+        let own = &data.trajectories[s.index.trajectory];
+        let goal_traj = &data.trajectories[s.goal_trajectory];
+        let goal = goal_traj.poses[s.goal_frame];
+        match s.kind {
+            GoalKind::Final | GoalKind::Ahead => {
+                assert!(s.kind.imitated());
+                assert_eq!(s.goal_trajectory, s.index.trajectory);
+                assert!(s.goal_frame > s.index.frame);
+                let temporal = (s.goal_frame - s.index.frame) as f32 / stride;
+                assert_eq!(s.distance, temporal.min(c.max_distance));
+                if s.kind == GoalKind::Final {
+                    assert_eq!(s.goal_frame, own.poses.len() - 1);
+                }
+            }
+            GoalKind::Nearby => {
+                assert!(!s.kind.imitated());
+                assert_eq!(goal_traj.scene, own.scene);
+                if s.goal_trajectory == s.index.trajectory {
+                    assert!(s.goal_frame <= s.index.frame, "never the imitated future");
+                }
+                let euclid = (goal.x - s.pose.x).hypot(goal.y - s.pose.y);
+                assert!(euclid <= c.nearby_radius_m + 1e-4);
+                let geodesic =
+                    worlds[own.scene].geodesic_distance(s.pose.position(), goal.position());
+                let label = pose_distance_strides(geodesic, s.pose, goal, actions.spacing_m, &c);
+                assert_eq!(s.distance, label);
+                assert!(s.distance >= (euclid / actions.spacing_m).min(c.max_distance) - 1e-3);
+            }
+            GoalKind::OtherScene => {
+                assert!(!s.kind.imitated());
+                assert_ne!(goal_traj.scene, own.scene);
+                assert_eq!(s.distance, c.max_distance);
+            }
+        }
+    }
+}
