@@ -15,7 +15,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use roamflow::RoamFlowPolicy;
 use roamflow::device::DeviceSpec;
-use roamflow::navigation::{Benchmark, HarnessConfig, Method, Selection, Summary};
+use roamflow::navigation::{Benchmark, GraphConfig, HarnessConfig, Method, Selection, Summary};
 use roamflow_world::{SceneFamily, Split};
 
 /// The policy shipped with the repository (see `checkpoints/README.md`).
@@ -63,6 +63,9 @@ struct Args {
     /// Top-down figures for this many episodes.
     #[arg(long, default_value_t = 6)]
     figures: usize,
+    /// Coverage tours of the graph after its random tours (0: random tours only).
+    #[arg(long, default_value_t = 8)]
+    coverage_tours: usize,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -86,13 +89,19 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         image_size,
         figures: args.figures,
         stop_distance: args.stop_distance,
+        graph: GraphConfig {
+            max_coverage_tours: args.coverage_tours,
+            ..GraphConfig::default()
+        },
         ..HarnessConfig::default()
     };
     let bench = Benchmark::prepare(config)?;
+    let nodes: usize = bench.scenes.iter().map(|s| s.graph.map.len()).sum();
     eprintln!(
-        "{} episodes in {} scenes",
+        "{} episodes in {} scenes, graphs of {:.0} nodes on average",
         bench.episodes.len(),
-        bench.scenes.len()
+        bench.scenes.len(),
+        nodes as f64 / bench.scenes.len().max(1) as f64
     );
     std::fs::create_dir_all(&args.out)?;
     let mut jsonl = std::fs::File::create(args.out.join("episodes.jsonl"))?;

@@ -86,3 +86,53 @@ fn every_method_runs_the_same_episodes() {
     let img = image::open(&figure).expect("the figure is a PNG");
     assert!(img.width() > 100 && img.height() > 100);
 }
+
+#[test]
+fn graphs_cover_their_scenes_and_are_connected() {
+    use rand::SeedableRng;
+    use roamflow_world::Vec2;
+    let bench = bench(4);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(77);
+    for scene in &bench.scenes {
+        let map = &scene.graph.map;
+        let nodes: Vec<Vec2> = map
+            .nodes()
+            .iter()
+            .map(|n| n.pose.map(|p| Vec2::new(p.x, p.y)).unwrap())
+            .collect();
+        // Every node reaches every other on the graph.
+        for b in 1..nodes.len() {
+            assert!(
+                map.shortest_path(0, b).unwrap().is_some(),
+                "{}: node {b} is cut off",
+                scene.name
+            );
+        }
+        // Places of the graph's piece drawn independently of the builder: nearly all have
+        // a node within 2 m along the navmesh (1.5 m in sight is the builder's aim).
+        let navmesh = scene.world.navmesh();
+        let piece = navmesh.piece_of(nodes[0]);
+        let (mut near, mut total) = (0, 0);
+        for _ in 0..200 {
+            let Some(p) = navmesh.sample_point(&mut rng) else {
+                continue;
+            };
+            if navmesh.piece_of(p) != piece {
+                continue;
+            }
+            total += 1;
+            let best = nodes
+                .iter()
+                .filter_map(|&q| scene.world.geodesic_distance(p, q))
+                .fold(f32::INFINITY, f32::min);
+            near += usize::from(best <= 2.0);
+        }
+        assert!(total > 50);
+        let share = near as f64 / total as f64;
+        assert!(
+            share >= 0.97,
+            "{}: {share:.3} of places covered",
+            scene.name
+        );
+    }
+}

@@ -2,7 +2,9 @@
 //!
 //! A traversal is a tour through random navmesh points along shortest paths, as a person
 //! recording the graph would walk; a node is placed every [`GraphConfig::node_spacing_m`]
-//! metres. Traversals are joined where they pass the same place (within
+//! metres. After the random tours, coverage tours start at a recorded node and visit the
+//! places still farther than [`GraphConfig::coverage_m`] from every node (in line of
+//! sight), until none is left, so that no room is missing from the graph. Traversals are joined where they pass the same place (within
 //! [`GraphConfig::connect_radius_m`] with a free line of sight), so the graph covers the
 //! scene and localization is a real problem, not a walk along the episode's own route.
 //!
@@ -36,6 +38,11 @@ pub struct GraphConfig {
     pub connect_radius_m: f32,
     /// Views per node at evenly spaced headings. Default 8.
     pub views: usize,
+    /// Every free place should have a node within this distance in line of sight;
+    /// coverage tours go to the places that do not. Default 1.5 m.
+    pub coverage_m: f32,
+    /// At most this many coverage tours after the random ones. Default 8.
+    pub max_coverage_tours: usize,
 }
 
 impl Default for GraphConfig {
@@ -46,6 +53,8 @@ impl Default for GraphConfig {
             node_spacing_m: 1.0,
             connect_radius_m: 1.2,
             views: 8,
+            coverage_m: 1.5,
+            max_coverage_tours: 8,
         }
     }
 }
@@ -86,13 +95,17 @@ impl NavGraph {
         view_yaw(k, self.views)
     }
 
-    /// The node whose recorded position is nearest to `p` (evaluation only: the agent
-    /// never calls this).
-    pub fn nearest_node(&self, p: Vec2) -> Option<usize> {
+    /// The node whose recorded position is nearest to `p` along the navmesh (geodesic
+    /// distance, so that a node behind a wall does not count as near; evaluation only: the
+    /// agent never calls this).
+    pub fn nearest_node(&self, world: &World, p: Vec2) -> Option<usize> {
         self.map
             .nodes()
             .iter()
-            .filter_map(|n| n.pose.map(|q| (n.id, (q.x - p.x).hypot(q.y - p.y))))
+            .filter_map(|n| {
+                let q = n.pose?;
+                Some((n.id, world.geodesic_distance(p, Vec2::new(q.x, q.y))?))
+            })
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(id, _)| id)
     }
@@ -134,6 +147,9 @@ fn resample(points: &[Vec2], spacing: f32) -> Vec<(Vec2, f32)> {
     out
 }
 
+/// Places probed for coverage.
+const COVERAGE_PROBES: usize = 400;
+
 /// Records the graph of `world` with `camera` (whose image size is the policy's).
 pub fn build_graph(
     world: &World,
@@ -161,6 +177,27 @@ pub fn build_graph(
     let mut poses: Vec<Pose2> = Vec::new();
     let mut traversal_of: Vec<usize> = Vec::new();
     let mut edges: Vec<(usize, usize, f32)> = Vec::new();
+    let collision = world.collision();
+    let mut record =
+        |route: &[Vec2], t: usize, poses: &mut Vec<Pose2>, traversal_of: &mut Vec<usize>| {
+            let first = poses.len();
+            for (p, yaw) in resample(route, config.node_spacing_m) {
+                if poses.len() > first {
+                    edges.push((poses.len() - 1, poses.len(), 1.0));
+                }
+                poses.push(Pose2::new(p.x, p.y, yaw));
+                traversal_of.push(t);
+            }
+        };
+    let tour = |stops: &[Vec2]| {
+        let mut route: Vec<Vec2> = Vec::new();
+        for w in stops.windows(2) {
+            if let Some(path) = world.shortest_path(w[0], w[1]) {
+                route.extend(path.into_iter().skip(usize::from(!route.is_empty())));
+            }
+        }
+        route
+    };
     for t in 0..config.traversals {
         let mut stops = Vec::new();
         let mut tries = 0;
@@ -172,25 +209,52 @@ pub fn build_graph(
                 stops.push(p);
             }
         }
-        let mut route: Vec<Vec2> = Vec::new();
-        for w in stops.windows(2) {
-            if let Some(path) = world.shortest_path(w[0], w[1]) {
-                route.extend(path.into_iter().skip(usize::from(!route.is_empty())));
-            }
+        record(&tour(&stops), t, &mut poses, &mut traversal_of);
+    }
+    // Coverage: probe places of the piece; a probe is covered by a node near it in sight.
+    let probes: Vec<Vec2> = (0..COVERAGE_PROBES)
+        .filter_map(|_| navmesh.sample_point(rng))
+        .filter(|&p| navmesh.piece_of(p) == piece)
+        .collect();
+    let covered = |p: Vec2, poses: &[Pose2]| {
+        poses.iter().any(|q| {
+            let q = q.position();
+            p.distance(q) <= config.coverage_m && collision.segment_is_free(p, q, 0.0)
+        })
+    };
+    for t in config.traversals..config.traversals + config.max_coverage_tours {
+        let mut open: Vec<Vec2> = probes
+            .iter()
+            .copied()
+            .filter(|&p| !covered(p, &poses))
+            .collect();
+        let Some(&target) = open.first() else {
+            break;
+        };
+        // Start on the graph (at the node nearest the first open place), then visit the
+        // open places nearest-first.
+        let start = poses
+            .iter()
+            .map(|q| q.position())
+            .min_by(|a, b| a.distance(target).total_cmp(&b.distance(target)))
+            .unwrap_or(target);
+        let mut stops = vec![start];
+        while stops.len() < config.stops_per_traversal + 1 && !open.is_empty() {
+            let here = *stops.last().expect("not empty");
+            let (k, _) = open
+                .iter()
+                .enumerate()
+                .min_by(|a, b| a.1.distance(here).total_cmp(&b.1.distance(here)))
+                .expect("not empty");
+            let next = open.swap_remove(k);
+            open.retain(|&p| p.distance(next) > config.coverage_m);
+            stops.push(next);
         }
-        let first = poses.len();
-        for (p, yaw) in resample(&route, config.node_spacing_m) {
-            if poses.len() > first {
-                edges.push((poses.len() - 1, poses.len(), 1.0));
-            }
-            poses.push(Pose2::new(p.x, p.y, yaw));
-            traversal_of.push(t);
-        }
+        record(&tour(&stops), t, &mut poses, &mut traversal_of);
     }
     if poses.is_empty() {
         return Err(Error::config("graph", "no traversal could be recorded"));
     }
-    let collision = world.collision();
     let robot_radius = world.robot().radius;
     let before = edges.len();
     for a in 0..poses.len() {

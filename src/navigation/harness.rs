@@ -213,6 +213,8 @@ pub struct Benchmark {
     pub episodes: Vec<PreparedEpisode>,
 }
 
+const EPISODE_SALT: u64 = 0x5EED_E915_0DE5;
+
 fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(stream);
@@ -259,8 +261,14 @@ impl Benchmark {
                 continue;
             };
             let camera = Camera::new(world.scene(), camera_config)?;
-            let mut rng = stream(config.seed, seed);
-            let graph = build_graph(&world, &camera, &config.graph, &mut rng)?;
+            // Separate streams: the episodes do not change with the graph's settings.
+            let graph = build_graph(
+                &world,
+                &camera,
+                &config.graph,
+                &mut stream(config.seed, seed),
+            )?;
+            let mut rng = stream(config.seed ^ EPISODE_SALT, seed);
             let scene_index = scenes.len();
             let mut added = 0;
             let mut attempts = 0;
@@ -407,9 +415,9 @@ impl Benchmark {
         let tracker = WaypointTracker::new(c.tracker)?;
         let robot = *scene.world.robot();
         let mut navigator = Navigator::new(c.navigator).map_err(topo)?;
-        let goal_node = driver.localize_goal(&navigator, graph, e)?;
+        let goal_node = driver.localize_goal(&navigator, scene, e)?;
         let mut frame = scene.camera.render(trace.pose)?;
-        let mut subgoal = driver.start(&mut navigator, graph, &frame, trace.pose, goal_node)?;
+        let mut subgoal = driver.start(&mut navigator, scene, &frame, trace.pose, goal_node)?;
         let mut approaching = false;
         let mut plan: Option<(Pose2, Vec<[f32; 2]>)> = None;
         while trace.steps < c.max_steps {
@@ -417,12 +425,12 @@ impl Benchmark {
                 frame = scene.camera.render(trace.pose)?;
                 let localize = trace.steps.is_multiple_of(c.localize_every.max(1));
                 if trace.steps > 0 && localize {
-                    subgoal = driver.update(&mut navigator, graph, &frame, trace.pose)?;
+                    subgoal = driver.update(&mut navigator, scene, &frame, trace.pose)?;
                 }
                 if localize {
                     trace.localizations += 1;
                 }
-                let truth = graph.nearest_node(trace.pose.position());
+                let truth = graph.nearest_node(&scene.world, trace.pose.position());
                 let chosen = graph.map.node(subgoal.current).and_then(|n| n.pose);
                 let close =
                     chosen.is_some_and(|p| (p.x - trace.pose.x).hypot(p.y - trace.pose.y) <= 1.0);
@@ -545,13 +553,13 @@ trait Driver {
     fn localize_goal(
         &mut self,
         nav: &Navigator,
-        graph: &NavGraph,
+        scene: &PreparedScene,
         e: &PreparedEpisode,
     ) -> Result<usize>;
     fn start(
         &mut self,
         nav: &mut Navigator,
-        graph: &NavGraph,
+        scene: &PreparedScene,
         frame: &RgbdFrame,
         pose: Pose2,
         goal_node: usize,
@@ -559,7 +567,7 @@ trait Driver {
     fn update(
         &mut self,
         nav: &mut Navigator,
-        graph: &NavGraph,
+        scene: &PreparedScene,
         frame: &RgbdFrame,
         pose: Pose2,
     ) -> Result<roamflow_topomap::Subgoal>;
@@ -645,17 +653,17 @@ impl Driver for PolicyDriver<'_> {
     fn localize_goal(
         &mut self,
         nav: &Navigator,
-        graph: &NavGraph,
+        scene: &PreparedScene,
         e: &PreparedEpisode,
     ) -> Result<usize> {
         if self.oracle {
-            return StraightDriver.localize_goal(nav, graph, e);
+            return StraightDriver.localize_goal(nav, scene, e);
         }
         let mut model = HeadDistance {
             policy: self.policy,
         };
         Ok(nav
-            .localize_goal(&graph.map, &mut model, &Query::GoalImage(&e.goal_rgb))
+            .localize_goal(&scene.graph.map, &mut model, &Query::GoalImage(&e.goal_rgb))
             .map_err(topo)?
             .node)
     }
@@ -663,35 +671,40 @@ impl Driver for PolicyDriver<'_> {
     fn start(
         &mut self,
         nav: &mut Navigator,
-        graph: &NavGraph,
+        scene: &PreparedScene,
         frame: &RgbdFrame,
         pose: Pose2,
         goal_node: usize,
     ) -> Result<roamflow_topomap::Subgoal> {
         if self.oracle {
-            return StraightDriver.start(nav, graph, frame, pose, goal_node);
+            return StraightDriver.start(nav, scene, frame, pose, goal_node);
         }
         let mut model = HeadDistance {
             policy: self.policy,
         };
-        nav.start(&graph.map, &mut model, &Query::Frame(frame), goal_node)
-            .map_err(topo)
+        nav.start(
+            &scene.graph.map,
+            &mut model,
+            &Query::Frame(frame),
+            goal_node,
+        )
+        .map_err(topo)
     }
 
     fn update(
         &mut self,
         nav: &mut Navigator,
-        graph: &NavGraph,
+        scene: &PreparedScene,
         frame: &RgbdFrame,
         pose: Pose2,
     ) -> Result<roamflow_topomap::Subgoal> {
         if self.oracle {
-            return StraightDriver.update(nav, graph, frame, pose);
+            return StraightDriver.update(nav, scene, frame, pose);
         }
         let mut model = HeadDistance {
             policy: self.policy,
         };
-        nav.update(&graph.map, &mut model, &Query::Frame(frame))
+        nav.update(&scene.graph.map, &mut model, &Query::Frame(frame))
             .map_err(topo)
     }
 
@@ -745,9 +758,10 @@ const STRIDE_M: f32 = 0.25;
 
 impl StraightDriver {
     #[allow(clippy::type_complexity)]
-    fn distances(
-        map: &TopoMap<NodeViews>,
-    ) -> impl FnMut(&Pose2, &[&NodeViews]) -> std::result::Result<Vec<f32>, BoxError> + '_ {
+    fn distances<'m>(
+        map: &'m TopoMap<NodeViews>,
+        world: &'m World,
+    ) -> impl FnMut(&Pose2, &[&NodeViews]) -> std::result::Result<Vec<f32>, BoxError> + 'm {
         move |q: &Pose2, images: &[&NodeViews]| {
             // Node payloads carry no pose: find each node's pose by identity in the map.
             Ok(images
@@ -757,9 +771,8 @@ impl StraightDriver {
                         .iter()
                         .find(|n| std::ptr::eq(&n.image, *img))
                         .and_then(|n| n.pose)
-                        .map_or(f32::INFINITY, |np| {
-                            (np.x - q.x).hypot(np.y - q.y) / STRIDE_M
-                        })
+                        .and_then(|np| world.geodesic_distance(q.position(), Vec2::new(np.x, np.y)))
+                        .map_or(f32::INFINITY, |d| d / STRIDE_M)
                 })
                 .collect())
         }
@@ -770,36 +783,38 @@ impl Driver for StraightDriver {
     fn localize_goal(
         &mut self,
         _nav: &Navigator,
-        graph: &NavGraph,
+        scene: &PreparedScene,
         e: &PreparedEpisode,
     ) -> Result<usize> {
-        graph
-            .nearest_node(e.goal.position())
-            .ok_or_else(|| Error::config("graph", "empty graph"))
+        scene
+            .graph
+            .nearest_node(&scene.world, e.goal.position())
+            .ok_or_else(|| Error::config("graph", "no node is reachable from the goal"))
     }
 
     fn start(
         &mut self,
         nav: &mut Navigator,
-        graph: &NavGraph,
+        scene: &PreparedScene,
         _frame: &RgbdFrame,
         pose: Pose2,
         goal_node: usize,
     ) -> Result<roamflow_topomap::Subgoal> {
-        let mut model = Self::distances(&graph.map);
-        nav.start(&graph.map, &mut model, &pose, goal_node)
+        let mut model = Self::distances(&scene.graph.map, &scene.world);
+        nav.start(&scene.graph.map, &mut model, &pose, goal_node)
             .map_err(topo)
     }
 
     fn update(
         &mut self,
         nav: &mut Navigator,
-        graph: &NavGraph,
+        scene: &PreparedScene,
         _frame: &RgbdFrame,
         pose: Pose2,
     ) -> Result<roamflow_topomap::Subgoal> {
-        let mut model = Self::distances(&graph.map);
-        nav.update(&graph.map, &mut model, &pose).map_err(topo)
+        let mut model = Self::distances(&scene.graph.map, &scene.world);
+        nav.update(&scene.graph.map, &mut model, &pose)
+            .map_err(topo)
     }
 
     fn decide(
