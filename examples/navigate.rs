@@ -140,7 +140,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         if let Some(e) = write_error {
             return Err(e.into());
         }
-        let summary = Summary::of(&method.name(), &results);
+        let summary = Summary::of(&method.name(), &results, bench.config.success.distance_m);
         eprintln!("{}", serde_json::to_string(&summary)?);
         summaries.push(summary);
     }

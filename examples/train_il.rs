@@ -6,6 +6,11 @@
 //! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
 //!     --config small --out out/runs/small
 //! # interrupted? the same command with --resume continues from out/runs/small/checkpoint.rfp
+//!
+//! # fit an evaluator that also sees a 32-bin depth scan on the trained policy:
+//! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
+//!     --config small --init out/runs/small/policy.rfp --depth-scan 32 --evaluator-only \
+//!     --max-steps 600 --out out/runs/small-scan
 //! ```
 //!
 //! Writes `checkpoint.rfp` (resumable), `train.csv`, `val.csv`, `curves.png`, and at the
@@ -15,6 +20,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use roamflow::RoamFlowPolicy;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
 use roamflow::stage1::{Stage1Config, Stage1Trainer};
@@ -55,6 +61,16 @@ struct Args {
     /// Seed of the run.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Start from this policy's weights (its configuration replaces `--config`'s policy).
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Condition the evaluator on a depth scan of this many bearings as well as on C_t
+    /// (with `--init`: a fresh evaluator on the trained encoder and generator).
+    #[arg(long)]
+    depth_scan: Option<usize>,
+    /// Train the evaluator only (encoder and generator frozen).
+    #[arg(long)]
+    evaluator_only: bool,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -71,6 +87,29 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         config.learning_rate = lr;
     }
     config.max_steps = args.max_steps.or(config.max_steps);
+    config.evaluator_only = args.evaluator_only;
+    let start = match &args.init {
+        Some(path) => {
+            let policy = RoamFlowPolicy::load(path, &device.clone().inner())?;
+            let target = match args.depth_scan {
+                Some(bins) => policy.config.clone().with_depth_scan(bins),
+                None => policy.config.clone(),
+            };
+            let policy = if target == policy.config {
+                policy
+            } else {
+                policy.with_new_evaluator(target)?
+            };
+            config.policy = policy.config.clone();
+            Some(policy)
+        }
+        None => {
+            if let Some(bins) = args.depth_scan {
+                config.policy = config.policy.with_depth_scan(bins);
+            }
+            None
+        }
+    };
     let size = config.policy.image_size();
     let train = Dataset::load_resized(&args.data, size)?;
     let val = args
@@ -96,6 +135,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             t.set_epochs(e)?;
         }
         t
+    } else if let Some(policy) = start {
+        Stage1Trainer::from_policy(config, policy, &train, val.as_ref(), &device)?
     } else {
         Stage1Trainer::new(config, &train, val.as_ref(), &device)?
     };

@@ -47,6 +47,7 @@ pub mod error;
 pub mod navigation;
 pub mod plot;
 pub mod policy;
+pub mod scan;
 pub mod stage1;
 
 pub use device::{DeviceError, DeviceSpec};

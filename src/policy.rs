@@ -29,7 +29,7 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device, Tensor};
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use rand::Rng;
 use roamflow_encoder::preprocess::{depth_to_tensor, rgb_to_tensor};
 use roamflow_encoder::{EncoderConfig, EncoderInput, ObservationEncoder};
@@ -40,6 +40,7 @@ use serde::{Deserialize, Serialize};
 use crate::actions::ActionSpace;
 use crate::checkpoint::{self, CHECKPOINT_VERSION};
 use crate::error::{Error, Result};
+use crate::scan::DepthScanConfig;
 
 /// Everything that fixes a policy's architecture and its action representation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -58,6 +59,9 @@ pub struct PolicyConfig {
     /// Depth is divided by this many metres before the encoder (the camera's range).
     /// Default 10.
     pub max_depth_m: f32,
+    /// The depth scan given to the evaluator next to `C_t` (`bins = 0`: none, the
+    /// evaluator sees `C_t` only; see [`crate::scan`]). Default: none.
+    pub depth_scan: DepthScanConfig,
 }
 
 impl Default for PolicyConfig {
@@ -110,7 +114,16 @@ impl PolicyConfig {
             actions,
             sampler_steps: 1,
             max_depth_m: 10.0,
+            depth_scan: DepthScanConfig::default(),
         }
+    }
+
+    /// The same with the evaluator conditioned on `C_t` and a depth scan of `bins`
+    /// bearings (its input width grows by `bins`).
+    pub fn with_depth_scan(mut self, bins: usize) -> Self {
+        self.depth_scan.bins = bins;
+        self.evaluator.cond_dim = self.encoder.d_model + bins;
+        self
     }
 
     /// The input image size `[height, width]`.
@@ -133,7 +146,20 @@ impl PolicyConfig {
             }
         };
         check("generator.cond_dim", self.generator.cond_dim, d)?;
-        check("evaluator.cond_dim", self.evaluator.cond_dim, d)?;
+        check(
+            "evaluator.cond_dim",
+            self.evaluator.cond_dim,
+            d + self.depth_scan.bins,
+        )?;
+        if self.depth_scan.bins > 0 {
+            self.depth_scan.validate()?;
+            if self.depth_scan.bins > self.encoder.image_size[1] {
+                return Err(Error::config(
+                    "depth_scan.bins",
+                    "must not exceed the image width",
+                ));
+            }
+        }
         check(
             "generator.horizon",
             self.generator.horizon,
@@ -302,7 +328,8 @@ impl RoamFlowPolicy {
         };
         let normalized = sampler.generate(&self.generator, context.clone(), candidates, rng)?;
         let metres = self.config.actions.decode_tensor(normalized);
-        let scores = self.evaluator.forward(context.clone(), metres.clone())?;
+        let condition = self.evaluator_condition(context.clone(), observations)?;
+        let scores = self.evaluator.forward(condition, metres.clone())?;
         let distance = self.encoder.distance(context)?;
         let metres = to_vec(metres)?;
         let scores = to_vec(scores)?;
@@ -328,6 +355,54 @@ impl RoamFlowPolicy {
             });
         }
         Ok(out)
+    }
+
+    /// What the evaluator is conditioned on: `C_t` (`[B, d]`), followed by the depth
+    /// scan of each observation when the configuration has one (`[B, d + bins]`).
+    pub fn evaluator_condition(
+        &self,
+        context: Tensor<2>,
+        observations: &[Observation<'_>],
+    ) -> Result<Tensor<2>> {
+        let scan = &self.config.depth_scan;
+        if scan.bins == 0 {
+            return Ok(context);
+        }
+        let [h, w] = self.config.image_size();
+        let mut values = Vec::with_capacity(observations.len() * scan.bins);
+        for o in observations {
+            values.extend(scan.scan(o.depth, h, w)?);
+        }
+        let scans = Tensor::<2>::from_data(
+            TensorData::new(values, [observations.len(), scan.bins]),
+            &context.device(),
+        );
+        Ok(Tensor::cat(vec![context, scans], 1))
+    }
+
+    /// A copy with the encoder and generator of `self` and a freshly initialised
+    /// evaluator for `config`, which may differ from `self.config` only in the evaluator
+    /// and the depth scan (to fit an evaluator of another input on a trained policy).
+    pub fn with_new_evaluator(self, config: PolicyConfig) -> Result<Self> {
+        config.validate()?;
+        let same_rest = PolicyConfig {
+            evaluator: self.config.evaluator.clone(),
+            depth_scan: self.config.depth_scan.clone(),
+            ..config.clone()
+        } == self.config;
+        if !same_rest {
+            return Err(Error::config(
+                "policy",
+                "a new evaluator keeps the encoder, generator, actions and sampler: only \
+                 `evaluator` and `depth_scan` may change",
+            ));
+        }
+        let device = self.device();
+        Ok(Self {
+            evaluator: config.evaluator.init(&device)?,
+            config,
+            ..self
+        })
     }
 
     /// The distance head's estimate (waypoint strides) from each observation to its goal
@@ -484,6 +559,9 @@ pub fn config_differences(a: &PolicyConfig, b: &PolicyConfig) -> Vec<&'static st
     }
     if a.max_depth_m != b.max_depth_m {
         out.push("max_depth_m");
+    }
+    if a.depth_scan != b.depth_scan {
+        out.push("depth_scan");
     }
     out
 }

@@ -25,7 +25,7 @@ fn expert_reference_reaches_its_bars() {
     let bench = bench(6);
     assert_eq!(bench.episodes.len(), 6);
     let results = bench.run(&Method::Expert, None, |_| {}).unwrap();
-    let s = Summary::of("expert", &results);
+    let s = Summary::of("expert", &results, bench.config.success.distance_m);
     assert!(s.sr >= 0.95, "expert SR {}", s.sr);
     assert!(s.spl >= 0.9, "expert SPL {}", s.spl);
     assert_eq!(s.cr, 0.0, "the expert's plans are collision-free");
@@ -75,7 +75,7 @@ fn every_method_runs_the_same_episodes() {
                 r.stopped && r.final_distance_m <= 1.0 && r.final_heading_error_deg <= 30.0
             );
         }
-        let s = Summary::of(&method.name(), &results);
+        let s = Summary::of(&method.name(), &results, bench.config.success.distance_m);
         assert!((0.0..=1.0).contains(&s.sr) && (0.0..=1.0).contains(&s.cr));
         if let Method::Policy { .. } = method {
             assert!(s.inference_ms_mean > 0.0, "act was timed");

@@ -288,3 +288,81 @@ fn resumed_run_equals_uninterrupted_run() {
         );
     }
 }
+
+#[test]
+fn evaluator_only_fits_a_depth_scan_evaluator_and_freezes_the_rest() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new("evaluator-only");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 4);
+    let device = Device::flex().autodiff();
+    let base = Stage1Config {
+        max_steps: Some(10),
+        ..Stage1Config::tiny()
+    };
+    let mut first = Stage1Trainer::new(base.clone(), &train, None, &device).unwrap();
+    first.run(tmp.path().join("first"), false).unwrap();
+    let trained = first.into_policy();
+
+    // Only the evaluator and the scan may change on a trained policy.
+    let scan = trained.config.clone().with_depth_scan(8);
+    assert_eq!(scan.evaluator.cond_dim, trained.config.encoder.d_model + 8);
+    let mut other = scan.clone();
+    other.sampler_steps = 2;
+    assert!(trained.clone().with_new_evaluator(other).is_err());
+    let start = trained.clone().with_new_evaluator(scan.clone()).unwrap();
+
+    let config = Stage1Config {
+        policy: scan.clone(),
+        evaluator_only: true,
+        max_steps: Some(40),
+        ..base
+    };
+    // The starting policy must match the configuration.
+    assert!(
+        Stage1Trainer::from_policy(config.clone(), trained.clone(), &train, None, &device).is_err()
+    );
+    let mut fit = Stage1Trainer::from_policy(config, start, &train, None, &device).unwrap();
+    fit.run(tmp.path().join("fit"), false).unwrap();
+    let steps = &fit.history().steps;
+    let mean = |r: &[roamflow::stage1::StepRecord]| {
+        r.iter().map(|s| s.evaluator_loss).sum::<f64>() / r.len() as f64
+    };
+    assert!(
+        mean(&steps[30..]) < 0.7 * mean(&steps[..10]),
+        "evaluator loss {} -> {}",
+        mean(&steps[..10]),
+        mean(&steps[30..])
+    );
+    assert!(
+        steps
+            .iter()
+            .all(|s| s.meanflow_mse == 0.0 && s.distance_loss == 0.0)
+    );
+    let fitted = fit.into_policy();
+
+    // Encoder and generator are untouched: the same candidates and distance, new scores.
+    let frame = &train.trajectories[1].frames[4];
+    let goal = &train.trajectories[1].goal_frame().unwrap().rgb;
+    let obs = Observation {
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+    };
+    let a = trained
+        .act(&obs, goal, 6, &mut ChaCha8Rng::seed_from_u64(3))
+        .unwrap();
+    let b = fitted
+        .act(&obs, goal, 6, &mut ChaCha8Rng::seed_from_u64(3))
+        .unwrap();
+    assert_eq!(a.candidates, b.candidates);
+    assert_eq!(a.distance, b.distance);
+    assert_ne!(a.scores, b.scores);
+    // The scan configuration travels with the checkpoint.
+    let path = tmp.path().join("scan.rfp");
+    fitted.save(&path).unwrap();
+    let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
+    assert_eq!(loaded.config.depth_scan.bins, 8);
+    let c = loaded
+        .act(&obs, goal, 6, &mut ChaCha8Rng::seed_from_u64(3))
+        .unwrap();
+    assert_eq!(b, c);
+}

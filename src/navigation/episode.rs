@@ -77,6 +77,9 @@ pub struct EpisodeResult {
     pub path_m: f32,
     /// Distance to the goal at the end, metres.
     pub final_distance_m: f32,
+    /// Closest the agent came to the goal position during the episode, metres.
+    #[serde(default)]
+    pub closest_distance_m: f32,
     /// Heading error at the end, degrees.
     pub final_heading_error_deg: f32,
     /// Steps taken.
@@ -114,11 +117,15 @@ pub struct Summary {
     pub final_distance_m_mean: f64,
     /// Share of episodes where the agent issued Stop.
     pub stop_rate: f64,
+    /// Share of episodes where the agent came within the success distance of the goal at
+    /// some step, stopping or not (what SR would be with a perfect Stop decision).
+    pub reached_rate: f64,
 }
 
 impl Summary {
-    /// Summarizes `results` of one method.
-    pub fn of(method: &str, results: &[EpisodeResult]) -> Self {
+    /// Summarizes `results` of one method; `success_m` is the success distance (for
+    /// [`Summary::reached_rate`]).
+    pub fn of(method: &str, results: &[EpisodeResult], success_m: f32) -> Self {
         let n = results.len().max(1) as f64;
         let mut times: Vec<f64> = results
             .iter()
@@ -156,6 +163,11 @@ impl Summary {
                 .sum::<f64>()
                 / n,
             stop_rate: results.iter().filter(|r| r.stopped).count() as f64 / n,
+            reached_rate: results
+                .iter()
+                .filter(|r| r.closest_distance_m <= success_m)
+                .count() as f64
+                / n,
         }
     }
 }
@@ -206,6 +218,7 @@ mod tests {
             geodesic_m: 1.0,
             path_m: 2.0,
             final_distance_m: 0.0,
+            closest_distance_m: if success { 0.5 } else { 1.5 },
             final_heading_error_deg: 0.0,
             steps: 1,
             collisions,
@@ -216,7 +229,9 @@ mod tests {
         let s = Summary::of(
             "m",
             &[r(true, 0, vec![1.0, 2.0]), r(false, 3, vec![3.0, 10.0])],
+            1.0,
         );
+        assert_eq!(s.reached_rate, 0.5);
         assert_eq!(s.sr, 0.5);
         assert_eq!(s.spl, 0.25);
         assert_eq!(s.cr, 0.5);

@@ -371,6 +371,11 @@ impl Benchmark {
             geodesic_m: e.geodesic_m,
             path_m: trace.path_m,
             final_distance_m: end.distance(&e.goal),
+            closest_distance_m: trace
+                .poses
+                .iter()
+                .map(|p| p.distance(&e.goal))
+                .fold(end.distance(&e.goal), f32::min),
             final_heading_error_deg: wrap_angle(end.yaw - e.goal.yaw).abs().to_degrees(),
             steps: trace.steps,
             collisions: trace.collisions,

@@ -17,7 +17,7 @@
 //! let bench = Benchmark::prepare(config)?;
 //! let method = Method::Policy { policy: &policy, candidates: 8, selection: Selection::Evaluator, oracle_localization: false };
 //! let results = bench.run(&method, None, |_| {})?;
-//! println!("{:?}", Summary::of(&method.name(), &results));
+//! println!("{:?}", Summary::of(&method.name(), &results, bench.config.success.distance_m));
 //! # Ok::<(), roamflow::Error>(())
 //! ```
 

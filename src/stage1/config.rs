@@ -58,6 +58,9 @@ pub struct Stage1Config {
     pub eval_candidates: usize,
     /// Robot radius for the offline close-call share, metres.
     pub robot_radius: f32,
+    /// Train the evaluator only, on the frozen encoder and generator (in inference mode):
+    /// fits an evaluator of another input on a trained policy. Default false.
+    pub evaluator_only: bool,
     /// Seed of every random choice of the run (order, goals, noise, times, augmentation).
     pub seed: u64,
 }
@@ -93,6 +96,7 @@ impl Stage1Config {
             val_samples: 512,
             eval_candidates: 8,
             robot_radius: 0.18,
+            evaluator_only: false,
             seed: 0,
         }
     }

@@ -226,6 +226,49 @@ impl<'a> Stage1Trainer<'a> {
         )
     }
 
+    /// A fresh run that starts from `policy`'s weights (moved to `device`, an autodiff
+    /// device) instead of an initialisation; `config.policy` must be `policy.config`. With
+    /// [`Stage1Config::evaluator_only`] this fits an evaluator on a trained policy.
+    pub fn from_policy(
+        config: Stage1Config,
+        policy: RoamFlowPolicy,
+        train: &'a Dataset,
+        val: Option<&'a Dataset>,
+        device: &Device,
+    ) -> Result<Self> {
+        config.validate()?;
+        if !device.is_autodiff() {
+            return Err(Error::config(
+                "device",
+                "training needs an autodiff device (Device::flex().autodiff())",
+            ));
+        }
+        if policy.config != config.policy {
+            return Err(Error::config(
+                "policy",
+                format!(
+                    "the starting policy differs from the configuration in: {}",
+                    crate::policy::config_differences(&policy.config, &config.policy).join(", ")
+                ),
+            ));
+        }
+        // Through the bytes, as a resume does: parameters made on the autodiff device.
+        let policy = config
+            .policy
+            .init(device)?
+            .with_weight_bytes(policy.weight_bytes()?, Path::new("<starting policy>"))?;
+        Self::build(
+            config,
+            train,
+            val,
+            device,
+            policy,
+            None,
+            0,
+            History::default(),
+        )
+    }
+
     /// Continues the run saved in the resumable checkpoint `path` (written by
     /// [`save_checkpoint`](Self::save_checkpoint) or [`run`](Self::run)); `train` must be
     /// the dataset it was trained on.
@@ -471,12 +514,26 @@ impl<'a> Stage1Trainer<'a> {
         let b = samples.len();
         let t = self.config.policy.actions.horizon;
         let (observations, goals) = images.views();
-        let input = policy.encoder_input(&observations, &goals, &device)?;
-        let context = policy.encoder.forward(&input)?.context;
+        let evaluator_only = self.config.evaluator_only;
+        let context = if evaluator_only {
+            // The frozen encoder in inference mode (BatchNorm running statistics, as at
+            // deployment), lifted back to the autodiff device for the evaluator's graph.
+            let plain = device.clone().inner();
+            let input = policy.encoder_input(&observations, &goals, &plain)?;
+            let context = policy.encoder.clone().valid().forward(&input)?.context;
+            if device.is_autodiff() {
+                context.autodiff()
+            } else {
+                context
+            }
+        } else {
+            let input = policy.encoder_input(&observations, &goals, &device)?;
+            policy.encoder.forward(&input)?.context
+        };
 
         // Imitation only where the expert's waypoints lead to the goal.
         let imitated: Vec<usize> = (0..b).filter(|&k| samples[k].kind.imitated()).collect();
-        let meanflow = if imitated.is_empty() {
+        let meanflow = if imitated.is_empty() || evaluator_only {
             None
         } else {
             let expert: Vec<f32> = imitated
@@ -498,9 +555,13 @@ impl<'a> Stage1Trainer<'a> {
         let distance_target: Vec<f32> = samples.iter().map(|s| s.distance).collect();
         let distance_target =
             Tensor::<1>::from_data(TensorData::new(distance_target, [b]), &device);
-        let distance = (policy.encoder.distance(context.clone())? - distance_target)
-            .powi_scalar(2)
-            .mean();
+        let distance = if evaluator_only {
+            Tensor::<1>::zeros([1], &device)
+        } else {
+            (policy.encoder.distance(context.clone())? - distance_target)
+                .powi_scalar(2)
+                .mean()
+        };
 
         // Proposals from the current generator, without a graph.
         let n = self.config.train_candidates;
@@ -526,9 +587,10 @@ impl<'a> Stage1Trainer<'a> {
         let target_mean = targets.iter().map(|&v| v as f64).sum::<f64>() / targets.len() as f64;
         let trajectories = Tensor::<4>::from_data(TensorData::new(metres, [b, n, t, 2]), &device);
         let targets = Tensor::<2>::from_data(TensorData::new(targets, [b, n]), &device);
+        let condition = policy.evaluator_condition(context.detach(), &observations)?;
         let evaluator = policy
             .evaluator
-            .loss_terms(context.detach(), trajectories, targets)?;
+            .loss_terms(condition, trajectories, targets)?;
 
         let mut total = distance.clone().mul_scalar(self.config.distance_weight)
             + evaluator
@@ -641,7 +703,11 @@ impl<'a> Stage1Trainer<'a> {
         let mut grads = losses.total.backward();
         let evaluator_grads = GradientsParams::from_module(&mut grads, &policy.evaluator);
         let main_grads = GradientsParams::from_module(&mut grads, &policy);
-        let policy = self.optimizer.step(lr, policy, main_grads);
+        let policy = if self.config.evaluator_only {
+            policy
+        } else {
+            self.optimizer.step(lr, policy, main_grads)
+        };
         let policy = self.evaluator_optimizer.step(lr, policy, evaluator_grads);
         self.policy = Some(policy);
         let record = StepRecord {
