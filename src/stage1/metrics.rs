@@ -8,7 +8,10 @@
 //!   target scores of the same candidates (the paper's Eq. 5), averaged over samples;
 //! - the share of chosen trajectories whose path (the polyline from the robot through the
 //!   waypoints, checked every 5 cm) comes closer than the robot radius to an obstacle;
-//! - the distance head's mean absolute error in strides.
+//! - the distance head's mean absolute error in strides;
+//! - whether the policy uses its goal: the first candidate's ADE when every sample gets
+//!   the goal image of a sample half a batch away (equal to the normal first-candidate
+//!   ADE for a policy that ignores the goal).
 
 use rand::Rng;
 use roamflow_evaluator::{ClearanceField, TargetConfig, spearman, target_scores};
@@ -44,6 +47,18 @@ pub struct OfflineMetrics {
     pub random_close_share: f64,
     /// Mean absolute error of the distance head, strides.
     pub distance_mae: f64,
+    /// ADE of the first candidate with the goal images shifted by half a batch (the goal
+    /// of another observation, mostly of another trajectory), metres; NaN for batches of
+    /// one.
+    #[serde(default)]
+    pub shuffled_goal_ade_m: f64,
+    /// Mean distance-head estimate with the true goals, strides.
+    #[serde(default)]
+    pub distance_mean: f64,
+    /// Mean distance-head estimate with the shifted goals, strides (a head that uses the
+    /// goal puts other trajectories' goals far away, near the cap).
+    #[serde(default)]
+    pub shuffled_goal_distance_mean: f64,
 }
 
 /// A clearance field seen from the robot: robot-frame points through the pose.
@@ -103,10 +118,22 @@ pub fn evaluate(
     };
     let mut spearman_sum = 0.0;
     let mut spearman_n = 0usize;
+    let (mut shuffled_sum, mut shuffled_distance, mut shuffled_n) = (0.0f64, 0.0f64, 0usize);
     for chunk in samples.chunks(batch_size.max(1)) {
         let images = batch_images(dataset, chunk, None, rng);
         let (observations, goals) = images.views();
         let actions = policy.act_batch(&observations, &goals, candidates, rng)?;
+        if chunk.len() > 1 {
+            // Half a batch away: neighbouring samples share a trajectory (and its goal).
+            let mut shifted = goals.clone();
+            shifted.rotate_left(chunk.len() / 2);
+            let other = policy.act_batch(&observations, &shifted, 1, rng)?;
+            for (s, a) in chunk.iter().zip(&other) {
+                shuffled_sum += ade(&a.candidates[0], &s.waypoints);
+                shuffled_distance += a.distance as f64;
+                shuffled_n += 1;
+            }
+        }
         for (s, a) in chunk.iter().zip(&actions) {
             let scene = dataset.trajectories[s.index.trajectory].scene;
             let clearance = RobotFrameClearance {
@@ -135,6 +162,7 @@ pub fn evaluate(
                 spearman_n += 1;
             }
             m.distance_mae += (a.distance - s.distance).abs() as f64;
+            m.distance_mean += a.distance as f64;
             m.samples += 1;
         }
     }
@@ -146,6 +174,16 @@ pub fn evaluate(
     m.chosen_close_share /= n;
     m.random_close_share /= n;
     m.distance_mae /= n;
+    m.distance_mean /= n;
+    let per_shuffled = |v: f64| {
+        if shuffled_n > 0 {
+            v / shuffled_n as f64
+        } else {
+            f64::NAN
+        }
+    };
+    m.shuffled_goal_ade_m = per_shuffled(shuffled_sum);
+    m.shuffled_goal_distance_mean = per_shuffled(shuffled_distance);
     m.spearman = if spearman_n > 0 {
         spearman_sum / spearman_n as f64
     } else {

@@ -36,5 +36,5 @@ pub use samples::{
 };
 pub use trainer::{
     EpochRecord, History, RunSummary, Stage1Trainer, StepRecord, distance_fields, scene_worlds,
-    write_curves,
+    validation_samples, write_curves,
 };

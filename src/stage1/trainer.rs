@@ -147,6 +147,40 @@ pub fn distance_fields(dataset: &Dataset) -> Result<Vec<DistanceField>> {
         .collect()
 }
 
+fn require_autodiff(device: &Device) -> Result<()> {
+    if device.is_autodiff() {
+        Ok(())
+    } else {
+        Err(Error::config(
+            "device",
+            "training needs an autodiff device (Device::flex().autodiff())",
+        ))
+    }
+}
+
+/// The held-out samples a run with `config` validates on: `config.val_samples` frames
+/// evenly spread over `val`, their goals drawn from the run's validation stream (the same
+/// samples for every run with the same seed and sampling settings).
+pub fn validation_samples(val: &Dataset, config: &Stage1Config) -> Result<Vec<Sample>> {
+    let worlds = scene_worlds(val)?;
+    let all = sample_indices(val);
+    let n = config.val_samples.min(all.len());
+    let mut rng = stream(config.seed, VAL_STREAM);
+    (0..n)
+        .map(|k| {
+            let index = all[k * all.len() / n.max(1)];
+            draw_sample(
+                val,
+                &config.policy.actions,
+                &config.samples,
+                worlds.as_slice(),
+                index,
+                &mut rng,
+            )
+        })
+        .collect()
+}
+
 /// The worlds of every scene of a dataset (for the geodesic labels of nearby views).
 pub fn scene_worlds(dataset: &Dataset) -> Result<Vec<World>> {
     (0..dataset.scenes.len())
@@ -207,12 +241,7 @@ impl<'a> Stage1Trainer<'a> {
         device: &Device,
     ) -> Result<Self> {
         config.validate()?;
-        if !device.is_autodiff() {
-            return Err(Error::config(
-                "device",
-                "training needs an autodiff device (Device::flex().autodiff())",
-            ));
-        }
+        require_autodiff(device)?;
         let policy = config.policy.init(device)?;
         Self::build(
             config,
@@ -237,12 +266,7 @@ impl<'a> Stage1Trainer<'a> {
         device: &Device,
     ) -> Result<Self> {
         config.validate()?;
-        if !device.is_autodiff() {
-            return Err(Error::config(
-                "device",
-                "training needs an autodiff device (Device::flex().autodiff())",
-            ));
-        }
+        require_autodiff(device)?;
         if policy.config != config.policy {
             return Err(Error::config(
                 "policy",
@@ -383,27 +407,7 @@ impl<'a> Stage1Trainer<'a> {
         let train_fields = distance_fields(train)?;
         let train_worlds = scene_worlds(train)?;
         let (val_fields, val_set) = match val {
-            Some(v) => {
-                let fields = distance_fields(v)?;
-                let worlds = scene_worlds(v)?;
-                let all = sample_indices(v);
-                let n = config.val_samples.min(all.len());
-                let mut rng = stream(config.seed, VAL_STREAM);
-                let set = (0..n)
-                    .map(|k| {
-                        let index = all[k * all.len() / n.max(1)];
-                        draw_sample(
-                            v,
-                            &config.policy.actions,
-                            &config.samples,
-                            worlds.as_slice(),
-                            index,
-                            &mut rng,
-                        )
-                    })
-                    .collect::<Result<Vec<_>>>()?;
-                (fields, set)
-            }
+            Some(v) => (distance_fields(v)?, validation_samples(v, &config)?),
             None => (Vec::new(), Vec::new()),
         };
         Ok(Self {
@@ -935,12 +939,12 @@ pub fn write_curves(history: &History, out: &Path) -> Result<()> {
         ));
     }
     let mut val = String::from(
-        "epoch,step,val_meanflow_mse,val_distance_loss,val_evaluator_loss,chosen_ade_m,chosen_fde_m,best_ade_m,random_ade_m,spearman,chosen_close_share,random_close_share,distance_mae,val_evaluator_ranking_loss\n",
+        "epoch,step,val_meanflow_mse,val_distance_loss,val_evaluator_loss,chosen_ade_m,chosen_fde_m,best_ade_m,random_ade_m,spearman,chosen_close_share,random_close_share,distance_mae,val_evaluator_ranking_loss,shuffled_goal_ade_m,distance_mean,shuffled_goal_distance_mean\n",
     );
     for e in &history.epochs {
         let m = &e.metrics;
         val.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             e.epoch,
             e.step,
             e.val_meanflow_mse,
@@ -954,7 +958,10 @@ pub fn write_curves(history: &History, out: &Path) -> Result<()> {
             m.chosen_close_share,
             m.random_close_share,
             m.distance_mae,
-            e.val_evaluator_ranking_loss
+            e.val_evaluator_ranking_loss,
+            m.shuffled_goal_ade_m,
+            m.distance_mean,
+            m.shuffled_goal_distance_mean
         ));
     }
     for (name, text) in [("train.csv", train), ("val.csv", val)] {
