@@ -99,15 +99,31 @@ impl NavGraph {
     /// distance, so that a node behind a wall does not count as near; evaluation only: the
     /// agent never calls this).
     pub fn nearest_node(&self, world: &World, p: Vec2) -> Option<usize> {
-        self.map
+        // Geodesic >= straight-line distance: visit nodes by straight-line distance and stop
+        // once it exceeds the best geodesic found (navmesh queries are the cost).
+        let mut by_line: Vec<(usize, f32, Vec2)> = self
+            .map
             .nodes()
             .iter()
             .filter_map(|n| {
                 let q = n.pose?;
-                Some((n.id, world.geodesic_distance(p, Vec2::new(q.x, q.y))?))
+                let q = Vec2::new(q.x, q.y);
+                Some((n.id, p.distance(q), q))
             })
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(id, _)| id)
+            .collect();
+        by_line.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let mut best: Option<(usize, f32)> = None;
+        for (id, line, q) in by_line {
+            if best.is_some_and(|(_, g)| line > g) {
+                break;
+            }
+            if let Some(g) = world.geodesic_distance(p, q)
+                && best.is_none_or(|(_, b)| g < b)
+            {
+                best = Some((id, g));
+            }
+        }
+        best.map(|(id, _)| id)
     }
 }
 
