@@ -3,7 +3,7 @@
 //!
 //! ```sh
 //! cargo run --release --example evaluate_offline -- --checkpoint checkpoints/roamflow-small-il.rfp \
-//!     --val out/data/val64
+//!     --val out/data/val64b
 //! ```
 //!
 //! Prints the metrics as JSON (see `roamflow::stage1::OfflineMetrics`), computed on the
