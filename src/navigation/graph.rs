@@ -27,9 +27,9 @@ use crate::error::{Error, Result};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct GraphConfig {
-    /// Number of tours. Default 3.
+    /// Number of tours through random places (before the coverage tours). Default 3.
     pub traversals: usize,
-    /// Random destinations per tour. Default 6.
+    /// Destinations per tour (random ones, or open places on a coverage tour). Default 6.
     pub stops_per_traversal: usize,
     /// Metres between consecutive nodes. Default 1.0.
     pub node_spacing_m: f32,

@@ -12,7 +12,7 @@
 //! Two more kinds of goal train only the distance head (the imitation loss skips them,
 //! as NoMaD masks the action loss for negative goals):
 //! - a *nearby view* ([`SampleConfig::nearby_goal_prob`]): a frame of another trajectory
-//!   of the same scene, or an earlier frame of the same one, taken within
+//!   of the same scene, or the observation's own frame or an earlier one, taken within
 //!   [`SampleConfig::nearby_radius_m`] of the observation. Its label is the pose distance
 //!   in strides, `geodesic / spacing + |Δθ| / turn_per_stride`: the time (in strides) the
 //!   robot needs at full speed to get there, the temporal distance's counterpart for views
@@ -204,7 +204,7 @@ pub struct Sample {
 
 /// Geodesic distance between two points of a dataset scene (the label of nearby views).
 /// `None`: not connected. Implemented for a slice of worlds, one per `Dataset::scenes`
-/// entry, and for closures.
+/// entry.
 pub trait SceneGeodesic {
     /// Geodesic distance in scene `scene` from `a` to `b`, metres.
     fn geodesic(&self, scene: usize, a: Vec2, b: Vec2) -> Option<f32>;
@@ -213,12 +213,6 @@ pub trait SceneGeodesic {
 impl SceneGeodesic for [World] {
     fn geodesic(&self, scene: usize, a: Vec2, b: Vec2) -> Option<f32> {
         self.get(scene)?.geodesic_distance(a, b)
-    }
-}
-
-impl<F: Fn(usize, Vec2, Vec2) -> Option<f32>> SceneGeodesic for F {
-    fn geodesic(&self, scene: usize, a: Vec2, b: Vec2) -> Option<f32> {
-        self(scene, a, b)
     }
 }
 
