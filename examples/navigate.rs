@@ -15,7 +15,9 @@ use std::process::ExitCode;
 use clap::Parser;
 use roamflow::RoamFlowPolicy;
 use roamflow::device::DeviceSpec;
-use roamflow::navigation::{Benchmark, GraphConfig, HarnessConfig, Method, Selection, Summary};
+use roamflow::navigation::{
+    Benchmark, GraphConfig, HarnessConfig, Method, Selection, StopRule, Summary,
+};
 use roamflow_world::{SceneFamily, Split};
 
 /// The policy shipped with the repository (see `checkpoints/README.md`).
@@ -57,6 +59,10 @@ struct Args {
     /// Stop when the distance head puts the goal image within this many strides.
     #[arg(long, default_value_t = 2.0)]
     stop_distance: f32,
+    /// When to test for Stop: `goal-node` (once the navigator reached the goal's node) or
+    /// `every-decision` (the goal image is also compared at every decision).
+    #[arg(long, default_value = "goal-node")]
+    stop_rule: String,
     /// Comma-separated methods: `policy`, `expert`, `straight`.
     #[arg(long, default_value = "policy")]
     methods: String,
@@ -89,6 +95,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         image_size,
         figures: args.figures,
         stop_distance: args.stop_distance,
+        stop_rule: StopRule::parse(&args.stop_rule)?,
         graph: GraphConfig {
             max_coverage_tours: args.coverage_tours,
             ..GraphConfig::default()

@@ -7,6 +7,11 @@
 //!     --config small --out out/runs/small
 //! # interrupted? the same command with --resume continues from out/runs/small/checkpoint.rfp
 //!
+//! # add the auxiliary relative goal pose target and fine-tune everything, with nearer goals:
+//! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
+//!     --config small --init out/runs/small/policy.rfp --goal-pose-weight 1 \
+//!     --final-goal-prob 0.1 --max-steps 1200 --out out/runs/small-goal
+//!
 //! # fit an evaluator that also sees a 32-bin depth scan on the trained policy:
 //! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
 //!     --config small --init out/runs/small/policy.rfp --depth-scan 32 --evaluator-only \
@@ -71,6 +76,16 @@ struct Args {
     /// Train the evaluator only (encoder and generator frozen).
     #[arg(long)]
     evaluator_only: bool,
+    /// Weight of the auxiliary relative goal pose target (adds the head to the policy,
+    /// also to an `--init` policy that has none).
+    #[arg(long)]
+    goal_pose_weight: Option<f32>,
+    /// Override the share of imitated goals that are the episode's final frame.
+    #[arg(long)]
+    final_goal_prob: Option<f64>,
+    /// Override the farthest subgoal, in waypoint strides.
+    #[arg(long)]
+    max_goal_strides: Option<usize>,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -88,6 +103,16 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     config.max_steps = args.max_steps.or(config.max_steps);
     config.evaluator_only = args.evaluator_only;
+    if let Some(p) = args.final_goal_prob {
+        config.samples.final_goal_prob = p;
+    }
+    if let Some(k) = args.max_goal_strides {
+        config.samples.max_goal_strides = k;
+    }
+    let goal_pose = args.goal_pose_weight.filter(|&w| w > 0.0);
+    if let Some(w) = args.goal_pose_weight {
+        config.goal_pose_weight = w;
+    }
     let start = match &args.init {
         Some(path) => {
             let policy = RoamFlowPolicy::load(path, &device.clone().inner())?;
@@ -100,6 +125,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             } else {
                 policy.with_new_evaluator(target)?
             };
+            let policy = if goal_pose.is_some() {
+                policy.with_goal_pose_head()
+            } else {
+                policy
+            };
             config.policy = policy.config.clone();
             Some(policy)
         }
@@ -107,6 +137,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             if let Some(bins) = args.depth_scan {
                 config.policy = config.policy.with_depth_scan(bins);
             }
+            config.policy.encoder.goal_pose_head |= goal_pose.is_some();
             None
         }
     };

@@ -405,6 +405,38 @@ impl RoamFlowPolicy {
         })
     }
 
+    /// The same policy with a freshly initialised relative goal pose head on its encoder
+    /// (see [`roamflow_encoder::GoalPoseHead`]), every other weight kept: to train the
+    /// auxiliary target from a trained policy. A policy that has one keeps it.
+    pub fn with_goal_pose_head(self) -> Self {
+        let encoder = self.encoder.with_goal_pose_head();
+        let mut config = self.config;
+        config.encoder = encoder.config.clone();
+        Self {
+            encoder,
+            config,
+            ..self
+        }
+    }
+
+    /// The goal pose head's estimate for each observation and goal image:
+    /// `[x / R, y / R, cos Δθ, sin Δθ]` of the goal view in the robot frame (an error
+    /// when the policy has no such head).
+    pub fn goal_poses(
+        &self,
+        observations: &[Observation<'_>],
+        goals: &[&[u8]],
+    ) -> Result<Vec<[f32; 4]>> {
+        let device = self.device();
+        let input = self.encoder_input(observations, goals, &device)?;
+        let context = self.encoder.forward(&input)?.context;
+        let values = to_vec(self.encoder.goal_pose(context)?)?;
+        Ok(values
+            .chunks_exact(4)
+            .map(|c| [c[0], c[1], c[2], c[3]])
+            .collect())
+    }
+
     /// The distance head's estimate (waypoint strides) from each observation to its goal
     /// image, in one batched pass.
     pub fn distances(&self, observations: &[Observation<'_>], goals: &[&[u8]]) -> Result<Vec<f32>> {

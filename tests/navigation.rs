@@ -6,7 +6,7 @@ mod common;
 use burn::tensor::Device;
 use common::TempDir;
 use roamflow::PolicyConfig;
-use roamflow::navigation::{Benchmark, HarnessConfig, Method, Selection, Summary};
+use roamflow::navigation::{Benchmark, HarnessConfig, Method, Selection, StopRule, Summary};
 
 fn bench(episodes: usize) -> Benchmark {
     Benchmark::prepare(HarnessConfig {
@@ -85,6 +85,29 @@ fn every_method_runs_the_same_episodes() {
     let figure = tmp.path().join("episode_000_roamflow_il.png");
     let img = image::open(&figure).expect("the figure is a PNG");
     assert!(img.width() > 100 && img.height() > 100);
+}
+
+#[test]
+fn every_decision_stop_rule_tests_the_goal_image_from_the_first_decision() {
+    let mut bench = bench(3);
+    let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
+    let method = Method::Policy {
+        policy: &policy,
+        candidates: 2,
+        selection: Selection::Evaluator,
+        oracle_localization: true,
+    };
+    // With any estimate accepted, the agent that tests the goal at every decision stops
+    // at its first one; the one that waits for the goal's node drives off first (the
+    // episodes start more than a node away from their goals).
+    bench.config.stop_distance = f32::INFINITY;
+    bench.config.stop_rule = StopRule::EveryDecision;
+    let every = bench.run(&method, None, |_| {}).unwrap();
+    assert!(every.iter().all(|r| r.stopped && r.steps == 0), "{every:?}");
+    bench.config.stop_rule = StopRule::GoalNode;
+    let goal_node = bench.run(&method, None, |_| {}).unwrap();
+    assert!(goal_node.iter().all(|r| r.steps > 0), "{goal_node:?}");
+    assert!(StopRule::parse("every-decision").is_ok() && StopRule::parse("always").is_err());
 }
 
 #[test]

@@ -8,7 +8,8 @@ use rand_chacha::ChaCha8Rng;
 use roamflow::actions::ActionSpace;
 use roamflow::dataset::{CollectConfig, Dataset, collect};
 use roamflow::stage1::{
-    GoalKind, SampleConfig, draw_sample, pose_distance_strides, sample_indices, scene_worlds,
+    GoalKind, SampleConfig, draw_sample, pose_distance_strides, relative_goal_pose, sample_indices,
+    scene_worlds,
 };
 use roamflow_world::{CameraConfig, Pose2, Split};
 
@@ -37,6 +38,28 @@ fn pose_distance_label_by_hand() {
 }
 
 #[test]
+fn relative_goal_pose_by_hand() {
+    let r = 5.0;
+    // Robot at (1, 1) facing +y; a goal 2 m ahead facing -x is a quarter turn left.
+    let at = Pose2::new(1.0, 1.0, std::f32::consts::FRAC_PI_2);
+    let goal = Pose2::new(1.0, 3.0, std::f32::consts::PI);
+    let p = relative_goal_pose(at, goal, r);
+    let want = [0.4, 0.0, 0.0, 1.0];
+    for (got, want) in p.iter().zip(want) {
+        assert!((got - want).abs() < 1e-5, "{p:?}");
+    }
+    // 3 m to the robot's right (world +x), same heading.
+    let right = Pose2::new(4.0, 1.0, std::f32::consts::FRAC_PI_2);
+    let p = relative_goal_pose(at, right, r);
+    assert!((p[0]).abs() < 1e-5 && (p[1] + 0.6).abs() < 1e-5, "{p:?}");
+    assert!((p[2] - 1.0).abs() < 1e-5 && p[3].abs() < 1e-5);
+    // Beyond the range the position is shortened onto the unit circle, direction kept.
+    let far = Pose2::new(1.0 - 30.0, 1.0, std::f32::consts::FRAC_PI_2);
+    let p = relative_goal_pose(at, far, r);
+    assert!(p[0].abs() < 1e-5 && (p[1] - 1.0).abs() < 1e-5, "{p:?}");
+}
+
+#[test]
 fn goal_probabilities_are_checked() {
     let bad = SampleConfig {
         nearby_goal_prob: 0.6,
@@ -46,6 +69,11 @@ fn goal_probabilities_are_checked() {
     assert!(bad.validate().is_err(), "no imitated goals left");
     let bad = SampleConfig {
         nearby_radius_m: 0.0,
+        ..SampleConfig::default()
+    };
+    assert!(bad.validate().is_err());
+    let bad = SampleConfig {
+        goal_pose_range_m: f32::NAN,
         ..SampleConfig::default()
     };
     assert!(bad.validate().is_err());
@@ -102,6 +130,14 @@ fn every_goal_kind_has_its_label() {
         let own = &data.trajectories[s.index.trajectory];
         let goal_traj = &data.trajectories[s.goal_trajectory];
         let goal = goal_traj.poses[s.goal_frame];
+        // The goal pose target is where the goal view was taken, unless it is elsewhere.
+        match s.kind {
+            GoalKind::OtherScene => assert_eq!(s.goal_pose, None),
+            _ => assert_eq!(
+                s.goal_pose,
+                Some(relative_goal_pose(s.pose, goal, c.goal_pose_range_m))
+            ),
+        }
         match s.kind {
             GoalKind::Final | GoalKind::Ahead => {
                 assert!(s.kind.imitated());

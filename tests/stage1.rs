@@ -366,3 +366,77 @@ fn evaluator_only_fits_a_depth_scan_evaluator_and_freezes_the_rest() {
         .unwrap();
     assert_eq!(b, c);
 }
+
+#[test]
+fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new("goal-pose");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 4);
+    let device = Device::flex().autodiff();
+    let base = Stage1Config {
+        max_steps: Some(5),
+        ..Stage1Config::tiny()
+    };
+    let mut first = Stage1Trainer::new(base.clone(), &train, None, &device).unwrap();
+    first.run(tmp.path().join("first"), false).unwrap();
+    // Without the head (weight 0) no goal pose loss is recorded.
+    assert!(
+        first
+            .history()
+            .steps
+            .iter()
+            .all(|s| s.goal_pose_loss == 0.0)
+    );
+    let trained = first.into_policy();
+
+    // A positive weight needs the head.
+    let without = Stage1Config {
+        goal_pose_weight: 1.0,
+        max_steps: Some(60),
+        ..base
+    };
+    assert!(without.validate().is_err());
+    let start = trained.clone().with_goal_pose_head();
+    assert!(start.config.encoder.goal_pose_head);
+    let frame = &train.trajectories[1].frames[4];
+    let goal = &train.trajectories[1].goal_frame().unwrap().rgb;
+    let obs = Observation {
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+    };
+    // Adding the head changes nothing else.
+    let a = trained
+        .act(&obs, goal, 4, &mut ChaCha8Rng::seed_from_u64(5))
+        .unwrap();
+    let b = start
+        .act(&obs, goal, 4, &mut ChaCha8Rng::seed_from_u64(5))
+        .unwrap();
+    assert_eq!(a, b);
+    assert!(trained.goal_poses(&[obs], &[goal]).is_err());
+
+    let config = Stage1Config {
+        policy: start.config.clone(),
+        ..without
+    };
+    let mut fit = Stage1Trainer::from_policy(config, start, &train, None, &device).unwrap();
+    fit.run(tmp.path().join("fit"), false).unwrap();
+    let steps = &fit.history().steps;
+    let mean = |r: &[roamflow::stage1::StepRecord]| {
+        r.iter().map(|s| s.goal_pose_loss).sum::<f64>() / r.len() as f64
+    };
+    assert!(
+        mean(&steps[45..]) < 0.7 * mean(&steps[..10]),
+        "goal pose loss {} -> {}",
+        mean(&steps[..10]),
+        mean(&steps[45..])
+    );
+    let fitted = fit.into_policy();
+    let path = tmp.path().join("goal-pose.rfp");
+    fitted.save(&path).unwrap();
+    let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
+    assert!(loaded.config.encoder.goal_pose_head);
+    assert_eq!(
+        loaded.goal_poses(&[obs], &[goal]).unwrap(),
+        fitted.valid().goal_poses(&[obs], &[goal]).unwrap()
+    );
+}

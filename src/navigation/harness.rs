@@ -58,6 +58,36 @@ impl Selection {
     }
 }
 
+/// When the learned agent tests whether to issue Stop.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StopRule {
+    /// Only once the navigator has reached the goal's node and the policy is given the
+    /// goal image itself: stop when the distance head puts it within
+    /// [`HarnessConfig::stop_distance`].
+    #[default]
+    GoalNode,
+    /// At every decision: while the subgoal is a graph node, the distance head also
+    /// compares the frame with the goal image (one more encoder pass, counted in the
+    /// decision's time), so a wrong goal localization or a graph gap does not rule out
+    /// stopping where the goal is in view.
+    EveryDecision,
+}
+
+impl StopRule {
+    /// Parses `goal-node` or `every-decision`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "goal-node" => Ok(Self::GoalNode),
+            "every-decision" => Ok(Self::EveryDecision),
+            other => Err(Error::config(
+                "stop rule",
+                format!("unknown stop rule `{other}`: expected goal-node or every-decision"),
+            )),
+        }
+    }
+}
+
 /// An agent the harness can drive.
 pub enum Method<'a> {
     /// The learned policy.
@@ -133,6 +163,8 @@ pub struct HarnessConfig {
     /// Stop when the distance head puts the goal image within this many strides.
     /// Default 2 (1 s of driving).
     pub stop_distance: f32,
+    /// When the learned agent tests for Stop. Default [`StopRule::GoalNode`].
+    pub stop_rule: StopRule,
     /// Episode sampler.
     pub episode: EpisodeConfig,
     /// Graph recording.
@@ -161,6 +193,7 @@ impl Default for HarnessConfig {
             localize_every: 10,
             track_index: 1,
             stop_distance: 2.0,
+            stop_rule: StopRule::GoalNode,
             episode: EpisodeConfig::default(),
             graph: GraphConfig::default(),
             // NoMaD's window is 4 nodes; ours are denser (a node at every path vertex).
@@ -730,16 +763,21 @@ impl Driver for PolicyDriver<'_> {
                 .ok_or_else(|| Error::config("graph", format!("no node {to}")))?,
         };
         let started = Instant::now();
-        let action = self.policy.act(
-            &Observation::from(frame),
-            image,
-            self.candidates,
-            &mut self.rng,
-        )?;
+        let observation = Observation::from(frame);
+        let action = self
+            .policy
+            .act(&observation, image, self.candidates, &mut self.rng)?;
+        let goal_distance = match (target, config.stop_rule) {
+            (Target::Goal, _) => action.distance,
+            (Target::Node(..), StopRule::EveryDecision) => {
+                self.policy.distances(&[observation], &[&e.goal_rgb])?[0]
+            }
+            (Target::Node(..), StopRule::GoalNode) => f32::INFINITY,
+        };
         trace
             .inference_ms
             .push(started.elapsed().as_secs_f64() * 1e3);
-        if matches!(target, Target::Goal) && action.distance < config.stop_distance {
+        if goal_distance < config.stop_distance {
             return Ok(Decision::Stop);
         }
         let chosen = match self.selection {

@@ -27,4 +27,4 @@ pub mod harness;
 
 pub use episode::{EpisodeResult, SuccessCriterion, Summary, spl};
 pub use graph::{GraphConfig, NavGraph, NodeViews, build_graph};
-pub use harness::{Benchmark, HarnessConfig, Method, Selection};
+pub use harness::{Benchmark, HarnessConfig, Method, Selection, StopRule};

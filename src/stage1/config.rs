@@ -38,6 +38,11 @@ pub struct Stage1Config {
     /// Weight of the evaluator's ranking term (row-centred squared error, see
     /// `EvaluatorHead::loss_terms`).
     pub evaluator_ranking_weight: f32,
+    /// Weight of the relative goal pose head's squared error (an auxiliary target on
+    /// `C_t`, see `roamflow_encoder::GoalPoseHead`; the paper has none). Needs
+    /// `policy.encoder.goal_pose_head`. Default 0 (off).
+    #[serde(default)]
+    pub goal_pose_weight: f32,
     /// Proposals per sample from the current generator for the evaluator's regression.
     pub train_candidates: usize,
     /// Constants of the evaluator's target score.
@@ -87,6 +92,7 @@ impl Stage1Config {
             distance_weight: 0.01,
             evaluator_weight: 1.0,
             evaluator_ranking_weight: 4.0,
+            goal_pose_weight: 0.0,
             train_candidates: 8,
             target: TargetConfig::default(),
             target_floor: -20.0,
@@ -169,6 +175,16 @@ impl Stage1Config {
             return Err(Error::config(
                 "distance_weight / evaluator_weight / evaluator_ranking_weight",
                 "must be >= 0",
+            ));
+        }
+        if !(self.goal_pose_weight.is_finite() && self.goal_pose_weight >= 0.0) {
+            return Err(Error::config("goal_pose_weight", "must be >= 0"));
+        }
+        if self.goal_pose_weight > 0.0 && !self.policy.encoder.goal_pose_head {
+            return Err(Error::config(
+                "goal_pose_weight",
+                "is positive but the policy has no goal pose head \
+                 (set policy.encoder.goal_pose_head, or RoamFlowPolicy::with_goal_pose_head)",
             ));
         }
         if !self.target_floor.is_finite() {

@@ -11,11 +11,13 @@
 //! - the distance head's mean absolute error in strides;
 //! - whether the policy uses its goal: the first candidate's ADE when every sample gets
 //!   the goal image of a sample half a batch away (equal to the normal first-candidate
-//!   ADE for a policy that ignores the goal).
+//!   ADE for a policy that ignores the goal);
+//! - with a goal pose head, its bearing and heading errors (and the bearing error of the
+//!   guess "straight ahead").
 
 use rand::Rng;
 use roamflow_evaluator::{ClearanceField, TargetConfig, spearman, target_scores};
-use roamflow_world::{DistanceField, Pose2};
+use roamflow_world::{DistanceField, Pose2, wrap_angle};
 use serde::{Deserialize, Serialize};
 
 use super::samples::{Sample, batch_images};
@@ -40,6 +42,7 @@ pub struct OfflineMetrics {
     /// ADE of a uniformly random candidate (the first drawn), metres.
     pub random_ade_m: f64,
     /// Mean Spearman correlation of the evaluator's scores with the target scores.
+    #[serde(deserialize_with = "nan_if_null")]
     pub spearman: f64,
     /// Share of chosen trajectories closer than the robot radius to an obstacle.
     pub chosen_close_share: f64,
@@ -50,15 +53,36 @@ pub struct OfflineMetrics {
     /// ADE of the first candidate with the goal images shifted by half a batch (the goal
     /// of another observation, mostly of another trajectory), metres; NaN for batches of
     /// one.
-    #[serde(default)]
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub shuffled_goal_ade_m: f64,
     /// Mean distance-head estimate with the true goals, strides.
     #[serde(default)]
     pub distance_mean: f64,
     /// Mean distance-head estimate with the shifted goals, strides (a head that uses the
     /// goal puts other trajectories' goals far away, near the cap).
-    #[serde(default)]
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub shuffled_goal_distance_mean: f64,
+    /// Mean angle between the goal pose head's bearing to the goal and the true one,
+    /// degrees, over goals at least a tenth of the head's range away; NaN without the
+    /// head.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub goal_bearing_error_deg: f64,
+    /// The same for the guess "straight ahead" (the baseline the head must beat).
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub goal_bearing_error_ahead_deg: f64,
+    /// Mean error of the goal pose head's relative heading of the goal view, degrees; NaN
+    /// without the head.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub goal_heading_error_deg: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// JSON has no NaN: serde_json writes it as `null`, read back here as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// A clearance field seen from the robot: robot-frame points through the pose.
@@ -119,10 +143,28 @@ pub fn evaluate(
     let mut spearman_sum = 0.0;
     let mut spearman_n = 0usize;
     let (mut shuffled_sum, mut shuffled_distance, mut shuffled_n) = (0.0f64, 0.0f64, 0usize);
+    let has_pose_head = policy.config.encoder.goal_pose_head;
+    let (mut bearing, mut bearing_ahead, mut bearing_n) = (0.0f64, 0.0f64, 0usize);
+    let (mut heading, mut heading_n) = (0.0f64, 0usize);
     for chunk in samples.chunks(batch_size.max(1)) {
         let images = batch_images(dataset, chunk, None, rng);
         let (observations, goals) = images.views();
         let actions = policy.act_batch(&observations, &goals, candidates, rng)?;
+        if has_pose_head {
+            let predicted = policy.goal_poses(&observations, &goals)?;
+            for (s, p) in chunk.iter().zip(&predicted) {
+                let Some(t) = s.goal_pose else { continue };
+                let angle = |v: [f32; 2]| v[1].atan2(v[0]) as f64;
+                let gap = |a: f64, b: f64| wrap_angle((a - b) as f32).abs().to_degrees() as f64;
+                if t[0].hypot(t[1]) >= 0.1 {
+                    bearing += gap(angle([p[0], p[1]]), angle([t[0], t[1]]));
+                    bearing_ahead += gap(0.0, angle([t[0], t[1]]));
+                    bearing_n += 1;
+                }
+                heading += gap(angle([p[2], p[3]]), angle([t[2], t[3]]));
+                heading_n += 1;
+            }
+        }
         if chunk.len() > 1 {
             // Half a batch away: neighbouring samples share a trajectory (and its goal).
             let mut shifted = goals.clone();
@@ -184,10 +226,43 @@ pub fn evaluate(
     };
     m.shuffled_goal_ade_m = per_shuffled(shuffled_sum);
     m.shuffled_goal_distance_mean = per_shuffled(shuffled_distance);
+    let per = |v: f64, n: usize| if n > 0 { v / n as f64 } else { f64::NAN };
+    m.goal_bearing_error_deg = per(bearing, bearing_n);
+    m.goal_bearing_error_ahead_deg = per(bearing_ahead, bearing_n);
+    m.goal_heading_error_deg = per(heading, heading_n);
     m.spearman = if spearman_n > 0 {
         spearman_sum / spearman_n as f64
     } else {
         f64::NAN
     };
     Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_with_nan_survive_json() {
+        let m = OfflineMetrics {
+            samples: 3,
+            spearman: f64::NAN,
+            goal_bearing_error_deg: f64::NAN,
+            goal_heading_error_deg: 12.5,
+            ..OfflineMetrics::default()
+        };
+        let text = serde_json::to_string(&m).unwrap();
+        assert!(text.contains("\"spearman\":null"), "{text}");
+        let back: OfflineMetrics = serde_json::from_str(&text).unwrap();
+        assert!(back.spearman.is_nan() && back.goal_bearing_error_deg.is_nan());
+        assert_eq!((back.samples, back.goal_heading_error_deg), (3, 12.5));
+        // Records written before a field existed read it as NaN (never measured).
+        let old: OfflineMetrics = serde_json::from_str(
+            r#"{"samples":1,"candidates":8,"chosen_ade_m":0.4,"chosen_fde_m":0.8,
+                "best_ade_m":0.2,"random_ade_m":0.4,"spearman":0.1,"chosen_close_share":0.3,
+                "random_close_share":0.4,"distance_mae":4.0}"#,
+        )
+        .unwrap();
+        assert!(old.shuffled_goal_ade_m.is_nan() && old.goal_bearing_error_deg.is_nan());
+    }
 }

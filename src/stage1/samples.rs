@@ -55,6 +55,9 @@ pub struct SampleConfig {
     /// Probability that the goal is a frame of another scene (distance head only, label
     /// `max_distance`). Default 0.1.
     pub other_scene_goal_prob: f64,
+    /// Range `R` of the relative goal pose target ([`relative_goal_pose`]): goal
+    /// positions farther than this are shortened to it. Default 5 m (20 strides).
+    pub goal_pose_range_m: f32,
     /// Photometric and depth augmentation.
     pub augment: Augmentation,
 }
@@ -69,6 +72,7 @@ impl Default for SampleConfig {
             nearby_radius_m: 3.0,
             turn_per_stride: 0.5,
             other_scene_goal_prob: 0.1,
+            goal_pose_range_m: 5.0,
             augment: Augmentation::default(),
         }
     }
@@ -116,9 +120,12 @@ impl SampleConfig {
             ));
         }
         let positive = |v: f32| v.is_finite() && v > 0.0;
-        if !(positive(self.nearby_radius_m) && positive(self.turn_per_stride)) {
+        if !(positive(self.nearby_radius_m)
+            && positive(self.turn_per_stride)
+            && positive(self.goal_pose_range_m))
+        {
             return Err(Error::config(
-                "samples.nearby_radius_m / turn_per_stride",
+                "samples.nearby_radius_m / turn_per_stride / goal_pose_range_m",
                 "must be positive",
             ));
         }
@@ -200,6 +207,25 @@ pub struct Sample {
     /// Distance label in strides, capped: temporal for imitated goals, the pose distance
     /// for nearby views, the cap for other scenes.
     pub distance: f32,
+    /// Where the goal view was taken, in the observation's robot frame
+    /// ([`relative_goal_pose`]); `None` for goals of other scenes.
+    pub goal_pose: Option<[f32; 4]>,
+}
+
+/// The relative goal pose target: `[x / R, y / R, cos Δθ, sin Δθ]`, where `(x, y)` is the
+/// goal pose's position in the frame of `at` shortened to at most `range_m` = `R` metres
+/// (so the first two values lie in the unit disc) and `Δθ` the goal's heading minus
+/// the robot's.
+pub fn relative_goal_pose(at: Pose2, goal: Pose2, range_m: f32) -> [f32; 4] {
+    let local = at.to_local(goal.position());
+    let length = local.length();
+    let scale = if length > range_m {
+        1.0 / length
+    } else {
+        1.0 / range_m
+    };
+    let turn = wrap_angle(goal.yaw - at.yaw);
+    [local.x * scale, local.y * scale, turn.cos(), turn.sin()]
 }
 
 /// Geodesic distance between two points of a dataset scene (the label of nearby views).
@@ -270,7 +296,9 @@ pub fn draw_sample(
         waypoints,
         normalized,
         distance: 0.0,
+        goal_pose: None,
     };
+    let range = config.goal_pose_range_m;
     let u: f64 = rng.random();
     if u < config.other_scene_goal_prob {
         let others: Vec<usize> = (0..dataset.trajectories.len())
@@ -315,6 +343,7 @@ pub fn draw_sample(
             sample.goal_frame = f;
             sample.kind = GoalKind::Nearby;
             sample.distance = pose_distance_strides(d, pose, goal, actions.spacing_m, config);
+            sample.goal_pose = Some(relative_goal_pose(pose, goal, range));
             return Ok(sample);
         }
     }
@@ -326,6 +355,11 @@ pub fn draw_sample(
     }
     sample.distance =
         (((sample.goal_frame - index.frame) as f32) / stride as f32).min(config.max_distance);
+    sample.goal_pose = Some(relative_goal_pose(
+        pose,
+        traj.poses[sample.goal_frame],
+        range,
+    ));
     Ok(sample)
 }
 

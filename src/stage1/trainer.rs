@@ -69,6 +69,9 @@ pub struct StepRecord {
     /// Evaluator's ranking term (row-centred squared error).
     #[serde(default)]
     pub evaluator_ranking_loss: f64,
+    /// Relative goal pose head's mean squared error (0 without the head).
+    #[serde(default)]
+    pub goal_pose_loss: f64,
     /// Mean target score of the proposals.
     pub target_mean: f64,
     /// Learning rate used.
@@ -93,6 +96,9 @@ pub struct EpochRecord {
     /// Evaluator ranking term on the held-out samples.
     #[serde(default)]
     pub val_evaluator_ranking_loss: f64,
+    /// Relative goal pose MSE on the held-out samples (0 without the head).
+    #[serde(default)]
+    pub val_goal_pose_loss: f64,
     /// Offline metrics on the held-out samples.
     pub metrics: OfflineMetrics,
 }
@@ -213,6 +219,7 @@ struct Losses {
     distance: Tensor<1>,
     evaluator: Tensor<1>,
     evaluator_ranking: Tensor<1>,
+    goal_pose: Tensor<1>,
     target_mean: f64,
 }
 
@@ -572,6 +579,24 @@ impl<'a> Stage1Trainer<'a> {
                 .mean()
         };
 
+        // The auxiliary relative goal pose, where the goal is in the observation's scene.
+        let posed: Vec<usize> = (0..b).filter(|&k| samples[k].goal_pose.is_some()).collect();
+        let goal_pose = if evaluator_only || self.config.goal_pose_weight == 0.0 || posed.is_empty()
+        {
+            Tensor::<1>::zeros([1], &device)
+        } else {
+            let m = posed.len();
+            let target: Vec<f32> = posed
+                .iter()
+                .flat_map(|&k| samples[k].goal_pose.expect("filtered"))
+                .collect();
+            let target = Tensor::<2>::from_data(TensorData::new(target, [m, 4]), &device);
+            let rows: Vec<i64> = posed.iter().map(|&k| k as i64).collect();
+            let rows = Tensor::<1, Int>::from_data(TensorData::new(rows, [m]), &device);
+            let predicted = policy.encoder.goal_pose(context.clone().select(0, rows))?;
+            (predicted - target).powi_scalar(2).mean()
+        };
+
         // Proposals from the current generator, without a graph.
         let n = self.config.train_candidates;
         let plain_context = context.clone().detach().inner();
@@ -602,6 +627,7 @@ impl<'a> Stage1Trainer<'a> {
             .loss_terms(condition, trajectories, targets)?;
 
         let mut total = distance.clone().mul_scalar(self.config.distance_weight)
+            + goal_pose.clone().mul_scalar(self.config.goal_pose_weight)
             + evaluator
                 .mse
                 .clone()
@@ -619,6 +645,7 @@ impl<'a> Stage1Trainer<'a> {
             distance,
             evaluator: evaluator.mse,
             evaluator_ranking: evaluator.ranking,
+            goal_pose,
             target_mean,
         })
     }
@@ -683,6 +710,7 @@ impl<'a> Stage1Trainer<'a> {
                 losses.distance.clone().detach().inner(),
                 losses.evaluator.clone().detach().inner(),
                 losses.evaluator_ranking.clone().detach().inner(),
+                losses.goal_pose.clone().detach().inner(),
             ],
             0,
         ));
@@ -728,6 +756,7 @@ impl<'a> Stage1Trainer<'a> {
             distance_loss: values[3] as f64,
             evaluator_loss: values[4] as f64,
             evaluator_ranking_loss: values[5] as f64,
+            goal_pose_loss: values[6] as f64,
             target_mean: losses.target_mean,
             learning_rate: lr,
             seconds: started.elapsed().as_secs_f64(),
@@ -750,6 +779,7 @@ impl<'a> Stage1Trainer<'a> {
         let mut rng = stream(self.config.seed, VAL_STREAM + 1 + epoch as u64);
         let (mut mf, mut mf_n, mut dist, mut eval, mut rank, mut n) =
             (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut pose, mut pose_n) = (0.0, 0.0);
         for chunk in self.val_set.chunks(self.config.batch_size) {
             let images = batch_images(val, chunk, None, &mut rng);
             let l = self.losses(&policy, val, &self.val_fields, chunk, &images, &mut rng)?;
@@ -760,9 +790,13 @@ impl<'a> Stage1Trainer<'a> {
                     l.distance,
                     l.evaluator,
                     l.evaluator_ranking,
+                    l.goal_pose,
                 ],
                 0,
             ))?;
+            let posed = chunk.iter().filter(|s| s.goal_pose.is_some()).count() as f64;
+            pose += v[4] as f64 * posed;
+            pose_n += posed;
             let w = chunk.len() as f64;
             mf += v[0] as f64 * imitated;
             mf_n += imitated;
@@ -796,6 +830,7 @@ impl<'a> Stage1Trainer<'a> {
             val_distance_loss: dist / n,
             val_evaluator_loss: eval / n,
             val_evaluator_ranking_loss: rank / n,
+            val_goal_pose_loss: pose / pose_n.max(1.0),
             metrics,
         }))
     }
@@ -882,11 +917,12 @@ impl<'a> Stage1Trainer<'a> {
                 && let Some(e) = self.validate(record.epoch)?
             {
                 let line = format!(
-                    "epoch {}: val mf {:.4}, ADE chosen {:.3} m / best {:.3} m, spearman {:.3}, close {:.1}%",
+                    "epoch {}: val mf {:.4}, ADE chosen {:.3} m / best {:.3} m / first with another goal {:.3} m, spearman {:.3}, close {:.1}%",
                     e.epoch,
                     e.val_meanflow_mse,
                     e.metrics.chosen_ade_m,
                     e.metrics.best_ade_m,
+                    e.metrics.shuffled_goal_ade_m,
                     e.metrics.spearman,
                     100.0 * e.metrics.chosen_close_share
                 );
@@ -925,11 +961,11 @@ impl<'a> Stage1Trainer<'a> {
 /// Writes `train.csv`, `val.csv` and `curves.png` for `history` into `out`.
 pub fn write_curves(history: &History, out: &Path) -> Result<()> {
     let mut train = String::from(
-        "step,epoch,loss,meanflow_loss,meanflow_mse,distance_loss,evaluator_loss,target_mean,learning_rate,seconds,evaluator_ranking_loss\n",
+        "step,epoch,loss,meanflow_loss,meanflow_mse,distance_loss,evaluator_loss,target_mean,learning_rate,seconds,evaluator_ranking_loss,goal_pose_loss\n",
     );
     for s in &history.steps {
         train.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{:.4},{}\n",
+            "{},{},{},{},{},{},{},{},{},{:.4},{},{}\n",
             s.step,
             s.epoch,
             s.loss,
@@ -940,16 +976,17 @@ pub fn write_curves(history: &History, out: &Path) -> Result<()> {
             s.target_mean,
             s.learning_rate,
             s.seconds,
-            s.evaluator_ranking_loss
+            s.evaluator_ranking_loss,
+            s.goal_pose_loss
         ));
     }
     let mut val = String::from(
-        "epoch,step,val_meanflow_mse,val_distance_loss,val_evaluator_loss,chosen_ade_m,chosen_fde_m,best_ade_m,random_ade_m,spearman,chosen_close_share,random_close_share,distance_mae,val_evaluator_ranking_loss,shuffled_goal_ade_m,distance_mean,shuffled_goal_distance_mean\n",
+        "epoch,step,val_meanflow_mse,val_distance_loss,val_evaluator_loss,chosen_ade_m,chosen_fde_m,best_ade_m,random_ade_m,spearman,chosen_close_share,random_close_share,distance_mae,val_evaluator_ranking_loss,shuffled_goal_ade_m,distance_mean,shuffled_goal_distance_mean,val_goal_pose_loss\n",
     );
     for e in &history.epochs {
         let m = &e.metrics;
         val.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             e.epoch,
             e.step,
             e.val_meanflow_mse,
@@ -966,7 +1003,8 @@ pub fn write_curves(history: &History, out: &Path) -> Result<()> {
             e.val_evaluator_ranking_loss,
             m.shuffled_goal_ade_m,
             m.distance_mean,
-            m.shuffled_goal_distance_mean
+            m.shuffled_goal_distance_mean,
+            e.val_goal_pose_loss
         ));
     }
     for (name, text) in [("train.csv", train), ("val.csv", val)] {

@@ -48,6 +48,9 @@ pub struct EncoderConfig {
     pub dropout: f64,
     /// Past RGB-D frames given besides the current one. Default 0 (the paper).
     pub context_frames: usize,
+    /// Whether the encoder has a [`GoalPoseHead`] (an auxiliary regression of where the
+    /// goal was taken, which makes `C_t` carry the goal's geometry). Default false.
+    pub goal_pose_head: bool,
     /// Seed of every weight initialisation. Default 0.
     pub seed: u64,
 }
@@ -74,6 +77,7 @@ impl EncoderConfig {
             d_ff: 1024,
             dropout: 0.1,
             context_frames: 0,
+            goal_pose_head: false,
             seed: 0,
         }
     }
@@ -166,8 +170,12 @@ impl EncoderConfig {
                     fc3: LinearConfig::new(h2, 1).init(device),
                 }
             },
+            goal_pose: None,
         };
         head = head.map(&mut SeededInit::new(s ^ 4));
+        if self.goal_pose_head {
+            head.goal_pose = Some(GoalPoseHead::init(d, s ^ 5, device));
+        }
         Ok(ObservationEncoder {
             rgb,
             depth,
@@ -209,6 +217,50 @@ impl DistanceHead {
     }
 }
 
+/// The relative pose of the goal image in the observation's robot frame, regressed from
+/// `C_t`: `d -> d/2 -> ReLU -> 4`, the outputs `[x / R, y / R, cos Δθ, sin Δθ]` where
+/// `(x, y)` is where the goal view was taken, shortened to at most `R` metres (the
+/// training's range, see the root package's `SampleConfig::goal_pose_range_m`), and `Δθ`
+/// its heading relative to the robot's.
+///
+/// The paper's losses (MeanFlow, evaluator) pass the goal's information to the encoder
+/// only through the trajectories it changes; this head is an auxiliary, dense target
+/// that makes the goal branch compare the two images geometrically.
+#[derive(Module, Debug)]
+pub struct GoalPoseHead {
+    /// Hidden layer.
+    pub fc1: Linear,
+    /// Output layer (4 values).
+    pub fc2: Linear,
+}
+
+impl GoalPoseHead {
+    /// The number of outputs.
+    pub const OUTPUTS: usize = 4;
+
+    /// A seeded head for tokens of width `d`. The output bias starts at `[0, 0, 1, 0]`,
+    /// the goal at the robot, so that the heading outputs do not begin a unit away from
+    /// every target (Adam moves a bias by about the learning rate per step).
+    pub fn init(d: usize, seed: u64, device: &Device) -> Self {
+        let h = (d / 2).max(16);
+        let mut head = Self {
+            fc1: LinearConfig::new(d, h).init(device),
+            fc2: LinearConfig::new(h, Self::OUTPUTS).init(device),
+        }
+        .map(&mut SeededInit::new(seed));
+        head.fc2.bias = Some(burn::module::Param::from_tensor(Tensor::from_data(
+            TensorData::new(vec![0.0f32, 0.0, 1.0, 0.0], [Self::OUTPUTS]),
+            device,
+        )));
+        head
+    }
+
+    /// `[B, d]` to `[B, 4]`.
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        self.fc2.forward(relu(self.fc1.forward(x)))
+    }
+}
+
 /// Everything after the backbones.
 #[derive(Module, Debug)]
 pub struct FusionHead {
@@ -220,6 +272,8 @@ pub struct FusionHead {
     pub transformer: TransformerEncoder,
     /// The temporal-distance head.
     pub distance: DistanceHead,
+    /// The relative goal pose head (when the configuration asks for one).
+    pub goal_pose: Option<GoalPoseHead>,
 }
 
 /// One RGB-D frame, already preprocessed (see [`crate::preprocess`]).
@@ -282,6 +336,9 @@ pub struct EncoderParams {
     pub transformer: usize,
     /// The temporal-distance head.
     pub distance_head: usize,
+    /// The relative goal pose head (0 without one).
+    #[serde(default)]
+    pub goal_pose_head: usize,
     /// Sum of all.
     pub total: usize,
 }
@@ -519,6 +576,38 @@ impl ObservationEncoder {
         Ok(self.head.distance.forward(context))
     }
 
+    /// The relative goal pose `[B, 4]` (see [`GoalPoseHead`]) from a context `[B, d_model]`
+    /// computed with the goal visible; an error when the encoder has no such head.
+    pub fn goal_pose(&self, context: Tensor<2>) -> Result<Tensor<2>> {
+        let Some(head) = &self.head.goal_pose else {
+            return Err(EncoderError::InvalidConfig(
+                "this encoder has no goal pose head (config.goal_pose_head = false)".into(),
+            ));
+        };
+        let dims = context.dims();
+        if dims[1] != self.config.d_model || dims[0] == 0 {
+            return Err(shape_err(
+                "context",
+                format!("[B>0, {}]", self.config.d_model),
+                format!("{dims:?}"),
+            ));
+        }
+        Ok(head.forward(context))
+    }
+
+    /// The same encoder with a freshly initialised goal pose head (seeded by the
+    /// configuration), keeping every other weight: to add the auxiliary target to a
+    /// trained encoder. An encoder that has one keeps it.
+    pub fn with_goal_pose_head(mut self) -> Self {
+        if self.head.goal_pose.is_none() {
+            let device = self.head.distance.fc1.weight.val().device();
+            let seed = self.config.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 5;
+            self.head.goal_pose = Some(GoalPoseHead::init(self.config.d_model, seed, &device));
+        }
+        self.config.goal_pose_head = true;
+        self
+    }
+
     /// Parameter counts by component.
     pub fn param_counts(&self) -> EncoderParams {
         let p = EncoderParams {
@@ -529,6 +618,7 @@ impl ObservationEncoder {
             goal_projection: count_params(&self.head.goal_proj),
             transformer: count_params(&self.head.transformer),
             distance_head: count_params(&self.head.distance),
+            goal_pose_head: self.head.goal_pose.as_ref().map_or(0, count_params),
             total: 0,
         };
         EncoderParams {
@@ -538,7 +628,8 @@ impl ObservationEncoder {
                 + p.obs_projection
                 + p.goal_projection
                 + p.transformer
-                + p.distance_head,
+                + p.distance_head
+                + p.goal_pose_head,
             ..p
         }
     }

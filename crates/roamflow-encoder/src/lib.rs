@@ -75,7 +75,7 @@ pub use checkpoint::{load_weights, save_weights};
 pub use efficientnet::{BackboneParams, EfficientNet, EfficientNetConfig, NormKind};
 pub use error::{EncoderError, Result};
 pub use fusion::{
-    DistanceHead, EncoderConfig, EncoderInput, EncoderOutput, EncoderParams, Frame,
+    DistanceHead, EncoderConfig, EncoderInput, EncoderOutput, EncoderParams, Frame, GoalPoseHead,
     ObservationEncoder,
 };
 pub use torchvision::{LoadReport, StemAdaptation, load_torchvision, torchvision_keys};

@@ -262,3 +262,48 @@ fn one_to_many_equals_the_repeated_batch() {
     let two = random_input(&config, 2, 23, &device);
     assert!(encoder.forward_one_to_many(&two.current, two.goal).is_err());
 }
+
+#[test]
+fn goal_pose_head_is_optional_and_added_without_touching_other_weights() {
+    let device = Device::flex();
+    let config = EncoderConfig::tiny();
+    let plain = config.init(&device).unwrap();
+    let input = random_input(&config, 3, 7, &device);
+    let context = plain.forward(&input).unwrap().context;
+    // Without the head: a clear error, no parameters counted.
+    assert!(matches!(
+        plain.goal_pose(context.clone()),
+        Err(EncoderError::InvalidConfig(_))
+    ));
+    assert_eq!(plain.param_counts().goal_pose_head, 0);
+
+    let with = plain.clone().with_goal_pose_head();
+    assert!(with.config.goal_pose_head);
+    // d = 32: hidden width max(32 / 2, 16) = 16, four outputs.
+    let p = with.param_counts();
+    assert_eq!(p.goal_pose_head, (32 * 16 + 16) + (16 * 4 + 4));
+    assert_eq!(p.total, plain.param_counts().total + p.goal_pose_head);
+    // (`num_params` also counts BatchNorm's running statistics: compare differences.)
+    assert_eq!(
+        burn::module::Module::num_params(&with) - burn::module::Module::num_params(&plain),
+        p.goal_pose_head
+    );
+    // Every other output is unchanged.
+    let again = with.forward(&input).unwrap().context;
+    assert_eq!(values(again.clone()), values(context));
+    let pose = with.goal_pose(again.clone()).unwrap();
+    assert_eq!(pose.dims(), [3, 4]);
+    // Building with the flag gives the same head as adding it later (one seed).
+    let built = EncoderConfig {
+        goal_pose_head: true,
+        ..config
+    }
+    .init(&device)
+    .unwrap();
+    assert_eq!(
+        values(built.goal_pose(again.clone()).unwrap()),
+        values(pose)
+    );
+    // A context of the wrong width is an error.
+    assert!(with.goal_pose(Tensor::<2>::zeros([2, 5], &device)).is_err());
+}
