@@ -63,6 +63,10 @@ struct Args {
     /// `every-decision` (the goal image is also compared at every decision).
     #[arg(long, default_value = "goal-node")]
     stop_rule: String,
+    /// With `--stop-rule every-decision`: head for the goal image itself once the distance
+    /// head puts it within this many strides (0: only at the goal's node).
+    #[arg(long, default_value_t = 0.0)]
+    approach_distance: f32,
     /// Comma-separated methods: `policy`, `expert`, `straight`.
     #[arg(long, default_value = "policy")]
     methods: String,
@@ -96,6 +100,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         figures: args.figures,
         stop_distance: args.stop_distance,
         stop_rule: StopRule::parse(&args.stop_rule)?,
+        approach_distance: args.approach_distance,
         graph: GraphConfig {
             max_coverage_tours: args.coverage_tours,
             ..GraphConfig::default()

@@ -107,6 +107,17 @@ fn every_decision_stop_rule_tests_the_goal_image_from_the_first_decision() {
     bench.config.stop_rule = StopRule::GoalNode;
     let goal_node = bench.run(&method, None, |_| {}).unwrap();
     assert!(goal_node.iter().all(|r| r.steps > 0), "{goal_node:?}");
+    // An approach distance that accepts any estimate gives the policy the goal image
+    // instead of the nodes' from the first decision: other trajectories, no Stop.
+    bench.config.stop_distance = 0.0;
+    bench.config.stop_rule = StopRule::EveryDecision;
+    let nodes = bench.run(&method, None, |_| {}).unwrap();
+    bench.config.approach_distance = f32::INFINITY;
+    let goal = bench.run(&method, None, |_| {}).unwrap();
+    assert!(nodes.iter().chain(&goal).all(|r| !r.stopped));
+    let ends =
+        |rs: &[roamflow::navigation::EpisodeResult]| rs.iter().map(|r| r.end).collect::<Vec<_>>();
+    assert_ne!(ends(&nodes), ends(&goal));
     assert!(StopRule::parse("every-decision").is_ok() && StopRule::parse("always").is_err());
 }
 

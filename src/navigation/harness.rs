@@ -165,6 +165,11 @@ pub struct HarnessConfig {
     pub stop_distance: f32,
     /// When the learned agent tests for Stop. Default [`StopRule::GoalNode`].
     pub stop_rule: StopRule,
+    /// With [`StopRule::EveryDecision`]: when the distance head puts the goal image within
+    /// this many strides, the policy is given the goal image instead of the next node's
+    /// (the final approach starts where the goal is recognised, not only at the goal's
+    /// node). Default 0 (never early).
+    pub approach_distance: f32,
     /// Episode sampler.
     pub episode: EpisodeConfig,
     /// Graph recording.
@@ -194,6 +199,7 @@ impl Default for HarnessConfig {
             track_index: 1,
             stop_distance: 2.0,
             stop_rule: StopRule::GoalNode,
+            approach_distance: 0.0,
             episode: EpisodeConfig::default(),
             graph: GraphConfig::default(),
             // NoMaD's window is 4 nodes; ours are denser (a node at every path vertex).
@@ -755,24 +761,32 @@ impl Driver for PolicyDriver<'_> {
         target: Target,
         config: &HarnessConfig,
     ) -> Result<Decision> {
+        let started = Instant::now();
+        let observation = Observation::from(frame);
+        // While heading for a node, the every-decision rule first compares the frame with
+        // the goal image; a goal recognised near enough becomes the policy's target.
+        let goal_estimate = match (target, config.stop_rule) {
+            (Target::Node(..), StopRule::EveryDecision) => {
+                Some(self.policy.distances(&[observation], &[&e.goal_rgb])?[0])
+            }
+            _ => None,
+        };
+        let to_goal = matches!(target, Target::Goal)
+            || goal_estimate.is_some_and(|d| d < config.approach_distance);
         let image = match target {
-            Target::Goal => e.goal_rgb.as_slice(),
-            Target::Node(from, to) => scene
+            Target::Node(from, to) if !to_goal => scene
                 .graph
                 .subgoal_image(from, to)
                 .ok_or_else(|| Error::config("graph", format!("no node {to}")))?,
+            _ => e.goal_rgb.as_slice(),
         };
-        let started = Instant::now();
-        let observation = Observation::from(frame);
         let action = self
             .policy
             .act(&observation, image, self.candidates, &mut self.rng)?;
-        let goal_distance = match (target, config.stop_rule) {
-            (Target::Goal, _) => action.distance,
-            (Target::Node(..), StopRule::EveryDecision) => {
-                self.policy.distances(&[observation], &[&e.goal_rgb])?[0]
-            }
-            (Target::Node(..), StopRule::GoalNode) => f32::INFINITY,
+        let goal_distance = if to_goal {
+            action.distance
+        } else {
+            goal_estimate.unwrap_or(f32::INFINITY)
         };
         trace
             .inference_ms
