@@ -57,15 +57,15 @@ struct Args {
     #[arg(long)]
     oracle_localization: bool,
     /// Stop when the distance head puts the goal image within this many strides.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 3.0)]
     stop_distance: f32,
     /// When to test for Stop: `goal-node` (once the navigator reached the goal's node) or
     /// `every-decision` (the goal image is also compared at every decision).
-    #[arg(long, default_value = "goal-node")]
+    #[arg(long, default_value = "every-decision")]
     stop_rule: String,
     /// With `--stop-rule every-decision`: head for the goal image itself once the distance
     /// head puts it within this many strides (0: only at the goal's node).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 5.0)]
     approach_distance: f32,
     /// Comma-separated methods: `policy`, `expert`, `straight`.
     #[arg(long, default_value = "policy")]

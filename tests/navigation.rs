@@ -15,6 +15,8 @@ fn bench(episodes: usize) -> Benchmark {
         seed: 3,
         figures: 1,
         max_steps: 300,
+        // An untrained distance head says anything: wait for the goal's node to stop.
+        stop_rule: StopRule::GoalNode,
         ..HarnessConfig::default()
     })
     .expect("episodes are drawn")
@@ -111,6 +113,7 @@ fn every_decision_stop_rule_tests_the_goal_image_from_the_first_decision() {
     // instead of the nodes' from the first decision: other trajectories, no Stop.
     bench.config.stop_distance = 0.0;
     bench.config.stop_rule = StopRule::EveryDecision;
+    bench.config.approach_distance = 0.0;
     let nodes = bench.run(&method, None, |_| {}).unwrap();
     bench.config.approach_distance = f32::INFINITY;
     let goal = bench.run(&method, None, |_| {}).unwrap();

@@ -8,9 +8,11 @@
 //! The learned agent never sees a ground-truth pose: it localizes the goal image on the
 //! graph, localizes itself among the nodes near its last estimate with the policy's
 //! temporal-distance head, takes the next node's image as the subgoal (the goal image
-//! itself once the goal node is reached), calls `act`, tracks the chosen trajectory with
-//! the proportional controller, and issues Stop when the distance head puts the goal
-//! within [`HarnessConfig::stop_distance`] strides. Two reference rows go through the same
+//! itself once the goal node is reached or, by default, once the distance head puts the
+//! goal within [`HarnessConfig::approach_distance`]), calls `act`, tracks the chosen
+//! trajectory with the proportional controller, and issues Stop when the distance head
+//! puts the goal within [`HarnessConfig::stop_distance`] strides (tested at every decision
+//! by default, see [`StopRule`]). Two reference rows go through the same
 //! loop and scoring: the Hybrid A* expert replaying its plan, and a privileged agent that
 //! localizes by position and drives straight at the subgoal node.
 
@@ -65,12 +67,12 @@ pub enum StopRule {
     /// Only once the navigator has reached the goal's node and the policy is given the
     /// goal image itself: stop when the distance head puts it within
     /// [`HarnessConfig::stop_distance`].
-    #[default]
     GoalNode,
     /// At every decision: while the subgoal is a graph node, the distance head also
     /// compares the frame with the goal image (one more encoder pass, counted in the
     /// decision's time), so a wrong goal localization or a graph gap does not rule out
     /// stopping where the goal is in view.
+    #[default]
     EveryDecision,
 }
 
@@ -161,14 +163,15 @@ pub struct HarnessConfig {
     /// Which waypoint of the chosen trajectory the controller tracks. Default 1.
     pub track_index: usize,
     /// Stop when the distance head puts the goal image within this many strides.
-    /// Default 2 (1 s of driving).
+    /// Default 3 (chosen on the val split: at 2 the shipped policy never stopped).
     pub stop_distance: f32,
-    /// When the learned agent tests for Stop. Default [`StopRule::GoalNode`].
+    /// When the learned agent tests for Stop. Default [`StopRule::EveryDecision`] (chosen
+    /// on the val split, see `docs/results.md`).
     pub stop_rule: StopRule,
     /// With [`StopRule::EveryDecision`]: when the distance head puts the goal image within
     /// this many strides, the policy is given the goal image instead of the next node's
     /// (the final approach starts where the goal is recognised, not only at the goal's
-    /// node). Default 0 (never early).
+    /// node; 0: only at the goal's node). Default 5.
     pub approach_distance: f32,
     /// Episode sampler.
     pub episode: EpisodeConfig,
@@ -197,9 +200,9 @@ impl Default for HarnessConfig {
             replan_every: 5,
             localize_every: 10,
             track_index: 1,
-            stop_distance: 2.0,
-            stop_rule: StopRule::GoalNode,
-            approach_distance: 0.0,
+            stop_distance: 3.0,
+            stop_rule: StopRule::EveryDecision,
+            approach_distance: 5.0,
             episode: EpisodeConfig::default(),
             graph: GraphConfig::default(),
             // NoMaD's window is 4 nodes; ours are denser (a node at every path vertex).
