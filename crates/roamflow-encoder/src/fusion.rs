@@ -565,6 +565,11 @@ impl ObservationEncoder {
     /// Predicted temporal distance (steps) from a context `[B, d_model]` computed with the
     /// goal visible.
     pub fn distance(&self, context: Tensor<2>) -> Result<Tensor<1>> {
+        self.check_context(&context)?;
+        Ok(self.head.distance.forward(context))
+    }
+
+    fn check_context(&self, context: &Tensor<2>) -> Result<()> {
         let dims = context.dims();
         if dims[1] != self.config.d_model || dims[0] == 0 {
             return Err(shape_err(
@@ -573,7 +578,7 @@ impl ObservationEncoder {
                 format!("{dims:?}"),
             ));
         }
-        Ok(self.head.distance.forward(context))
+        Ok(())
     }
 
     /// The relative goal pose `[B, 4]` (see [`GoalPoseHead`]) from a context `[B, d_model]`
@@ -584,14 +589,7 @@ impl ObservationEncoder {
                 "this encoder has no goal pose head (config.goal_pose_head = false)".into(),
             ));
         };
-        let dims = context.dims();
-        if dims[1] != self.config.d_model || dims[0] == 0 {
-            return Err(shape_err(
-                "context",
-                format!("[B>0, {}]", self.config.d_model),
-                format!("{dims:?}"),
-            ));
-        }
+        self.check_context(&context)?;
         Ok(head.forward(context))
     }
 
