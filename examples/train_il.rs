@@ -157,6 +157,16 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     );
     let mut trainer = if args.resume {
         let path = args.out.join("checkpoint.rfp");
+        if args.goal_pose_weight.is_some()
+            || args.final_goal_prob.is_some()
+            || args.max_goal_strides.is_some()
+            || args.init.is_some()
+        {
+            eprintln!(
+                "warning: --resume continues with the checkpoint's configuration; \
+                 --init, --goal-pose-weight, --final-goal-prob and --max-goal-strides are ignored"
+            );
+        }
         let mut t = Stage1Trainer::resume(&path, &train, val.as_ref(), &device)?;
         println!("resumed from {} at step {}", path.display(), t.steps_done());
         if args.max_steps.is_some() {

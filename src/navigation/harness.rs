@@ -775,7 +775,8 @@ impl Driver for PolicyDriver<'_> {
             _ => None,
         };
         let to_goal = matches!(target, Target::Goal)
-            || goal_estimate.is_some_and(|d| d < config.approach_distance);
+            || (config.approach_distance > 0.0
+                && goal_estimate.is_some_and(|d| d < config.approach_distance));
         let image = match target {
             Target::Node(from, to) if !to_goal => scene
                 .graph

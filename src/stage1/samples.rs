@@ -215,7 +215,7 @@ pub struct Sample {
 /// The relative goal pose target: `[x / R, y / R, cos Δθ, sin Δθ]`, where `(x, y)` is the
 /// goal pose's position in the frame of `at` shortened to at most `range_m` = `R` metres
 /// (so the first two values lie in the unit disc) and `Δθ` the goal's heading minus
-/// the robot's.
+/// the robot's. `range_m` must be positive (as [`SampleConfig::validate`] checks).
 pub fn relative_goal_pose(at: Pose2, goal: Pose2, range_m: f32) -> [f32; 4] {
     let local = at.to_local(goal.position());
     let length = local.length();

@@ -69,7 +69,8 @@ pub struct StepRecord {
     /// Evaluator's ranking term (row-centred squared error).
     #[serde(default)]
     pub evaluator_ranking_loss: f64,
-    /// Relative goal pose head's mean squared error (0 without the head).
+    /// Relative goal pose head's mean squared error (0 when the target is off: no head,
+    /// weight 0 or evaluator-only).
     #[serde(default)]
     pub goal_pose_loss: f64,
     /// Mean target score of the proposals.
@@ -96,7 +97,7 @@ pub struct EpochRecord {
     /// Evaluator ranking term on the held-out samples.
     #[serde(default)]
     pub val_evaluator_ranking_loss: f64,
-    /// Relative goal pose MSE on the held-out samples (0 without the head).
+    /// Relative goal pose MSE on the held-out samples (0 when the target is off).
     #[serde(default)]
     pub val_goal_pose_loss: f64,
     /// Offline metrics on the held-out samples.
