@@ -774,6 +774,13 @@ impl Driver for PolicyDriver<'_> {
             }
             _ => None,
         };
+        if goal_estimate.is_some_and(|d| d < config.stop_distance) {
+            // Stopping: no trajectory is needed.
+            trace
+                .inference_ms
+                .push(started.elapsed().as_secs_f64() * 1e3);
+            return Ok(Decision::Stop);
+        }
         let to_goal = matches!(target, Target::Goal)
             || (config.approach_distance > 0.0
                 && goal_estimate.is_some_and(|d| d < config.approach_distance));
