@@ -32,7 +32,7 @@ use burn::store::ModuleRecord;
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use rand::Rng;
 use roamflow_encoder::preprocess::{depth_to_tensor, rgb_to_tensor};
-use roamflow_encoder::{EncoderConfig, EncoderInput, ObservationEncoder};
+use roamflow_encoder::{EncoderConfig, EncoderInput, InferenceEncoder, ObservationEncoder};
 use roamflow_evaluator::{EvaluatorConfig, EvaluatorHead, select_best};
 use roamflow_meanflow::{ConditionalUnet1D, Sampler, UnetConfig};
 use serde::{Deserialize, Serialize};
@@ -317,12 +317,29 @@ impl RoamFlowPolicy {
         candidates: usize,
         rng: &mut impl Rng,
     ) -> Result<Vec<Action>> {
+        self.act_batch_with(
+            &self.encoder.unfolded(),
+            observations,
+            goals,
+            candidates,
+            rng,
+        )
+    }
+
+    fn act_batch_with(
+        &self,
+        encoder: &InferenceEncoder<'_>,
+        observations: &[Observation<'_>],
+        goals: &[&[u8]],
+        candidates: usize,
+        rng: &mut impl Rng,
+    ) -> Result<Vec<Action>> {
         if candidates == 0 {
             return Err(Error::config("candidates", "must be >= 1"));
         }
         let device = self.device();
         let input = self.encoder_input(observations, goals, &device)?;
-        let context = self.encoder.forward(&input)?.context;
+        let context = encoder.forward(&input)?.context;
         let sampler = Sampler::MeanFlow {
             steps: self.config.sampler_steps,
         };
@@ -427,9 +444,18 @@ impl RoamFlowPolicy {
         observations: &[Observation<'_>],
         goals: &[&[u8]],
     ) -> Result<Vec<[f32; 4]>> {
+        self.goal_poses_with(&self.encoder.unfolded(), observations, goals)
+    }
+
+    fn goal_poses_with(
+        &self,
+        encoder: &InferenceEncoder<'_>,
+        observations: &[Observation<'_>],
+        goals: &[&[u8]],
+    ) -> Result<Vec<[f32; 4]>> {
         let device = self.device();
         let input = self.encoder_input(observations, goals, &device)?;
-        let context = self.encoder.forward(&input)?.context;
+        let context = encoder.forward(&input)?.context;
         let values = to_vec(self.encoder.goal_pose(context)?)?;
         Ok(values
             .chunks_exact(4)
@@ -440,9 +466,18 @@ impl RoamFlowPolicy {
     /// The distance head's estimate (waypoint strides) from each observation to its goal
     /// image, in one batched pass.
     pub fn distances(&self, observations: &[Observation<'_>], goals: &[&[u8]]) -> Result<Vec<f32>> {
+        self.distances_with(&self.encoder.unfolded(), observations, goals)
+    }
+
+    fn distances_with(
+        &self,
+        encoder: &InferenceEncoder<'_>,
+        observations: &[Observation<'_>],
+        goals: &[&[u8]],
+    ) -> Result<Vec<f32>> {
         let device = self.device();
         let input = self.encoder_input(observations, goals, &device)?;
-        let context = self.encoder.forward(&input)?.context;
+        let context = encoder.forward(&input)?.context;
         to_vec(self.encoder.distance(context)?)
     }
 
@@ -450,6 +485,15 @@ impl RoamFlowPolicy {
     /// observation's backbones once ([`ObservationEncoder::forward_one_to_many`]).
     pub fn distances_to_many(
         &self,
+        observation: &Observation<'_>,
+        goals: &[&[u8]],
+    ) -> Result<Vec<f32>> {
+        self.distances_to_many_with(&self.encoder.unfolded(), observation, goals)
+    }
+
+    fn distances_to_many_with(
+        &self,
+        encoder: &InferenceEncoder<'_>,
         observation: &Observation<'_>,
         goals: &[&[u8]],
     ) -> Result<Vec<f32>> {
@@ -463,8 +507,18 @@ impl RoamFlowPolicy {
             depth: depth_to_tensor(&[observation.depth], h, w, self.config.max_depth_m, &device)?,
         };
         let goals = rgb_to_tensor(goals, h, w, &device)?;
-        let context = self.encoder.forward_one_to_many(&current, goals)?.context;
+        let context = encoder.forward_one_to_many(&current, goals)?.context;
         to_vec(self.encoder.distance(context)?)
+    }
+
+    /// This policy prepared for inference: the same methods, with the encoder's backbones
+    /// folded where that applies ([`ObservationEncoder::for_inference`]: plain Flex,
+    /// BatchNorm). It borrows the policy, so the weights cannot change under it.
+    pub fn for_inference(&self) -> Result<InferencePolicy<'_>> {
+        Ok(InferencePolicy {
+            policy: self,
+            encoder: self.encoder.for_inference()?,
+        })
     }
 
     /// The weights as burnpack bytes.
@@ -528,6 +582,77 @@ impl RoamFlowPolicy {
             ));
         }
         Self::load(path, device)
+    }
+}
+
+/// A [`RoamFlowPolicy`] prepared for inference ([`RoamFlowPolicy::for_inference`]): its
+/// `act`, `distances` and the rest give the same results up to float rounding, faster on a
+/// CPU.
+#[derive(Debug)]
+pub struct InferencePolicy<'a> {
+    policy: &'a RoamFlowPolicy,
+    encoder: InferenceEncoder<'a>,
+}
+
+impl InferencePolicy<'_> {
+    /// The policy.
+    pub fn policy(&self) -> &RoamFlowPolicy {
+        self.policy
+    }
+
+    /// Whether the encoder's backbones run folded.
+    pub fn is_folded(&self) -> bool {
+        self.encoder.is_folded()
+    }
+
+    /// [`RoamFlowPolicy::act`].
+    pub fn act(
+        &self,
+        observation: &Observation<'_>,
+        goal: &[u8],
+        candidates: usize,
+        rng: &mut impl Rng,
+    ) -> Result<Action> {
+        let mut actions = self.act_batch(&[*observation], &[goal], candidates, rng)?;
+        Ok(actions.pop().expect("one action per observation"))
+    }
+
+    /// [`RoamFlowPolicy::act_batch`].
+    pub fn act_batch(
+        &self,
+        observations: &[Observation<'_>],
+        goals: &[&[u8]],
+        candidates: usize,
+        rng: &mut impl Rng,
+    ) -> Result<Vec<Action>> {
+        self.policy
+            .act_batch_with(&self.encoder, observations, goals, candidates, rng)
+    }
+
+    /// [`RoamFlowPolicy::goal_poses`].
+    pub fn goal_poses(
+        &self,
+        observations: &[Observation<'_>],
+        goals: &[&[u8]],
+    ) -> Result<Vec<[f32; 4]>> {
+        self.policy
+            .goal_poses_with(&self.encoder, observations, goals)
+    }
+
+    /// [`RoamFlowPolicy::distances`].
+    pub fn distances(&self, observations: &[Observation<'_>], goals: &[&[u8]]) -> Result<Vec<f32>> {
+        self.policy
+            .distances_with(&self.encoder, observations, goals)
+    }
+
+    /// [`RoamFlowPolicy::distances_to_many`].
+    pub fn distances_to_many(
+        &self,
+        observation: &Observation<'_>,
+        goals: &[&[u8]],
+    ) -> Result<Vec<f32>> {
+        self.policy
+            .distances_to_many_with(&self.encoder, observation, goals)
     }
 }
 

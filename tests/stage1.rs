@@ -139,6 +139,22 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
         .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
         .unwrap();
     assert_eq!(a, c);
+    // Prepared for inference (folded backbones): the same action up to float rounding.
+    let fast = loaded.for_inference().unwrap();
+    assert!(fast.is_folded());
+    let f = fast
+        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
+        .unwrap();
+    assert_eq!(f.chosen, a.chosen);
+    let close = |x: f32, y: f32| (x - y).abs() <= 1e-4 * (1.0 + y.abs());
+    let (fc, ac) = (f.candidates.iter().flatten(), a.candidates.iter().flatten());
+    assert!(fc.zip(ac).all(|(p, q)| close(p[0], q[0]) && close(p[1], q[1])));
+    assert!(f.scores.iter().zip(&a.scores).all(|(x, y)| close(*x, *y)));
+    assert!(close(f.distance, a.distance));
+    let many = [goal.as_slice(), frame.rgb.as_slice()];
+    let want = loaded.distances_to_many(&obs, &many).unwrap();
+    let got = fast.distances_to_many(&obs, &many).unwrap();
+    assert!(got.iter().zip(&want).all(|(x, y)| close(*x, *y)));
 
     // A checkpoint of another configuration is refused, naming what differs.
     let err = RoamFlowPolicy::load_expecting(&path, &PolicyConfig::small(), &Device::flex())

@@ -34,7 +34,7 @@ use super::episode::{EpisodeResult, SuccessCriterion, spl};
 use super::graph::{GraphConfig, NavGraph, NodeViews, build_graph};
 use crate::actions::{to_robot_frame, to_world_frame};
 use crate::error::{Error, Result};
-use crate::policy::{Observation, RoamFlowPolicy};
+use crate::policy::{InferencePolicy, Observation, RoamFlowPolicy};
 
 /// How candidates are chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -388,8 +388,10 @@ impl Benchmark {
                 selection,
                 oracle_localization,
             } => {
+                // Folded backbones for the episode (a few milliseconds to make).
+                let fast = policy.for_inference()?;
                 let mut driver = PolicyDriver {
-                    policy,
+                    policy: &fast,
                     candidates: *candidates,
                     selection: *selection,
                     oracle: *oracle_localization,
@@ -632,7 +634,7 @@ trait Driver {
 /// The policy's distance head as the graph's distance model: a node's distance is the
 /// smallest over its localization views.
 struct HeadDistance<'a> {
-    policy: &'a RoamFlowPolicy,
+    policy: &'a InferencePolicy<'a>,
 }
 
 /// What a distance is measured from: the current frame, or (for goal localization) the
@@ -689,7 +691,7 @@ impl DistanceModel<NodeViews, Query<'_>> for HeadDistance<'_> {
 }
 
 struct PolicyDriver<'a> {
-    policy: &'a RoamFlowPolicy,
+    policy: &'a InferencePolicy<'a>,
     candidates: usize,
     selection: Selection,
     oracle: bool,

@@ -1,6 +1,7 @@
 //! Encoding one observation (batch 1) and a batch of 8 at 96x96, `paper` and `small`
-//! scales, on Flex; one backbone alone for comparison with torchvision's B0; and one
-//! training step of a B0 at batch 16.
+//! scales, on Flex, through burn's ops and with the backbones folded (`for_inference`); one
+//! backbone alone for comparison with torchvision's B0; and one training step of a B0 at
+//! batch 16.
 //!
 //! ```sh
 //! cargo bench -p roamflow-encoder --bench encoder
@@ -28,6 +29,7 @@ fn bench(c: &mut Criterion) {
         ),
     ] {
         let enc = config.init(&device).unwrap();
+        let folded = enc.for_inference().unwrap();
         for b in [1usize, 8] {
             let img =
                 |c| Tensor::<4>::random([b, c, 96, 96], Distribution::Normal(0.0, 1.0), &device);
@@ -35,6 +37,13 @@ fn bench(c: &mut Criterion) {
             group.bench_function(format!("{name}/96x96/batch{b}"), |bench| {
                 bench.iter(|| {
                     let out = enc.forward(&input).unwrap();
+                    let _ = out.context.into_data();
+                })
+            });
+            // The same encoder with its backbones folded (`for_inference`).
+            group.bench_function(format!("{name}-folded/96x96/batch{b}"), |bench| {
+                bench.iter(|| {
+                    let out = folded.forward(&input).unwrap();
                     let _ = out.context.into_data();
                 })
             });
@@ -53,6 +62,20 @@ fn bench(c: &mut Criterion) {
                 let _ = net.forward(x.clone()).unwrap().into_data();
             })
         });
+        if norm == NormKind::Batch {
+            // The same network with its norms folded, on host buffers.
+            let folded = net.fold_for_inference().unwrap();
+            for b in [1usize, 8] {
+                let images: Vec<f32> =
+                    Tensor::<4>::random([b, 3, 96, 96], Distribution::Normal(0.0, 1.0), &device)
+                        .into_data()
+                        .try_to_vec()
+                        .unwrap();
+                group.bench_function(format!("b0-backbone-folded/96x96/batch{b}"), |bench| {
+                    bench.iter(|| folded.forward(&images, b, 96, 96).unwrap())
+                });
+            }
+        }
     }
     group.finish();
 }

@@ -312,7 +312,7 @@ impl ConvNormAct {
         if crate::fast::applies(&y.device()) {
             match &self.norm {
                 Norm::Batch(bn) => {
-                    let (scale, shift) = bn_affine(bn);
+                    let (scale, shift) = crate::folded::bn_affine(bn);
                     return crate::fast::norm_act(y, Some((&scale, &shift)), self.act);
                 }
                 Norm::Group(gn) if self.act => return crate::fast::norm_silu(gn.forward(y), None),
@@ -322,30 +322,6 @@ impl ConvNormAct {
         let y = self.norm.forward(y);
         if self.act { silu(y) } else { y }
     }
-}
-
-/// BatchNorm in inference mode as `x * scale + shift` per channel.
-fn bn_affine(bn: &BatchNorm) -> (Vec<f32>, Vec<f32>) {
-    let get = |t: Tensor<1>| {
-        t.into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .unwrap_or_default()
-    };
-    let (g, b) = (get(bn.gamma.val()), get(bn.beta.val()));
-    let (m, v) = (get(bn.running_mean.value()), get(bn.running_var.value()));
-    let scale: Vec<f32> = g
-        .iter()
-        .zip(&v)
-        .map(|(g, v)| g / (v + bn.epsilon as f32).sqrt())
-        .collect();
-    let shift = b
-        .iter()
-        .zip(&m)
-        .zip(&scale)
-        .map(|((b, m), s)| b - m * s)
-        .collect();
-    (scale, shift)
 }
 
 /// Squeeze-excitation: global average -> 1x1 conv -> SiLU -> 1x1 conv -> sigmoid -> scale.

@@ -9,22 +9,26 @@
 
 use burn::tensor::{Device, Tensor, TensorData};
 
-/// `exp(x)` for `x` in about `[-87, 88]` (clamped outside), branchless.
-#[inline(always)]
-fn exp_fast(x: f32) -> f32 {
-    let x = x.clamp(-87.0, 88.0);
-    // Round to nearest with the 1.5 * 2^23 trick: `f32::round`/`floor` are library calls
-    // without SSE4.1 and would stop the loop from vectorising.
-    const MAGIC: f32 = 12_582_912.0;
-    let n = (x * std::f32::consts::LOG2_E + MAGIC) - MAGIC;
-    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
-    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 0.5;
-    let y = p * r * r + r + 1.0;
-    // 2^n from the low mantissa bits of `n + 127 + MAGIC` (no float-to-int cast).
-    y * f32::from_bits((n + (127.0 + MAGIC)).to_bits() << 23)
+use crate::kernels::{madd, silu};
+
+simd_kernel! {
+    /// NCHW planes of `hw` values, channel `i % scale.len()` for plane `i`:
+    /// `x * scale + shift`, then SiLU when `act`.
+    fn planes_affine_act<FMA>(v: &mut [f32], hw: usize, scale: &[f32], shift: &[f32], act: bool) {
+        let c = scale.len();
+        for (i, plane) in v.chunks_exact_mut(hw).enumerate() {
+            let (s, t) = (scale[i % c], shift[i % c]);
+            if act {
+                for e in plane.iter_mut() {
+                    *e = silu::<FMA>(madd::<FMA>(*e, s, t));
+                }
+            } else {
+                for e in plane.iter_mut() {
+                    *e = madd::<FMA>(*e, s, t);
+                }
+            }
+        }
+    }
 }
 
 /// Whether the fused path applies to tensors on `device`.
@@ -45,22 +49,10 @@ pub(crate) fn norm_act(x: Tensor<4>, affine: Option<(&[f32], &[f32])>, act: bool
     let hw = h * w;
     let mut data = x.into_data().convert::<f32>();
     if let Ok(v) = data.as_mut_slice::<f32>() {
-        for (i, plane) in v.chunks_exact_mut(hw).enumerate() {
-            let (s, t) = match affine {
-                Some((s, t)) => (s[i % c], t[i % c]),
-                None => (1.0, 0.0),
-            };
-            if act {
-                for e in plane.iter_mut() {
-                    let y = *e * s + t;
-                    *e = y / (1.0 + exp_fast(-y));
-                }
-            } else {
-                for e in plane.iter_mut() {
-                    *e = *e * s + t;
-                }
-            }
-        }
+        let ones = vec![1.0; c];
+        let zeros = vec![0.0; c];
+        let (scale, shift) = affine.unwrap_or((&ones, &zeros));
+        planes_affine_act(v, hw, scale, shift, act);
     }
     Tensor::from_data(
         TensorData::new(data.try_into_vec::<f32>().unwrap_or_default(), [b, c, h, w]),
@@ -73,19 +65,6 @@ mod tests {
     use super::*;
     use burn::tensor::Distribution;
     use burn::tensor::activation::silu;
-
-    #[test]
-    fn exp_fast_matches_std() {
-        let mut worst = 0.0f32;
-        for i in -8700..8800 {
-            let x = i as f32 * 0.01 + 0.003;
-            let rel = ((exp_fast(x) - x.exp()) / x.exp()).abs();
-            worst = worst.max(rel);
-        }
-        assert!(worst < 5e-7, "relative error {worst}");
-        assert!(exp_fast(-1000.0) > 0.0 && exp_fast(-1000.0) < 1e-37);
-        assert!(exp_fast(1000.0).is_finite());
-    }
 
     #[test]
     fn fused_pass_matches_burn_ops() {

@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::efficientnet::{EfficientNet, EfficientNetConfig, NormKind, count_params};
 use crate::error::{EncoderError, Result, shape_err};
+use crate::folded::FoldedEfficientNet;
 use crate::init::SeededInit;
 
 /// Configuration of the whole observation encoder.
@@ -438,6 +439,14 @@ impl ObservationEncoder {
 
     /// Encodes a batch: `C_t` and the output tokens.
     pub fn forward(&self, input: &EncoderInput) -> Result<EncoderOutput> {
+        self.forward_with(input, None)
+    }
+
+    fn forward_with(
+        &self,
+        input: &EncoderInput,
+        folded: Option<&FoldedBackbones>,
+    ) -> Result<EncoderOutput> {
         self.validate(input)?;
         let device = input.current.rgb.device();
         let b = input.current.rgb.dims()[0];
@@ -450,22 +459,13 @@ impl ObservationEncoder {
             .collect();
         let rgb = Tensor::cat(frames.iter().map(|f| f.rgb.clone()).collect(), 0);
         let depth = Tensor::cat(frames.iter().map(|f| f.depth.clone()).collect(), 0);
-        let feats = Tensor::cat(
-            vec![
-                self.rgb.forward_unchecked(rgb),
-                self.depth.forward_unchecked(depth),
-            ],
-            1,
-        );
+        let stacked = Tensor::cat(vec![input.current.rgb.clone(), input.goal.clone()], 1);
+        let [rgb_f, depth_f, goal_f] = self.backbone_features(rgb, depth, stacked, folded)?;
+        let feats = Tensor::cat(vec![rgb_f, depth_f], 1);
         let obs = self.head.obs_proj.forward(feats); // [n_obs * B, d]
         let d = self.config.d_model;
         let obs = obs.reshape([n_obs, b, d]).swap_dims(0, 1); // [B, n_obs, d]
-        let stacked = Tensor::cat(vec![input.current.rgb.clone(), input.goal.clone()], 1);
-        let goal = self
-            .head
-            .goal_proj
-            .forward(self.goal.forward_unchecked(stacked))
-            .reshape([b, 1, d]);
+        let goal = self.head.goal_proj.forward(goal_f).reshape([b, 1, d]);
         let n = n_obs + 1;
         let tokens =
             Tensor::cat(vec![obs, goal], 1) + sinusoidal_positions(n, d, &device).unsqueeze::<3>();
@@ -516,6 +516,15 @@ impl ObservationEncoder {
     /// backbones run once instead of `G` times (what localizing one observation against
     /// many graph nodes needs).
     pub fn forward_one_to_many(&self, current: &Frame, goals: Tensor<4>) -> Result<EncoderOutput> {
+        self.forward_one_to_many_with(current, goals, None)
+    }
+
+    fn forward_one_to_many_with(
+        &self,
+        current: &Frame,
+        goals: Tensor<4>,
+        folded: Option<&FoldedBackbones>,
+    ) -> Result<EncoderOutput> {
         let g = goals.dims()[0];
         if self.config.context_frames != 0 {
             return Err(EncoderError::InvalidConfig(
@@ -531,25 +540,16 @@ impl ObservationEncoder {
         check_finite("goal images", &goals)?;
         let device = current.rgb.device();
         let d = self.config.d_model;
-        let feats = Tensor::cat(
-            vec![
-                self.rgb.forward_unchecked(current.rgb.clone()),
-                self.depth.forward_unchecked(current.depth.clone()),
-            ],
-            1,
-        );
+        let stacked = Tensor::cat(vec![current.rgb.clone().repeat_dim(0, g), goals], 1);
+        let [rgb_f, depth_f, goal_f] =
+            self.backbone_features(current.rgb.clone(), current.depth.clone(), stacked, folded)?;
         let obs = self
             .head
             .obs_proj
-            .forward(feats)
+            .forward(Tensor::cat(vec![rgb_f, depth_f], 1))
             .reshape([1, 1, d])
             .repeat_dim(0, g);
-        let stacked = Tensor::cat(vec![current.rgb.clone().repeat_dim(0, g), goals], 1);
-        let goal = self
-            .head
-            .goal_proj
-            .forward(self.goal.forward_unchecked(stacked))
-            .reshape([g, 1, d]);
+        let goal = self.head.goal_proj.forward(goal_f).reshape([g, 1, d]);
         let tokens =
             Tensor::cat(vec![obs, goal], 1) + sinusoidal_positions(2, d, &device).unsqueeze::<3>();
         let out = self
@@ -560,6 +560,77 @@ impl ObservationEncoder {
             context: out.clone().mean_dim(1).reshape([g, d]),
             tokens: out,
         })
+    }
+
+    /// The pooled features of the RGB, depth and goal (6-channel) backbones: through burn's
+    /// ops, or through `folded` copies, the three at once on rayon's threads.
+    fn backbone_features(
+        &self,
+        rgb: Tensor<4>,
+        depth: Tensor<4>,
+        stacked: Tensor<4>,
+        folded: Option<&FoldedBackbones>,
+    ) -> Result<[Tensor<2>; 3]> {
+        let Some(f) = folded else {
+            return Ok([
+                self.rgb.forward_unchecked(rgb),
+                self.depth.forward_unchecked(depth),
+                self.goal.forward_unchecked(stacked),
+            ]);
+        };
+        let device = rgb.device();
+        let host = |t: Tensor<4>| {
+            let dims = t.dims();
+            let v = t.into_data().convert::<f32>().try_into_vec::<f32>();
+            (v.unwrap_or_default(), dims)
+        };
+        let run = |net: &FoldedEfficientNet, (v, [b, _, h, w]): (Vec<f32>, [usize; 4])| {
+            net.forward(&v, b, h, w)
+                .map(|out| (out, b, net.feature_dim()))
+        };
+        let (x_rgb, x_depth, x_goal) = (host(rgb), host(depth), host(stacked));
+        let (r, (d, g)) = rayon::join(
+            || run(&f.rgb, x_rgb),
+            || rayon::join(|| run(&f.depth, x_depth), || run(&f.goal, x_goal)),
+        );
+        let tensor = |(out, b, n): (Vec<f32>, usize, usize)| {
+            Tensor::<2>::from_data(TensorData::new(out, [b, n]), &device)
+        };
+        Ok([tensor(r?), tensor(d?), tensor(g?)])
+    }
+
+    /// The three backbones folded for inference ([`EfficientNet::fold_for_inference`]);
+    /// errors for GroupNorm backbones.
+    pub fn fold_backbones(&self) -> Result<FoldedBackbones> {
+        Ok(FoldedBackbones {
+            rgb: self.rgb.fold_for_inference()?,
+            depth: self.depth.fold_for_inference()?,
+            goal: self.goal.fold_for_inference()?,
+        })
+    }
+
+    /// This encoder prepared for inference: on plain Flex with BatchNorm backbones, the
+    /// backbones run folded ([`crate::folded`]; the same numbers up to float rounding, two to
+    /// three times faster at batch 1 on a 2-core CPU); elsewhere (autodiff, other devices,
+    /// GroupNorm) it is the encoder itself. It borrows the encoder, so the weights cannot
+    /// change under it.
+    pub fn for_inference(&self) -> Result<InferenceEncoder<'_>> {
+        let device = self.devices().into_iter().next().unwrap_or_default();
+        let folded = (crate::fast::applies(&device) && self.config.norm == NormKind::Batch)
+            .then(|| self.fold_backbones())
+            .transpose()?;
+        Ok(InferenceEncoder {
+            encoder: self,
+            folded,
+        })
+    }
+
+    /// This encoder as an [`InferenceEncoder`] that runs burn's ops (no folding).
+    pub fn unfolded(&self) -> InferenceEncoder<'_> {
+        InferenceEncoder {
+            encoder: self,
+            folded: None,
+        }
     }
 
     /// Predicted temporal distance (steps) from a context `[B, d_model]` computed with the
@@ -630,5 +701,48 @@ impl ObservationEncoder {
                 + p.goal_pose_head,
             ..p
         }
+    }
+}
+
+/// The three backbones of an [`ObservationEncoder`] folded for inference
+/// ([`ObservationEncoder::fold_backbones`]).
+#[derive(Clone, Debug)]
+pub struct FoldedBackbones {
+    /// The RGB backbone.
+    pub rgb: FoldedEfficientNet,
+    /// The depth backbone.
+    pub depth: FoldedEfficientNet,
+    /// The observation + goal backbone.
+    pub goal: FoldedEfficientNet,
+}
+
+/// An [`ObservationEncoder`] prepared for inference ([`ObservationEncoder::for_inference`]):
+/// the same methods, with folded backbones where they apply.
+#[derive(Clone, Debug)]
+pub struct InferenceEncoder<'a> {
+    encoder: &'a ObservationEncoder,
+    folded: Option<FoldedBackbones>,
+}
+
+impl InferenceEncoder<'_> {
+    /// The encoder.
+    pub fn encoder(&self) -> &ObservationEncoder {
+        self.encoder
+    }
+
+    /// Whether the backbones run folded.
+    pub fn is_folded(&self) -> bool {
+        self.folded.is_some()
+    }
+
+    /// [`ObservationEncoder::forward`].
+    pub fn forward(&self, input: &EncoderInput) -> Result<EncoderOutput> {
+        self.encoder.forward_with(input, self.folded.as_ref())
+    }
+
+    /// [`ObservationEncoder::forward_one_to_many`].
+    pub fn forward_one_to_many(&self, current: &Frame, goals: Tensor<4>) -> Result<EncoderOutput> {
+        self.encoder
+            .forward_one_to_many_with(current, goals, self.folded.as_ref())
     }
 }

@@ -65,7 +65,10 @@
 pub mod checkpoint;
 pub mod efficientnet;
 pub mod error;
+#[macro_use]
+mod kernels; // first: defines `simd_kernel!`
 mod fast;
+pub mod folded;
 pub mod fusion;
 mod init;
 pub mod preprocess;
@@ -74,8 +77,9 @@ pub mod torchvision;
 pub use checkpoint::{load_weights, save_weights};
 pub use efficientnet::{BackboneParams, EfficientNet, EfficientNetConfig, NormKind};
 pub use error::{EncoderError, Result};
+pub use folded::FoldedEfficientNet;
 pub use fusion::{
-    DistanceHead, EncoderConfig, EncoderInput, EncoderOutput, EncoderParams, Frame, GoalPoseHead,
-    ObservationEncoder,
+    DistanceHead, EncoderConfig, EncoderInput, EncoderOutput, EncoderParams, FoldedBackbones,
+    Frame, GoalPoseHead, InferenceEncoder, ObservationEncoder,
 };
 pub use torchvision::{LoadReport, StemAdaptation, load_torchvision, torchvision_keys};

@@ -1,0 +1,787 @@
+//! Folded inference backbones: an [`EfficientNet`] with every BatchNorm folded into its
+//! convolution, run on the host by the kernels of [`crate::kernels`] instead of burn's ops.
+//!
+//! Why: on a CPU, burn-flex spends B0's batch-1 time in per-op overheads (one NCHW tensor
+//! per layer, a host round trip for the fused norm, page faults on fresh buffers) and in
+//! scalar depthwise loops. A folded copy keeps the activations channels-last in reused
+//! buffers, makes every 1x1 convolution one GEMM, and fuses bias + SiLU (and the
+//! squeeze-excitation pooling) into the pass that produces each activation.
+//!
+//! A [`FoldedEfficientNet`] is a snapshot: it does not follow later changes to the module it
+//! was made from. Make it after training (or loading), for inference only.
+//!
+//! ```
+//! use burn::tensor::{Device, Distribution, Tensor};
+//! use roamflow_encoder::EfficientNetConfig;
+//!
+//! let device = Device::flex();
+//! let net = EfficientNetConfig { width_mult: 0.25, depth_mult: 0.25, ..EfficientNetConfig::b0(3) }
+//!     .init(&device)?;
+//! let folded = net.fold_for_inference()?;
+//! let x = Tensor::<4>::random([2, 3, 32, 32], Distribution::Normal(0.0, 1.0), &device);
+//! let want = net.forward(x.clone())?.into_data().to_vec::<f32>().unwrap();
+//! let got = folded.forward_tensor(x)?.into_data().to_vec::<f32>().unwrap();
+//! for (g, w) in got.iter().zip(&want) {
+//!     assert!((g - w).abs() <= 1e-4 * (1.0 + w.abs()));
+//! }
+//! # Ok::<(), roamflow_encoder::EncoderError>(())
+//! ```
+
+use std::sync::Mutex;
+
+use burn::module::Param;
+use burn::nn::BatchNorm;
+use burn::nn::conv::Conv2d;
+use burn::tensor::{Tensor, TensorData};
+
+use crate::efficientnet::{ConvNormAct, EfficientNet, MbConv, Norm};
+use crate::error::{EncoderError, Result, shape_err};
+use crate::kernels::{self, Window};
+
+/// A 1x1 convolution with its norm folded in: `y = x w + bias`, `w` row-major
+/// `[c_in, c_out]`.
+#[derive(Clone, Debug)]
+struct Pointwise {
+    c_in: usize,
+    c_out: usize,
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+/// A depthwise kxk convolution with its norm folded in; `weight` is `[k * k, c]`.
+#[derive(Clone, Debug)]
+struct Depthwise {
+    window: Window,
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+/// The stem: a dense kxk convolution as a GEMM over patches, `weight` `[k * k * c_in,
+/// c_out]` with rows ordered `(ky, kx, channel)`.
+#[derive(Clone, Debug)]
+struct Stem {
+    window: Window,
+    c_in: usize,
+    c_out: usize,
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+/// Squeeze-excitation: `w1` `[c_se, c]`, `w2t` `[c_se, c]` (the excite weight transposed).
+#[derive(Clone, Debug)]
+struct SqueezeExcite {
+    c_se: usize,
+    w1: Vec<f32>,
+    b1: Vec<f32>,
+    w2t: Vec<f32>,
+    b2: Vec<f32>,
+}
+
+#[derive(Clone, Debug)]
+struct Block {
+    expand: Option<Pointwise>,
+    depthwise: Depthwise,
+    se: SqueezeExcite,
+    project: Pointwise,
+    residual: bool,
+}
+
+/// Reused activation buffers (allocating them per call costs page faults on every layer).
+#[derive(Default)]
+struct Workspace {
+    cur: Vec<f32>,
+    next: Vec<f32>,
+    expanded: Vec<f32>,
+    depthwise: Vec<f32>,
+    sums: Vec<f32>,
+    partial: Vec<f32>,
+    hidden: Vec<f32>,
+    gate: Vec<f32>,
+}
+
+/// `buf[..n]`, growing `buf` when it is shorter.
+fn slot(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
+    if buf.len() < n {
+        buf.resize(n, 0.0);
+    }
+    &mut buf[..n]
+}
+
+/// An [`EfficientNet`] folded for inference (see the [module docs](self)); made by
+/// [`EfficientNet::fold_for_inference`].
+pub struct FoldedEfficientNet {
+    in_channels: usize,
+    feature_dim: usize,
+    stem: Stem,
+    blocks: Vec<Block>,
+    head: Pointwise,
+    workspaces: Mutex<Vec<Workspace>>,
+}
+
+impl std::fmt::Debug for FoldedEfficientNet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FoldedEfficientNet")
+            .field("in_channels", &self.in_channels)
+            .field("feature_dim", &self.feature_dim)
+            .field("blocks", &self.blocks.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Clone for FoldedEfficientNet {
+    fn clone(&self) -> Self {
+        Self {
+            in_channels: self.in_channels,
+            feature_dim: self.feature_dim,
+            stem: self.stem.clone(),
+            blocks: self.blocks.clone(),
+            head: self.head.clone(),
+            workspaces: Mutex::new(Vec::new()),
+        }
+    }
+}
+
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap_or_default()
+}
+
+fn param_values<const D: usize>(p: &Param<Tensor<D>>) -> Vec<f32> {
+    values(p.val())
+}
+
+/// BatchNorm in inference mode as `x * scale + shift` per channel.
+pub(crate) fn bn_affine(bn: &BatchNorm) -> (Vec<f32>, Vec<f32>) {
+    let (g, b) = (param_values(&bn.gamma), param_values(&bn.beta));
+    let (m, v) = (
+        values(bn.running_mean.value()),
+        values(bn.running_var.value()),
+    );
+    let scale: Vec<f32> = g
+        .iter()
+        .zip(&v)
+        .map(|(g, v)| g / (v + bn.epsilon as f32).sqrt())
+        .collect();
+    let shift = b
+        .iter()
+        .zip(&m)
+        .zip(&scale)
+        .map(|((b, m), s)| b - m * s)
+        .collect();
+    (scale, shift)
+}
+
+/// A convolution's weight `[c_out, c_in / groups, kh, kw]` (row-major) with the per-output-
+/// channel `scale` and `shift` of the norm that follows it.
+struct ConvAndNorm {
+    weight: Vec<f32>,
+    dims: [usize; 4],
+    scale: Vec<f32>,
+    shift: Vec<f32>,
+}
+
+fn folded(layer: &ConvNormAct) -> Result<ConvAndNorm> {
+    let bn = match &layer.norm {
+        Norm::Batch(bn) => bn,
+        Norm::Group(_) => {
+            return Err(EncoderError::UnsupportedNorm(
+                "GroupNorm (folding puts BatchNorm into the convolutions)".into(),
+            ));
+        }
+    };
+    let (scale, shift) = bn_affine(bn);
+    Ok(ConvAndNorm {
+        weight: param_values(&layer.conv.weight),
+        dims: layer.conv.weight.shape().dims::<4>(),
+        scale,
+        shift,
+    })
+}
+
+fn pointwise(layer: &ConvNormAct) -> Result<Pointwise> {
+    let ConvAndNorm {
+        weight: w,
+        dims: [c_out, c_in, kh, kw],
+        scale,
+        shift,
+    } = folded(layer)?;
+    if kh * kw != 1 || layer.conv.groups != 1 {
+        return Err(EncoderError::InvalidConfig(format!(
+            "expected a dense 1x1 convolution, found {kh}x{kw} with {} groups",
+            layer.conv.groups
+        )));
+    }
+    let mut weight = vec![0.0; c_in * c_out];
+    for o in 0..c_out {
+        for i in 0..c_in {
+            weight[i * c_out + o] = w[o * c_in + i] * scale[o];
+        }
+    }
+    Ok(Pointwise {
+        c_in,
+        c_out,
+        weight,
+        bias: shift,
+    })
+}
+
+fn square_window(conv: &Conv2d, kh: usize, kw: usize) -> Result<Window> {
+    if kh != kw || conv.stride[0] != conv.stride[1] || kh.is_multiple_of(2) {
+        return Err(EncoderError::InvalidConfig(format!(
+            "expected an odd square kernel with equal strides, found {kh}x{kw}, stride {:?}",
+            conv.stride
+        )));
+    }
+    Ok(Window::same(kh, conv.stride[0]))
+}
+
+fn depthwise(layer: &ConvNormAct) -> Result<Depthwise> {
+    let ConvAndNorm {
+        weight: w,
+        dims: [c, per_group, kh, kw],
+        scale,
+        shift,
+    } = folded(layer)?;
+    if per_group != 1 || layer.conv.groups != c {
+        return Err(EncoderError::InvalidConfig(
+            "expected a depthwise convolution".into(),
+        ));
+    }
+    let window = square_window(&layer.conv, kh, kw)?;
+    let taps = kh * kw;
+    let mut weight = vec![0.0; taps * c];
+    for ch in 0..c {
+        for t in 0..taps {
+            weight[t * c + ch] = w[ch * taps + t] * scale[ch];
+        }
+    }
+    Ok(Depthwise {
+        window,
+        weight,
+        bias: shift,
+    })
+}
+
+fn stem(layer: &ConvNormAct) -> Result<Stem> {
+    let ConvAndNorm {
+        weight: w,
+        dims: [c_out, c_in, kh, kw],
+        scale,
+        shift,
+    } = folded(layer)?;
+    if layer.conv.groups != 1 {
+        return Err(EncoderError::InvalidConfig(
+            "expected a dense stem convolution".into(),
+        ));
+    }
+    let window = square_window(&layer.conv, kh, kw)?;
+    let k = kh;
+    let mut weight = vec![0.0; k * k * c_in * c_out];
+    for o in 0..c_out {
+        for i in 0..c_in {
+            for ky in 0..k {
+                for kx in 0..k {
+                    let row = (ky * k + kx) * c_in + i;
+                    weight[row * c_out + o] = w[((o * c_in + i) * k + ky) * k + kx] * scale[o];
+                }
+            }
+        }
+    }
+    Ok(Stem {
+        window,
+        c_in,
+        c_out,
+        weight,
+        bias: shift,
+    })
+}
+
+fn block(b: &MbConv) -> Result<Block> {
+    let expand = b.expand.as_ref().map(pointwise).transpose()?;
+    let depthwise = depthwise(&b.depthwise)?;
+    let [c_se, c, _, _] = b.se.fc1.weight.shape().dims::<4>();
+    let bias = |conv: &Conv2d, n: usize| {
+        conv.bias
+            .as_ref()
+            .map(param_values)
+            .unwrap_or_else(|| vec![0.0; n])
+    };
+    let w2 = param_values(&b.se.fc2.weight); // [c, c_se]
+    let mut w2t = vec![0.0; c * c_se];
+    for ch in 0..c {
+        for j in 0..c_se {
+            w2t[j * c + ch] = w2[ch * c_se + j];
+        }
+    }
+    let se = SqueezeExcite {
+        c_se,
+        w1: param_values(&b.se.fc1.weight),
+        b1: bias(&b.se.fc1, c_se),
+        w2t,
+        b2: bias(&b.se.fc2, c),
+    };
+    Ok(Block {
+        expand,
+        depthwise,
+        se,
+        project: pointwise(&b.project)?,
+        residual: b.residual,
+    })
+}
+
+impl EfficientNet {
+    /// A folded copy for fast inference on the CPU (BatchNorm running statistics folded
+    /// into the convolutions; see [`crate::folded`]). Errors for the GroupNorm variant,
+    /// whose statistics depend on the input.
+    pub fn fold_for_inference(&self) -> Result<FoldedEfficientNet> {
+        let folded = FoldedEfficientNet {
+            in_channels: self.in_channels,
+            feature_dim: self.feature_dim,
+            stem: stem(&self.stem)?,
+            blocks: self
+                .stages
+                .iter()
+                .flat_map(|s| &s.blocks)
+                .map(block)
+                .collect::<Result<_>>()?,
+            head: pointwise(&self.head)?,
+            workspaces: Mutex::new(Vec::new()),
+        };
+        folded.check_widths()?;
+        Ok(folded)
+    }
+}
+
+impl FoldedEfficientNet {
+    /// Expected input channels.
+    pub fn in_channels(&self) -> usize {
+        self.in_channels
+    }
+
+    /// Width of the pooled feature.
+    pub fn feature_dim(&self) -> usize {
+        self.feature_dim
+    }
+
+    /// Pooled features `[batch, feature_dim]` (row-major) of `batch` NCHW images
+    /// (`images.len() == batch * in_channels * height * width`, all finite).
+    pub fn forward(
+        &self,
+        images: &[f32],
+        batch: usize,
+        height: usize,
+        width: usize,
+    ) -> Result<Vec<f32>> {
+        let per_image = self.in_channels * height * width;
+        if batch == 0 || height == 0 || width == 0 || images.len() != batch * per_image {
+            return Err(shape_err(
+                "backbone input",
+                format!("B>0 images of {} x H>0 x W>0 values", self.in_channels),
+                format!(
+                    "{} values for {batch} images of {} x {height} x {width}",
+                    images.len(),
+                    self.in_channels
+                ),
+            ));
+        }
+        if images.iter().any(|v| !v.is_finite()) {
+            return Err(EncoderError::NonFinite {
+                what: "backbone input".into(),
+            });
+        }
+        let mut out = vec![0.0; batch * self.feature_dim];
+        if batch == 1 {
+            // One image: its layers are shared between threads.
+            let mut ws = self.workspace();
+            self.forward_one(images, height, width, &mut ws, &mut out, true);
+            self.give_back(ws);
+        } else {
+            // Several: one image per thread.
+            use rayon::prelude::*;
+            images
+                .par_chunks_exact(per_image)
+                .zip(out.par_chunks_exact_mut(self.feature_dim))
+                .for_each(|(image, feature)| {
+                    let mut ws = self.workspace();
+                    self.forward_one(image, height, width, &mut ws, feature, false);
+                    self.give_back(ws);
+                });
+        }
+        Ok(out)
+    }
+
+    fn workspace(&self) -> Workspace {
+        self.workspaces
+            .lock()
+            .ok()
+            .and_then(|mut pool| pool.pop())
+            .unwrap_or_default()
+    }
+
+    fn give_back(&self, ws: Workspace) {
+        if let Ok(mut pool) = self.workspaces.lock() {
+            pool.push(ws);
+        }
+    }
+
+    /// [`forward`](Self::forward) on a `[B, C, H, W]` tensor, returning `[B, feature_dim]` on
+    /// the tensor's device.
+    pub fn forward_tensor(&self, x: Tensor<4>) -> Result<Tensor<2>> {
+        let [b, c, h, w] = x.dims();
+        if c != self.in_channels {
+            return Err(shape_err(
+                "backbone input",
+                format!("[B, {}, H, W]", self.in_channels),
+                format!("{:?}", [b, c, h, w]),
+            ));
+        }
+        let device = x.device();
+        let features = self.forward(&values(x), b, h, w)?;
+        Ok(Tensor::from_data(
+            TensorData::new(features, [b, self.feature_dim]),
+            &device,
+        ))
+    }
+
+    /// Every layer's input width is the previous layer's output width.
+    fn check_widths(&self) -> Result<()> {
+        let mut c = self.stem.c_out;
+        let expect = |what: &str, c_in: usize, c: usize| {
+            if c_in == c {
+                Ok(())
+            } else {
+                Err(shape_err(
+                    format!("folded {what} input"),
+                    format!("{c} channels"),
+                    format!("{c_in} channels"),
+                ))
+            }
+        };
+        for b in &self.blocks {
+            let c_exp = match &b.expand {
+                Some(e) => {
+                    expect("expand", e.c_in, c)?;
+                    e.c_out
+                }
+                None => c,
+            };
+            expect("depthwise", b.depthwise.bias.len(), c_exp)?;
+            expect("excitation", b.se.b2.len(), c_exp)?;
+            expect("project", b.project.c_in, c_exp)?;
+            if b.residual {
+                expect("residual", b.project.c_out, c)?;
+            }
+            c = b.project.c_out;
+        }
+        expect("head", self.head.c_in, c)?;
+        expect("head output", self.head.c_out, self.feature_dim)
+    }
+
+    fn forward_one(
+        &self,
+        image: &[f32],
+        height: usize,
+        width: usize,
+        ws: &mut Workspace,
+        feature: &mut [f32],
+        parallel: bool,
+    ) {
+        // Stem: patches, then one GEMM with bias + SiLU.
+        let s = &self.stem;
+        let (mut h, mut w) = (s.window.out(height), s.window.out(width));
+        let patch = s.window.kernel * s.window.kernel * s.c_in;
+        let cols = slot(&mut ws.expanded, h * w * patch);
+        kernels::im2col_nchw(image, s.c_in, height, width, s.window, cols);
+        let cur = slot(&mut ws.cur, h * w * s.c_out);
+        let cols = &ws.expanded[..h * w * patch];
+        let layer = Gemm::new(h * w, patch, s.c_out, parallel);
+        layer.run(
+            cols,
+            &s.weight,
+            cur,
+            Epilogue::Silu(&s.bias),
+            &mut ws.partial,
+        );
+        let mut c = s.c_out;
+
+        for b in &self.blocks {
+            let hw = h * w;
+            // Expand (1x1 + SiLU), or the block input itself.
+            let c_exp = match &b.expand {
+                Some(e) => {
+                    let exp = slot(&mut ws.expanded, hw * e.c_out);
+                    let layer = Gemm::new(hw, c, e.c_out, parallel);
+                    let epilogue = Epilogue::Silu(&e.bias);
+                    layer.run(&ws.cur[..hw * c], &e.weight, exp, epilogue, &mut ws.partial);
+                    e.c_out
+                }
+                None => c,
+            };
+            let exp: &[f32] = match b.expand {
+                Some(_) => &ws.expanded[..hw * c_exp],
+                None => &ws.cur[..hw * c_exp],
+            };
+            // Depthwise + SiLU, summing the outputs for the excitation.
+            let dw = &b.depthwise;
+            let (ho, wo) = (dw.window.out(h), dw.window.out(w));
+            let taps = dw.window.kernel * dw.window.kernel;
+            let dw_out = slot(&mut ws.depthwise, ho * wo * c_exp);
+            kernels::for_row_chunks(
+                ho,
+                wo * c_exp,
+                dw_out,
+                &mut ws.partial,
+                c_exp,
+                parallel && ho * wo * c_exp * taps >= PARALLEL_MIN_MACS,
+                |oy0, rows, sums| {
+                    kernels::depthwise_silu(
+                        exp, h, w, dw.window, &dw.weight, &dw.bias, oy0, rows, sums,
+                    )
+                },
+            );
+            // Squeeze-excitation gate on the channel means.
+            let inv = 1.0 / (ho * wo) as f32;
+            let means = slot(&mut ws.sums, c_exp);
+            for (m, s) in means.iter_mut().zip(&ws.partial[..c_exp]) {
+                *m = s * inv;
+            }
+            let hidden = slot(&mut ws.hidden, b.se.c_se);
+            let gate = slot(&mut ws.gate, c_exp);
+            kernels::se_gate(means, &b.se.w1, &b.se.b1, &b.se.w2t, &b.se.b2, hidden, gate);
+            kernels::scale_columns(dw_out, gate);
+            // Project (1x1, no activation), residual from the block input.
+            let p = &b.project;
+            let next = slot(&mut ws.next, ho * wo * p.c_out);
+            let residual = b.residual.then(|| &ws.cur[..hw * c]);
+            let layer = Gemm::new(ho * wo, c_exp, p.c_out, parallel);
+            let epilogue = Epilogue::Bias(&p.bias, residual);
+            layer.run(
+                &ws.depthwise[..ho * wo * c_exp],
+                &p.weight,
+                next,
+                epilogue,
+                &mut ws.partial,
+            );
+            std::mem::swap(&mut ws.cur, &mut ws.next);
+            (h, w, c) = (ho, wo, p.c_out);
+        }
+        // Head: 1x1 + SiLU, summed over the image for the global average.
+        let hw = h * w;
+        let p = &self.head;
+        let out = slot(&mut ws.expanded, hw * p.c_out);
+        let layer = Gemm::new(hw, c, p.c_out, parallel);
+        let epilogue = Epilogue::SiluSums(&p.bias);
+        layer.run(&ws.cur[..hw * c], &p.weight, out, epilogue, &mut ws.partial);
+        let inv = 1.0 / hw as f32;
+        for (f, s) in feature.iter_mut().zip(&ws.partial[..p.c_out]) {
+            *f = s * inv;
+        }
+    }
+}
+
+/// Least multiply-adds of a layer worth sharing between threads (below it the fork-join
+/// costs about as much as it saves).
+const PARALLEL_MIN_MACS: usize = 100_000;
+
+/// What follows a 1x1 convolution's GEMM, per block of output rows.
+#[derive(Clone, Copy)]
+enum Epilogue<'a> {
+    /// `silu(y + bias)`.
+    Silu(&'a [f32]),
+    /// `silu(y + bias)`, with the column sums left in the first part of the scratch.
+    SiluSums(&'a [f32]),
+    /// `y + bias (+ residual)`.
+    Bias(&'a [f32], Option<&'a [f32]>),
+}
+
+impl Epilogue<'_> {
+    /// Applies to `block`: whole rows of the output's columns `cols`, with `residual` the
+    /// matching values of the residual and `sums` the column sums of `cols`.
+    fn apply(
+        &self,
+        block: &mut [f32],
+        cols: std::ops::Range<usize>,
+        residual: Option<&[f32]>,
+        sums: &mut [f32],
+    ) {
+        match *self {
+            Epilogue::Silu(bias) => kernels::bias_silu(block, &bias[cols]),
+            Epilogue::SiluSums(bias) => {
+                kernels::bias_silu(block, &bias[cols]);
+                kernels::add_column_sums(block, sums);
+            }
+            Epilogue::Bias(bias, _) => kernels::bias_add(block, &bias[cols], residual),
+        }
+    }
+}
+
+/// The residual values `at..at + len` of a [`Epilogue::Bias`], if it has a residual.
+fn residual_rows<'a>(epilogue: Epilogue<'a>, at: usize, len: usize) -> Option<&'a [f32]> {
+    match epilogue {
+        Epilogue::Bias(_, Some(r)) => Some(&r[at..at + len]),
+        _ => None,
+    }
+}
+
+/// A raw pointer that threads writing disjoint parts of one buffer share.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f32);
+
+// SAFETY: only used to write disjoint ranges from scoped rayon tasks (see `run_by_columns`).
+unsafe impl Send for SharedMut {}
+// SAFETY: as above.
+unsafe impl Sync for SharedMut {}
+
+impl SharedMut {
+    /// The pointer (a method, so that closures capture the whole `Sync` wrapper).
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// Below this many output rows (pixels), threads split a GEMM by columns instead.
+const MIN_ROWS_TO_SPLIT: usize = 128;
+
+/// Least output channels a thread gets in a column split.
+const MIN_COLUMNS_PER_THREAD: usize = 32;
+
+/// A `[m, k] x [k, n]` GEMM, shared between threads by rows when `parallel` and big enough.
+struct Gemm {
+    m: usize,
+    k: usize,
+    n: usize,
+    parallel: bool,
+}
+
+impl Gemm {
+    fn new(m: usize, k: usize, n: usize, parallel: bool) -> Self {
+        Self {
+            m,
+            k,
+            n,
+            parallel: parallel && m * k * n >= PARALLEL_MIN_MACS,
+        }
+    }
+
+    fn run(
+        &self,
+        a: &[f32],
+        b: &[f32],
+        c: &mut [f32],
+        epilogue: Epilogue<'_>,
+        scratch: &mut Vec<f32>,
+    ) {
+        if self.parallel && self.m < MIN_ROWS_TO_SPLIT && self.n >= 2 * MIN_COLUMNS_PER_THREAD {
+            self.run_by_columns(a, b, c, epilogue, scratch);
+        } else {
+            self.run_by_rows(a, b, c, epilogue, scratch);
+        }
+    }
+
+    /// Threads take blocks of rows (pixels); each block's epilogue follows its GEMM.
+    fn run_by_rows(
+        &self,
+        a: &[f32],
+        b: &[f32],
+        c: &mut [f32],
+        epilogue: Epilogue<'_>,
+        scratch: &mut Vec<f32>,
+    ) {
+        let (k, n) = (self.k, self.n);
+        let sums = if matches!(epilogue, Epilogue::SiluSums(_)) {
+            n
+        } else {
+            0
+        };
+        kernels::for_row_chunks(
+            self.m,
+            n,
+            c,
+            scratch,
+            sums,
+            self.parallel,
+            |r0, chunk, part| {
+                let rows = chunk.len() / n;
+                let a = &a[r0 * k..(r0 + rows) * k];
+                kernels::matmul_then(rows, k, n, a, b, chunk, |block, b0| {
+                    let at = (r0 + b0) * n;
+                    epilogue.apply(block, 0..n, residual_rows(epilogue, at, block.len()), part);
+                });
+            },
+        );
+    }
+
+    /// Threads take blocks of output channels (for the late layers, whose few pixels would
+    /// leave each thread a sliver of rows).
+    fn run_by_columns(
+        &self,
+        a: &[f32],
+        b: &[f32],
+        c: &mut [f32],
+        epilogue: Epilogue<'_>,
+        scratch: &mut Vec<f32>,
+    ) {
+        let (m, k, n) = (self.m, self.k, self.n);
+        assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+        let sums_len = if matches!(epilogue, Epilogue::SiluSums(_)) {
+            n
+        } else {
+            0
+        };
+        if scratch.len() < sums_len {
+            scratch.resize(sums_len, 0.0);
+        }
+        scratch[..sums_len].fill(0.0);
+        let parts = rayon::current_num_threads()
+            .min(n / MIN_COLUMNS_PER_THREAD)
+            .max(1);
+        let per = n.div_ceil(parts).next_multiple_of(8);
+        let (c_ptr, sums_ptr) = (SharedMut(c.as_mut_ptr()), SharedMut(scratch.as_mut_ptr()));
+        use rayon::prelude::*;
+        (0..parts).into_par_iter().for_each(|p| {
+            let (j0, j1) = (p * per, ((p + 1) * per).min(n));
+            if j0 >= j1 {
+                return;
+            }
+            let (c_ptr, sums_ptr) = (c_ptr.get(), sums_ptr.get());
+            // SAFETY: `c` holds `m * n` values and `b` `k * n` (checked above); this thread
+            // writes only columns `j0..j1` of `c` (and of the sums), which no other thread
+            // touches, and nothing else borrows `c` or `scratch` until the join.
+            unsafe {
+                gemm::gemm(
+                    m,
+                    j1 - j0,
+                    k,
+                    c_ptr.add(j0),
+                    1,
+                    n as isize,
+                    false,
+                    a.as_ptr(),
+                    1,
+                    k as isize,
+                    b.as_ptr().add(j0),
+                    1,
+                    n as isize,
+                    0.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+                let sums: &mut [f32] = if sums_len > 0 {
+                    std::slice::from_raw_parts_mut(sums_ptr.add(j0), j1 - j0)
+                } else {
+                    &mut []
+                };
+                for r in 0..m {
+                    let row = std::slice::from_raw_parts_mut(c_ptr.add(r * n + j0), j1 - j0);
+                    let residual = residual_rows(epilogue, r * n + j0, j1 - j0);
+                    epilogue.apply(row, j0..j1, residual, sums);
+                }
+            }
+        });
+    }
+}
