@@ -148,7 +148,10 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     assert_eq!(f.chosen, a.chosen);
     let close = |x: f32, y: f32| (x - y).abs() <= 1e-4 * (1.0 + y.abs());
     let (fc, ac) = (f.candidates.iter().flatten(), a.candidates.iter().flatten());
-    assert!(fc.zip(ac).all(|(p, q)| close(p[0], q[0]) && close(p[1], q[1])));
+    assert!(
+        fc.zip(ac)
+            .all(|(p, q)| close(p[0], q[0]) && close(p[1], q[1]))
+    );
     assert!(f.scores.iter().zip(&a.scores).all(|(x, y)| close(*x, *y)));
     assert!(close(f.distance, a.distance));
     let many = [goal.as_slice(), frame.rgb.as_slice()];
