@@ -73,6 +73,9 @@ struct Args {
     /// Top-down figures for this many episodes.
     #[arg(long, default_value_t = 6)]
     figures: usize,
+    /// Run the backbones through burn's ops instead of folded (for timing comparisons).
+    #[arg(long)]
+    unfolded: bool,
     /// Coverage tours of the graph after its random tours (0: random tours only).
     #[arg(long, default_value_t = 8)]
     coverage_tours: usize,
@@ -101,6 +104,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         stop_distance: args.stop_distance,
         stop_rule: StopRule::parse(&args.stop_rule)?,
         approach_distance: args.approach_distance,
+        folded_backbones: !args.unfolded,
         graph: GraphConfig {
             max_coverage_tours: args.coverage_tours,
             ..GraphConfig::default()

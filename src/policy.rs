@@ -521,6 +521,14 @@ impl RoamFlowPolicy {
         })
     }
 
+    /// This policy as an [`InferencePolicy`] that runs burn's ops (no folding).
+    pub fn unfolded(&self) -> InferencePolicy<'_> {
+        InferencePolicy {
+            policy: self,
+            encoder: self.encoder.unfolded(),
+        }
+    }
+
     /// The weights as burnpack bytes.
     pub fn weight_bytes(&self) -> Result<Vec<u8>> {
         let bytes = self

@@ -185,6 +185,9 @@ pub struct HarnessConfig {
     pub tracker: TrackerConfig,
     /// Top-down figures for the first this many episodes.
     pub figures: usize,
+    /// Run the policy's backbones folded ([`RoamFlowPolicy::for_inference`]; on plain Flex
+    /// with BatchNorm). Default true; false runs burn's ops (for timing comparisons).
+    pub folded_backbones: bool,
 }
 
 impl Default for HarnessConfig {
@@ -213,6 +216,7 @@ impl Default for HarnessConfig {
             success: SuccessCriterion::default(),
             tracker: TrackerConfig::default(),
             figures: 6,
+            folded_backbones: true,
         }
     }
 }
@@ -389,7 +393,11 @@ impl Benchmark {
                 oracle_localization,
             } => {
                 // Folded backbones for the episode (a few milliseconds to make).
-                let fast = policy.for_inference()?;
+                let fast = if self.config.folded_backbones {
+                    policy.for_inference()?
+                } else {
+                    policy.unfolded()
+                };
                 let mut driver = PolicyDriver {
                     policy: &fast,
                     candidates: *candidates,
