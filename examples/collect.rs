@@ -39,6 +39,10 @@ struct Args {
     /// Worker threads (0: all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Share of episodes that start next to a wall, facing it (recovery demonstrations;
+    /// not in the paper).
+    #[arg(long, default_value_t = 0.0)]
+    recovery_starts: f32,
     /// Output folder (created; must be new or empty).
     #[arg(long, default_value = "out/dataset")]
     out: PathBuf,
@@ -57,6 +61,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             ..CameraConfig::default()
         },
         threads: args.threads,
+        recovery_starts: args.recovery_starts,
         progress: true,
         ..CollectConfig::default()
     };

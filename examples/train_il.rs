@@ -36,6 +36,9 @@ struct Args {
     /// Training dataset (written by the `collect` example).
     #[arg(long)]
     data: PathBuf,
+    /// More training datasets, appended to `--data` (same image size and world settings).
+    #[arg(long)]
+    extra_data: Vec<PathBuf>,
     /// Validation dataset on held-out scenes (optional).
     #[arg(long)]
     val: Option<PathBuf>,
@@ -142,7 +145,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
     };
     let size = config.policy.image_size();
-    let train = Dataset::load_resized(&args.data, size)?;
+    let mut train = Dataset::load_resized(&args.data, size)?;
+    for extra in &args.extra_data {
+        train.append(Dataset::load_resized(extra, size)?)?;
+    }
     let val = args
         .val
         .as_ref()

@@ -258,3 +258,78 @@ fn failed_plans_are_skipped_and_infeasible_settings_fail() {
     );
     assert!(!dir.path().join("dataset.json").exists());
 }
+
+#[test]
+fn recovery_starts_begin_next_to_a_wall_facing_it() {
+    let mut config = small_config(2);
+    config.recovery_starts = 1.0;
+    let dir = TempDir::new("recovery");
+    collect(&config, dir.path()).expect("collection succeeds");
+    let dataset = Dataset::load(dir.path()).unwrap();
+    assert_eq!(dataset.info.config.recovery_starts, 1.0);
+    let tolerance = ExpertConfig::default().goal_position_tolerance;
+    for t in &dataset.trajectories {
+        let world = dataset.world(t.scene).unwrap();
+        let start = t.poses[0];
+        let gap = world.clearance(start.position()) - world.robot().radius;
+        assert!(
+            (0.004..=0.26).contains(&gap),
+            "{}: {gap} m from the wall",
+            t.name
+        );
+        // Facing the wall: within 75° (and some slack for the gradient's change along the
+        // move) of the direction to the nearest obstacle.
+        let toward = -world
+            .distance_field()
+            .gradient(start.position())
+            .normalize();
+        let cos = start.heading().dot(toward);
+        assert!(
+            cos >= 75f32.to_radians().cos() - 0.15,
+            "{}: cos {cos}",
+            t.name
+        );
+        // Still a demonstration that reaches the goal without touching anything.
+        let (replayed, collisions) = expert::replay(&world, start, &t.commands).unwrap();
+        assert_eq!(collisions, 0, "{}", t.name);
+        assert!(replayed.last().unwrap().distance(&t.goal) <= tolerance + 1e-3);
+    }
+    // Out of range: a configuration error naming the field.
+    config.recovery_starts = 1.5;
+    let err = collect(&config, TempDir::new("recovery-bad").path()).unwrap_err();
+    assert!(
+        matches!(&err, DatasetError::Config { field, .. } if field == "recovery_starts"),
+        "{err}"
+    );
+}
+
+#[test]
+fn datasets_append_with_their_scenes() {
+    let a_dir = collect_small("append-a", 0);
+    let b_dir = TempDir::new("append-b");
+    let mut config = small_config(0);
+    config.seed = 4;
+    collect(&config, b_dir.path()).unwrap();
+    let mut a = Dataset::load(a_dir.path()).unwrap();
+    let b = Dataset::load(b_dir.path()).unwrap();
+    let (na, frames) = (a.trajectories.len(), a.frames() + b.frames());
+    a.append(b.clone()).unwrap();
+    assert_eq!(a.trajectories.len(), na + b.trajectories.len());
+    assert_eq!(a.frames(), frames);
+    // Every appended trajectory still points at its own scene.
+    for (t, original) in a.trajectories[na..].iter().zip(&b.trajectories) {
+        assert_eq!(
+            a.scene_of(t).unwrap().name,
+            b.scene_of(original).unwrap().name
+        );
+        assert_eq!(t.poses, original.poses);
+    }
+    // Other world settings or another frame size: refused, and nothing is added.
+    let mut other_world = b.clone();
+    other_world.info.config.world.robot.radius += 0.05;
+    assert!(a.append(other_world).is_err());
+    let mut smaller = b;
+    smaller.resize([16, 16]).unwrap();
+    assert!(a.append(smaller).is_err());
+    assert_eq!(a.trajectories.len(), na + 3);
+}

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use roamflow_world::{
     Camera, CameraConfig, Episode, EpisodeConfig, ExpertConfig, ExpertPlan, HybridAStar, Pose2,
@@ -47,6 +47,11 @@ pub struct CollectConfig {
     pub expert: ExpertConfig,
     /// The robot and the world built from each scene.
     pub world: WorldConfig,
+    /// Share of episodes whose start is moved next to the nearest obstacle and turned
+    /// toward it (see [`recovery_start`]), so that the demonstrations show how to get away
+    /// from a wall, a state the expert's own paths never visit. In `[0, 1]`. Default 0 (not
+    /// in the paper).
+    pub recovery_starts: f32,
     /// Worker threads; 0 uses [`std::thread::available_parallelism`]. Does not change the
     /// output.
     #[serde(skip)]
@@ -69,6 +74,7 @@ impl Default for CollectConfig {
             episode: EpisodeConfig::default(),
             expert: ExpertConfig::default(),
             world: WorldConfig::default(),
+            recovery_starts: 0.0,
             threads: 0,
             progress: false,
         }
@@ -151,6 +157,12 @@ impl CollectConfig {
         }
         if e.max_attempts == 0 {
             return bad("episode.max_attempts", "must be at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.recovery_starts) {
+            return bad(
+                "recovery_starts",
+                format!("must be in [0, 1], got {}", self.recovery_starts),
+            );
         }
         Ok(())
     }
@@ -469,7 +481,11 @@ fn demonstrate(
     config: &CollectConfig,
     rng: &mut ChaCha8Rng,
 ) -> Option<Demo> {
-    let episode = world.sample_episode(&config.episode, rng).ok()?;
+    let mut episode = world.sample_episode(&config.episode, rng).ok()?;
+    // Only draw when asked, so that the default keeps the datasets it always gave.
+    if config.recovery_starts > 0.0 && rng.random::<f32>() < config.recovery_starts {
+        episode.start = recovery_start(world, episode.start, rng)?;
+    }
     let plan = planner.plan(world, episode.start, episode.goal).ok()?;
     let (poses, collisions) = expert::replay(world, episode.start, &plan.commands).ok()?;
     (collisions == 0 && poses.iter().all(Pose2::is_finite)).then_some(Demo {
@@ -477,6 +493,29 @@ fn demonstrate(
         plan,
         poses,
     })
+}
+
+/// Closest clearance beyond the robot's radius of a recovery start, and the farthest (m).
+const RECOVERY_GAP: std::ops::Range<f32> = 0.01..0.25;
+
+/// Largest angle between a recovery start's heading and the direction of the nearest
+/// obstacle (radians, 75°).
+const RECOVERY_HEADING: f32 = 1.309;
+
+/// `start` moved along the distance field's gradient to `radius + gap` from the nearest
+/// obstacle (`gap` uniform in [`RECOVERY_GAP`]) and turned to face that obstacle, within
+/// [`RECOVERY_HEADING`]; `None` when the moved pose does not fit.
+pub fn recovery_start(world: &World, start: Pose2, rng: &mut impl Rng) -> Option<Pose2> {
+    let radius = world.robot().radius;
+    let p = start.position();
+    let away = world.distance_field().gradient(p).try_normalize()?;
+    let gap = rng.random_range(RECOVERY_GAP);
+    let moved = p - away * (world.clearance(p) - radius - gap).max(0.0);
+    let toward = (-away).to_angle();
+    let yaw = toward + rng.random_range(-RECOVERY_HEADING..=RECOVERY_HEADING);
+    let pose = Pose2::new(moved.x, moved.y, roamflow_world::wrap_angle(yaw));
+    (pose.is_finite() && world.clearance(moved) >= radius + RECOVERY_GAP.start / 2.0)
+        .then_some(pose)
 }
 
 fn run_scene(shared: &Shared<'_>, k: usize) -> Result<SceneOutcome, DatasetError> {

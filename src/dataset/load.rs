@@ -122,6 +122,38 @@ impl Dataset {
         Ok(())
     }
 
+    /// Adds `other`'s scenes and trajectories after this dataset's (to train on several
+    /// collections at once). Both must have the same frame size and world settings (the
+    /// robot and the distance field, which [`Dataset::world`] rebuilds from this dataset's
+    /// settings).
+    pub fn append(&mut self, other: Dataset) -> Result<(), DatasetError> {
+        let mismatch = |reason: String| DatasetError::Invalid {
+            path: other.root.clone(),
+            reason,
+        };
+        if other.image_size() != self.image_size() {
+            return Err(mismatch(format!(
+                "its frames are {:?}, the others {:?}",
+                other.image_size(),
+                self.image_size()
+            )));
+        }
+        if other.info.config.world != self.info.config.world {
+            return Err(mismatch(format!(
+                "its world settings differ from those of {}",
+                self.root.display()
+            )));
+        }
+        let offset = self.scenes.len();
+        self.scenes.extend(other.scenes);
+        self.trajectories
+            .extend(other.trajectories.into_iter().map(|mut t| {
+                t.scene += offset;
+                t
+            }));
+        Ok(())
+    }
+
     /// Total number of frames.
     pub fn frames(&self) -> usize {
         self.trajectories.iter().map(Trajectory::len).sum()
