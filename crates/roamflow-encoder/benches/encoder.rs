@@ -62,16 +62,25 @@ fn bench(c: &mut Criterion) {
                 let _ = net.forward(x.clone()).unwrap().into_data();
             })
         });
-        if norm == NormKind::Batch {
-            // The same network with its norms folded, on host buffers.
+        {
+            // The same network folded, on host buffers (a GroupNorm is computed per image).
             let folded = net.fold_for_inference().unwrap();
-            for b in [1usize, 8] {
+            let sizes: &[usize] = if norm == NormKind::Batch {
+                &[1, 8]
+            } else {
+                &[1]
+            };
+            for &b in sizes {
                 let images: Vec<f32> =
                     Tensor::<4>::random([b, 3, 96, 96], Distribution::Normal(0.0, 1.0), &device)
                         .into_data()
                         .try_to_vec()
                         .unwrap();
-                group.bench_function(format!("b0-backbone-folded/96x96/batch{b}"), |bench| {
+                let name = match norm {
+                    NormKind::Batch => format!("b0-backbone-folded/96x96/batch{b}"),
+                    NormKind::Group => format!("b0-backbone-folded-{norm:?}/96x96/batch{b}"),
+                };
+                group.bench_function(name, |bench| {
                     bench.iter(|| folded.forward(&images, b, 96, 96).unwrap())
                 });
             }

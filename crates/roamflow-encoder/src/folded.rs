@@ -46,6 +46,8 @@ struct Pointwise {
     c_out: usize,
     weight: Vec<f32>,
     bias: Vec<f32>,
+    /// A GroupNorm after the convolution (then `weight` is unscaled and `bias` zero).
+    group: Option<GroupStats>,
 }
 
 /// A depthwise kxk convolution with its norm folded in; `weight` is `[k * k, c]`.
@@ -54,6 +56,8 @@ struct Depthwise {
     window: Window,
     weight: Vec<f32>,
     bias: Vec<f32>,
+    /// As in [`Pointwise`].
+    group: Option<GroupStats>,
 }
 
 /// The stem: a dense kxk convolution as a GEMM over patches, `weight` `[k * k * c_in,
@@ -65,6 +69,59 @@ struct Stem {
     c_out: usize,
     weight: Vec<f32>,
     bias: Vec<f32>,
+    /// As in [`Pointwise`].
+    group: Option<GroupStats>,
+}
+
+/// A GroupNorm, which cannot be folded (its statistics come from the input): normalised
+/// per sample over each group of `c / groups` channels and all pixels, then `gamma`,
+/// `beta` per channel.
+#[derive(Clone, Debug)]
+struct GroupStats {
+    groups: usize,
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+    eps: f32,
+}
+
+impl GroupStats {
+    /// Normalises `x` (`[rows, c]`, one sample's activation) in place, then SiLU when `act`.
+    /// `scratch` holds `4 c` values.
+    fn apply(&self, x: &mut [f32], act: bool, scratch: &mut Vec<f32>) {
+        let c = self.gamma.len();
+        let rows = x.len() / c;
+        let per_group = c / self.groups;
+        let count = (rows * per_group) as f32;
+        let buf = slot(scratch, 4 * c);
+        buf.fill(0.0);
+        let (sums, rest) = buf.split_at_mut(c);
+        let (mean, rest) = rest.split_at_mut(c);
+        let (scale, shift) = rest.split_at_mut(c);
+        kernels::add_column_sums(x, sums);
+        for g in 0..self.groups {
+            let channels = g * per_group..(g + 1) * per_group;
+            let m = sums[channels.clone()].iter().sum::<f32>() / count;
+            mean[channels].fill(m);
+        }
+        // Two passes, as burn: the variance of the centred values.
+        sums.fill(0.0);
+        kernels::add_centered_squares(x, mean, sums);
+        for g in 0..self.groups {
+            let channels = g * per_group..(g + 1) * per_group;
+            let var = sums[channels.clone()].iter().sum::<f32>() / count;
+            let inv = 1.0 / (var + self.eps).sqrt();
+            for ch in channels {
+                scale[ch] = self.gamma[ch] * inv;
+                shift[ch] = self.beta[ch] - mean[ch] * scale[ch];
+            }
+        }
+        kernels::scale_columns(x, scale);
+        if act {
+            kernels::bias_silu(x, shift);
+        } else {
+            kernels::bias_add(x, shift, None);
+        }
+    }
 }
 
 /// Squeeze-excitation: `w1` `[c_se, c]`, `w2t` `[c_se, c]` (the excite weight transposed).
@@ -95,6 +152,7 @@ struct Workspace {
     depthwise: Vec<f32>,
     sums: Vec<f32>,
     partial: Vec<f32>,
+    norm: Vec<f32>,
     hidden: Vec<f32>,
     gate: Vec<f32>,
 }
@@ -174,29 +232,56 @@ pub(crate) fn bn_affine(bn: &BatchNorm) -> (Vec<f32>, Vec<f32>) {
 }
 
 /// A convolution's weight `[c_out, c_in / groups, kh, kw]` (row-major) with the per-output-
-/// channel `scale` and `shift` of the norm that follows it.
+/// channel `scale` and `shift` of the BatchNorm that follows it, or that GroupNorm.
 struct ConvAndNorm {
     weight: Vec<f32>,
     dims: [usize; 4],
     scale: Vec<f32>,
     shift: Vec<f32>,
+    /// A GroupNorm (then `scale` is one and `shift` zero).
+    group: Option<GroupStats>,
 }
 
 fn folded(layer: &ConvNormAct) -> Result<ConvAndNorm> {
-    let bn = match &layer.norm {
-        Norm::Batch(bn) => bn,
-        Norm::Group(_) => {
-            return Err(EncoderError::UnsupportedNorm(
-                "GroupNorm (folding puts BatchNorm into the convolutions)".into(),
-            ));
+    let weight = param_values(&layer.conv.weight);
+    let dims = layer.conv.weight.shape().dims::<4>();
+    Ok(match &layer.norm {
+        Norm::Batch(bn) => {
+            let (scale, shift) = bn_affine(bn);
+            ConvAndNorm {
+                weight,
+                dims,
+                scale,
+                shift,
+                group: None,
+            }
         }
-    };
-    let (scale, shift) = bn_affine(bn);
-    Ok(ConvAndNorm {
-        weight: param_values(&layer.conv.weight),
-        dims: layer.conv.weight.shape().dims::<4>(),
-        scale,
-        shift,
+        Norm::Group(gn) => {
+            let c = gn.num_channels;
+            let get = |p: &Option<Param<Tensor<1>>>, default: f32| {
+                p.as_ref()
+                    .map(param_values)
+                    .unwrap_or_else(|| vec![default; c])
+            };
+            if c != dims[0] || gn.num_groups == 0 || !c.is_multiple_of(gn.num_groups) {
+                return Err(EncoderError::InvalidConfig(format!(
+                    "a GroupNorm of {c} channels in {} groups after {} output channels",
+                    gn.num_groups, dims[0]
+                )));
+            }
+            ConvAndNorm {
+                weight,
+                dims,
+                scale: vec![1.0; c],
+                shift: vec![0.0; c],
+                group: Some(GroupStats {
+                    groups: gn.num_groups,
+                    gamma: get(&gn.gamma, 1.0),
+                    beta: get(&gn.beta, 0.0),
+                    eps: gn.epsilon as f32,
+                }),
+            }
+        }
     })
 }
 
@@ -206,6 +291,7 @@ fn pointwise(layer: &ConvNormAct) -> Result<Pointwise> {
         dims: [c_out, c_in, kh, kw],
         scale,
         shift,
+        group,
     } = folded(layer)?;
     if kh * kw != 1 || layer.conv.groups != 1 {
         return Err(EncoderError::InvalidConfig(format!(
@@ -224,6 +310,7 @@ fn pointwise(layer: &ConvNormAct) -> Result<Pointwise> {
         c_out,
         weight,
         bias: shift,
+        group,
     })
 }
 
@@ -243,6 +330,7 @@ fn depthwise(layer: &ConvNormAct) -> Result<Depthwise> {
         dims: [c, per_group, kh, kw],
         scale,
         shift,
+        group,
     } = folded(layer)?;
     if per_group != 1 || layer.conv.groups != c {
         return Err(EncoderError::InvalidConfig(
@@ -261,6 +349,7 @@ fn depthwise(layer: &ConvNormAct) -> Result<Depthwise> {
         window,
         weight,
         bias: shift,
+        group,
     })
 }
 
@@ -270,6 +359,7 @@ fn stem(layer: &ConvNormAct) -> Result<Stem> {
         dims: [c_out, c_in, kh, kw],
         scale,
         shift,
+        group,
     } = folded(layer)?;
     if layer.conv.groups != 1 {
         return Err(EncoderError::InvalidConfig(
@@ -295,6 +385,7 @@ fn stem(layer: &ConvNormAct) -> Result<Stem> {
         c_out,
         weight,
         bias: shift,
+        group,
     })
 }
 
@@ -333,8 +424,8 @@ fn block(b: &MbConv) -> Result<Block> {
 
 impl EfficientNet {
     /// A folded copy for fast inference on the CPU (BatchNorm running statistics folded
-    /// into the convolutions; see [`crate::folded`]). Errors for the GroupNorm variant,
-    /// whose statistics depend on the input.
+    /// into the convolutions; see [`crate::folded`]). A GroupNorm backbone keeps its norms,
+    /// computed per image after each convolution (its statistics depend on the input).
     pub fn fold_for_inference(&self) -> Result<FoldedEfficientNet> {
         let folded = FoldedEfficientNet {
             in_channels: self.in_channels,
@@ -501,9 +592,12 @@ impl FoldedEfficientNet {
             cols,
             &s.weight,
             cur,
-            Epilogue::Silu(&s.bias),
+            Epilogue::silu(&s.bias, &s.group),
             &mut ws.partial,
         );
+        if let Some(g) = &s.group {
+            g.apply(cur, true, &mut ws.norm);
+        }
         let mut c = s.c_out;
 
         for b in &self.blocks {
@@ -513,8 +607,11 @@ impl FoldedEfficientNet {
                 Some(e) => {
                     let exp = slot(&mut ws.expanded, hw * e.c_out);
                     let layer = Gemm::new(hw, c, e.c_out, parallel);
-                    let epilogue = Epilogue::Silu(&e.bias);
+                    let epilogue = Epilogue::silu(&e.bias, &e.group);
                     layer.run(&ws.cur[..hw * c], &e.weight, exp, epilogue, &mut ws.partial);
+                    if let Some(g) = &e.group {
+                        g.apply(exp, true, &mut ws.norm);
+                    }
                     e.c_out
                 }
                 None => c,
@@ -536,11 +633,19 @@ impl FoldedEfficientNet {
                 c_exp,
                 parallel && ho * wo * c_exp * taps >= PARALLEL_MIN_MACS,
                 |oy0, rows, sums| {
-                    kernels::depthwise_silu(
-                        exp, h, w, dw.window, &dw.weight, &dw.bias, oy0, rows, sums,
+                    let act = dw.group.is_none();
+                    kernels::depthwise(
+                        exp, h, w, dw.window, &dw.weight, &dw.bias, oy0, act, rows, sums,
                     )
                 },
             );
+            if let Some(g) = &dw.group {
+                // Normalised after the whole plane is known; the sums are taken again.
+                g.apply(dw_out, true, &mut ws.norm);
+                let sums = &mut ws.partial[..c_exp];
+                sums.fill(0.0);
+                kernels::add_column_sums(dw_out, sums);
+            }
             // Squeeze-excitation gate on the channel means.
             let inv = 1.0 / (ho * wo) as f32;
             let means = slot(&mut ws.sums, c_exp);
@@ -556,7 +661,10 @@ impl FoldedEfficientNet {
             let next = slot(&mut ws.next, ho * wo * p.c_out);
             let residual = b.residual.then(|| &ws.cur[..hw * c]);
             let layer = Gemm::new(ho * wo, c_exp, p.c_out, parallel);
-            let epilogue = Epilogue::Bias(&p.bias, residual);
+            let epilogue = match p.group {
+                None => Epilogue::Bias(&p.bias, residual),
+                Some(_) => Epilogue::None,
+            };
             layer.run(
                 &ws.depthwise[..ho * wo * c_exp],
                 &p.weight,
@@ -564,6 +672,10 @@ impl FoldedEfficientNet {
                 epilogue,
                 &mut ws.partial,
             );
+            if let Some(g) = &p.group {
+                g.apply(next, false, &mut ws.norm);
+                kernels::bias_add(next, &p.bias, residual);
+            }
             std::mem::swap(&mut ws.cur, &mut ws.next);
             (h, w, c) = (ho, wo, p.c_out);
         }
@@ -572,8 +684,17 @@ impl FoldedEfficientNet {
         let p = &self.head;
         let out = slot(&mut ws.expanded, hw * p.c_out);
         let layer = Gemm::new(hw, c, p.c_out, parallel);
-        let epilogue = Epilogue::SiluSums(&p.bias);
+        let epilogue = match p.group {
+            None => Epilogue::SiluSums(&p.bias),
+            Some(_) => Epilogue::None,
+        };
         layer.run(&ws.cur[..hw * c], &p.weight, out, epilogue, &mut ws.partial);
+        if let Some(g) = &p.group {
+            g.apply(out, true, &mut ws.norm);
+            let sums = slot(&mut ws.partial, p.c_out);
+            sums.fill(0.0);
+            kernels::add_column_sums(out, sums);
+        }
         let inv = 1.0 / hw as f32;
         for (f, s) in feature.iter_mut().zip(&ws.partial[..p.c_out]) {
             *f = s * inv;
@@ -588,6 +709,8 @@ const PARALLEL_MIN_MACS: usize = 100_000;
 /// What follows a 1x1 convolution's GEMM, per block of output rows.
 #[derive(Clone, Copy)]
 enum Epilogue<'a> {
+    /// Nothing (a GroupNorm follows, on the whole output).
+    None,
     /// `silu(y + bias)`.
     Silu(&'a [f32]),
     /// `silu(y + bias)`, with the column sums left in the first part of the scratch.
@@ -596,7 +719,15 @@ enum Epilogue<'a> {
     Bias(&'a [f32], Option<&'a [f32]>),
 }
 
-impl Epilogue<'_> {
+impl<'a> Epilogue<'a> {
+    /// `Silu(bias)`, or `None` before a GroupNorm.
+    fn silu(bias: &'a [f32], group: &Option<GroupStats>) -> Self {
+        match group {
+            None => Epilogue::Silu(bias),
+            Some(_) => Epilogue::None,
+        }
+    }
+
     /// Applies to `block`: whole rows of the output's columns `cols`, with `residual` the
     /// matching values of the residual and `sums` the column sums of `cols`.
     fn apply(
@@ -607,6 +738,7 @@ impl Epilogue<'_> {
         sums: &mut [f32],
     ) {
         match *self {
+            Epilogue::None => {}
             Epilogue::Silu(bias) => kernels::bias_silu(block, &bias[cols]),
             Epilogue::SiluSums(bias) => {
                 kernels::bias_silu(block, &bias[cols]);

@@ -599,8 +599,7 @@ impl ObservationEncoder {
         Ok([tensor(r?), tensor(d?), tensor(g?)])
     }
 
-    /// The three backbones folded for inference ([`EfficientNet::fold_for_inference`]);
-    /// errors for GroupNorm backbones.
+    /// The three backbones folded for inference ([`EfficientNet::fold_for_inference`]).
     pub fn fold_backbones(&self) -> Result<FoldedBackbones> {
         Ok(FoldedBackbones {
             rgb: self.rgb.fold_for_inference()?,
@@ -609,14 +608,14 @@ impl ObservationEncoder {
         })
     }
 
-    /// This encoder prepared for inference: on plain Flex with BatchNorm backbones, the
-    /// backbones run folded ([`crate::folded`]; the same numbers up to float rounding, two to
-    /// three times faster at batch 1 on a 2-core CPU); elsewhere (autodiff, other devices,
-    /// GroupNorm) it is the encoder itself. It borrows the encoder, so the weights cannot
+    /// This encoder prepared for inference: on plain Flex the backbones run folded
+    /// ([`crate::folded`]; the same numbers up to float rounding, about three times faster
+    /// at batch 1 on a 2-core CPU); elsewhere (autodiff, other devices) it is the encoder
+    /// itself. It borrows the encoder, so the weights cannot
     /// change under it.
     pub fn for_inference(&self) -> Result<InferenceEncoder<'_>> {
         let device = self.devices().into_iter().next().unwrap_or_default();
-        let folded = (crate::fast::applies(&device) && self.config.norm == NormKind::Batch)
+        let folded = crate::fast::applies(&device)
             .then(|| self.fold_backbones())
             .transpose()?;
         Ok(InferenceEncoder {

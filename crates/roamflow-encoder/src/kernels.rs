@@ -137,6 +137,18 @@ simd_kernel! {
 }
 
 simd_kernel! {
+    /// Column sums of `(x - mean)^2` (`x` is `[rows, mean.len()]`) added to `sums`.
+    fn add_centered_squares<FMA>(x: &[f32], mean: &[f32], sums: &mut [f32]) {
+        for row in x.chunks_exact(mean.len()) {
+            for ((s, &v), &m) in sums.iter_mut().zip(row).zip(mean) {
+                let d = v - m;
+                *s = madd::<FMA>(d, d, *s);
+            }
+        }
+    }
+}
+
+simd_kernel! {
     /// Rows of `x` (`[rows, scale.len()]`): `x = x * scale`.
     fn scale_columns<FMA>(x: &mut [f32], scale: &[f32]) {
         for row in x.chunks_exact_mut(scale.len()) {
@@ -224,8 +236,8 @@ impl Window {
 }
 
 simd_kernel! {
-    /// The portable build of [`depthwise_silu`].
-    fn depthwise_silu_portable<FMA>(
+    /// The portable build of [`depthwise`].
+    fn depthwise_portable<FMA>(
         input: &[f32],
         h: usize,
         w: usize,
@@ -233,6 +245,7 @@ simd_kernel! {
         weight: &[f32],
         bias: &[f32],
         oy0: usize,
+        act: bool,
         out: &mut [f32],
         sums: &mut [f32],
     ) {
@@ -256,7 +269,7 @@ simd_kernel! {
                     }
                 }
                 for (a, s) in acc.iter_mut().zip(sums.iter_mut()) {
-                    let v = silu::<FMA>(*a);
+                    let v = if act { silu::<FMA>(*a) } else { *a };
                     *a = v;
                     *s += v;
                 }
@@ -266,11 +279,11 @@ simd_kernel! {
 }
 
 /// Depthwise convolution of `input` (`[h, w, c]`) with `weight` (`[k * k, c]`, taps
-/// row-major) and `bias` (`[c]`), followed by SiLU: output rows `oy0..` into `out`
-/// (`[rows, wo, c]`, as many whole rows as it holds, at most `ho - oy0`); the outputs'
-/// per-channel sums are added to `sums` (for squeeze-excitation).
+/// row-major) and `bias` (`[c]`), followed by SiLU when `act`: output rows `oy0..` into
+/// `out` (`[rows, wo, c]`, as many whole rows as it holds, at most `ho - oy0`); the
+/// outputs' per-channel sums are added to `sums` (for squeeze-excitation).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn depthwise_silu(
+pub(crate) fn depthwise(
     input: &[f32],
     h: usize,
     w: usize,
@@ -278,6 +291,7 @@ pub(crate) fn depthwise_silu(
     weight: &[f32],
     bias: &[f32],
     oy0: usize,
+    act: bool,
     out: &mut [f32],
     sums: &mut [f32],
 ) {
@@ -295,10 +309,10 @@ pub(crate) fn depthwise_silu(
     #[cfg(target_arch = "x86_64")]
     if c.is_multiple_of(8) && avx2::available() {
         // SAFETY: the CPU has AVX2 and FMA; the buffers hold the extents checked above.
-        unsafe { avx2::depthwise_silu(input, h, w, window, weight, bias, oy0, out, sums) };
+        unsafe { avx2::depthwise(input, h, w, window, weight, bias, oy0, act, out, sums) };
         return;
     }
-    depthwise_silu_portable(input, h, w, window, weight, bias, oy0, out, sums);
+    depthwise_portable(input, h, w, window, weight, bias, oy0, act, out, sums);
 }
 
 /// Hand-written AVX2 + FMA kernels where the vectoriser does badly (it spills the
@@ -382,10 +396,10 @@ mod avx2 {
         }
     }
 
-    /// [`super::depthwise_silu`] for `c` a multiple of 8; buffers checked by the caller.
+    /// [`super::depthwise`] for `c` a multiple of 8; buffers checked by the caller.
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn depthwise_silu(
+    pub(super) unsafe fn depthwise(
         input: &[f32],
         h: usize,
         w: usize,
@@ -393,6 +407,7 @@ mod avx2 {
         weight: &[f32],
         bias: &[f32],
         oy0: usize,
+        act: bool,
         out: &mut [f32],
         sums: &mut [f32],
     ) {
@@ -435,7 +450,7 @@ mod avx2 {
                             }
                         }
                         for (l, acc) in a.iter().enumerate() {
-                            let v = silu8(*acc);
+                            let v = if act { silu8(*acc) } else { *acc };
                             _mm256_storeu_ps(px.add(c0 + 8 * l), v);
                             let sp = sum.add(c0 + 8 * l);
                             _mm256_storeu_ps(sp, _mm256_add_ps(_mm256_loadu_ps(sp), v));
@@ -455,7 +470,7 @@ mod avx2 {
                                 );
                             }
                         }
-                        let v = silu8(acc);
+                        let v = if act { silu8(acc) } else { acc };
                         _mm256_storeu_ps(px.add(c0), v);
                         let sp = sum.add(c0);
                         _mm256_storeu_ps(sp, _mm256_add_ps(_mm256_loadu_ps(sp), v));
@@ -685,8 +700,12 @@ mod tests {
             let mut sums = vec![0.5; c];
             // In two calls: the first output row, then the rest.
             let (first, rest) = out.split_at_mut(wo * c);
-            depthwise_silu(&input, h, w, window, &weight, &bias, 0, first, &mut sums);
-            depthwise_silu(&input, h, w, window, &weight, &bias, 1, rest, &mut sums);
+            depthwise(
+                &input, h, w, window, &weight, &bias, 0, true, first, &mut sums,
+            );
+            depthwise(
+                &input, h, w, window, &weight, &bias, 1, true, rest, &mut sums,
+            );
             // The definition, term by term.
             let mut want = vec![0.0; ho * wo * c];
             let mut want_sums = vec![0.5; c];

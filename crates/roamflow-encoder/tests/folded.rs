@@ -66,18 +66,23 @@ fn folded_backbone_matches_burn_inference() {
     // Full B0 (residual blocks, 3x3 and 5x5 kernels, both strides), the half-size one the
     // `small` policy uses, and the three input channel counts; square, odd and non-square
     // images exercise the border handling.
+    // GroupNorm backbones keep their norms, computed per image.
+    let (batch, group) = (NormKind::Batch, NormKind::Group);
     let cases = [
-        (1.0, 1.0, 3, [96, 96]),
-        (0.5, 0.5, 6, [64, 64]),
-        (0.5, 0.5, 1, [37, 45]),
-        (0.25, 0.25, 3, [9, 7]),
+        (1.0, 1.0, 3, [96, 96], batch),
+        (0.5, 0.5, 6, [64, 64], batch),
+        (0.5, 0.5, 1, [37, 45], batch),
+        (0.25, 0.25, 3, [9, 7], batch),
+        (1.0, 1.0, 3, [96, 96], group),
+        (0.5, 0.5, 6, [37, 45], group),
     ];
-    for (i, (width_mult, depth_mult, in_channels, [h, w])) in cases.into_iter().enumerate() {
+    for (i, (width_mult, depth_mult, in_channels, [h, w], norm)) in cases.into_iter().enumerate() {
         let backbone = net(
             EfficientNetConfig {
                 in_channels,
                 width_mult,
                 depth_mult,
+                norm,
                 ..EfficientNetConfig::default()
             },
             i as u64,
@@ -111,7 +116,7 @@ fn folded_backbone_matches_burn_inference() {
 }
 
 #[test]
-fn folded_backbone_rejects_bad_input_and_groupnorm() {
+fn folded_backbone_rejects_bad_input() {
     let backbone = net(
         EfficientNetConfig {
             width_mult: 0.25,
@@ -143,18 +148,6 @@ fn folded_backbone_rejects_bad_input_and_groupnorm() {
     assert!(matches!(
         folded.forward_tensor(depth),
         Err(EncoderError::Shape { .. })
-    ));
-    let group = EfficientNetConfig {
-        norm: NormKind::Group,
-        width_mult: 0.25,
-        depth_mult: 0.25,
-        ..EfficientNetConfig::b0(3)
-    }
-    .init(&Device::flex())
-    .unwrap();
-    assert!(matches!(
-        group.fold_for_inference(),
-        Err(EncoderError::UnsupportedNorm(_))
     ));
 }
 
@@ -199,14 +192,25 @@ fn inference_encoder_matches_the_encoder() {
     // Errors are the encoder's: a wrong channel count.
     let bad = EncoderInput::new(img(1, 1), img(1, 1), img(1, 3));
     assert!(fast.forward(&bad).is_err());
-    // Where folding does not apply, the same type runs burn's ops.
+    // GroupNorm backbones fold too (their norms computed per image).
     let group = EncoderConfig {
         norm: NormKind::Group,
         ..EncoderConfig::tiny()
     }
     .init(&device)
     .unwrap();
-    assert!(!group.for_inference().unwrap().is_folded());
+    let group_fast = group.for_inference().unwrap();
+    assert!(group_fast.is_folded());
+    let input = EncoderInput::new(
+        Tensor::<4>::random([2, 3, 32, 32], Distribution::Normal(0.0, 1.0), &device),
+        Tensor::<4>::random([2, 1, 32, 32], Distribution::Normal(0.5, 0.2), &device),
+        Tensor::<4>::random([2, 3, 32, 32], Distribution::Normal(0.0, 1.0), &device),
+    );
+    let want = to_vec(group.forward(&input).unwrap().context);
+    let got = to_vec(group_fast.forward(&input).unwrap().context);
+    let err = relative_error(&got, &want);
+    assert!(err < 1e-5, "GroupNorm encoder: relative error {err}");
+    // Where folding does not apply, the same type runs burn's ops.
     let autodiff = EncoderConfig::tiny().init(&device.autodiff()).unwrap();
     assert!(!autodiff.for_inference().unwrap().is_folded());
 }
