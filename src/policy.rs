@@ -512,8 +512,7 @@ impl RoamFlowPolicy {
     }
 
     /// This policy prepared for inference: the same methods, with the encoder's backbones
-    /// folded where that applies ([`ObservationEncoder::for_inference`]: plain Flex,
-    /// BatchNorm). It borrows the policy, so the weights cannot change under it.
+    /// folded where that applies ([`ObservationEncoder::for_inference`]: on plain Flex). It borrows the policy, so the weights cannot change under it.
     pub fn for_inference(&self) -> Result<InferencePolicy<'_>> {
         Ok(InferencePolicy {
             policy: self,

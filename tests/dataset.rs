@@ -289,6 +289,11 @@ fn recovery_starts_begin_next_to_a_wall_facing_it() {
             "{}: cos {cos}",
             t.name
         );
+        // The recorded start-goal distance is the moved start's.
+        let geodesic = world
+            .geodesic_distance(start.position(), t.goal.position())
+            .unwrap();
+        assert!((geodesic - t.geodesic_distance).abs() < 1e-4, "{}", t.name);
         // Still a demonstration that reaches the goal without touching anything.
         let (replayed, collisions) = expert::replay(&world, start, &t.commands).unwrap();
         assert_eq!(collisions, 0, "{}", t.name);
@@ -316,6 +321,9 @@ fn datasets_append_with_their_scenes() {
     a.append(b.clone()).unwrap();
     assert_eq!(a.trajectories.len(), na + b.trajectories.len());
     assert_eq!(a.frames(), frames);
+    assert_eq!(a.info.frames, frames);
+    assert_eq!(a.info.trajectories.len(), a.trajectories.len());
+    assert_eq!(a.info.scenes.len(), a.scenes.len());
     // Every appended trajectory still points at its own scene.
     for (t, original) in a.trajectories[na..].iter().zip(&b.trajectories) {
         assert_eq!(

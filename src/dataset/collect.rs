@@ -482,9 +482,17 @@ fn demonstrate(
     rng: &mut ChaCha8Rng,
 ) -> Option<Demo> {
     let mut episode = world.sample_episode(&config.episode, rng).ok()?;
-    // Only draw when asked, so that the default keeps the datasets it always gave.
+    // Only draw when asked, so that the default keeps the datasets it always gave. A start
+    // that cannot be moved (no room, or cut off from the goal) stays where it was.
     if config.recovery_starts > 0.0 && rng.random::<f32>() < config.recovery_starts {
-        episode.start = recovery_start(world, episode.start, rng)?;
+        let goal = episode.goal.position();
+        if let Some(start) = recovery_start(world, episode.start, rng)
+            && let Some(geodesic) = world.geodesic_distance(start.position(), goal)
+        {
+            episode.start = start;
+            episode.geodesic_distance = geodesic;
+            episode.euclidean_distance = start.position().distance(goal);
+        }
     }
     let plan = planner.plan(world, episode.start, episode.goal).ok()?;
     let (poses, collisions) = expert::replay(world, episode.start, &plan.commands).ok()?;

@@ -123,9 +123,10 @@ impl Dataset {
     }
 
     /// Adds `other`'s scenes and trajectories after this dataset's (to train on several
-    /// collections at once). Both must have the same frame size and world settings (the
-    /// robot and the distance field, which [`Dataset::world`] rebuilds from this dataset's
-    /// settings).
+    /// collections at once), and their names and frames to [`Dataset::info`] (whose
+    /// `config` stays this dataset's). Both must have the same frame size and world
+    /// settings (the robot and the distance field, which [`Dataset::world`] rebuilds from
+    /// this dataset's settings).
     pub fn append(&mut self, other: Dataset) -> Result<(), DatasetError> {
         let mismatch = |reason: String| DatasetError::Invalid {
             path: other.root.clone(),
@@ -145,6 +146,9 @@ impl Dataset {
             )));
         }
         let offset = self.scenes.len();
+        self.info.trajectories.extend(other.info.trajectories);
+        self.info.scenes.extend(other.info.scenes);
+        self.info.frames += other.info.frames;
         self.scenes.extend(other.scenes);
         self.trajectories
             .extend(other.trajectories.into_iter().map(|mut t| {

@@ -185,8 +185,8 @@ pub struct HarnessConfig {
     pub tracker: TrackerConfig,
     /// Top-down figures for the first this many episodes.
     pub figures: usize,
-    /// Run the policy's backbones folded ([`RoamFlowPolicy::for_inference`]; on plain Flex
-    /// with BatchNorm). Default true; false runs burn's ops (for timing comparisons).
+    /// Run the policy's backbones folded ([`RoamFlowPolicy::for_inference`]; on plain
+    /// Flex). Default true; false runs burn's ops (for timing comparisons).
     pub folded_backbones: bool,
 }
 

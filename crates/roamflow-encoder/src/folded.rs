@@ -31,6 +31,7 @@ use std::sync::Mutex;
 
 use burn::module::Param;
 use burn::nn::BatchNorm;
+use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Tensor, TensorData};
 
@@ -245,9 +246,32 @@ struct ConvAndNorm {
 fn folded(layer: &ConvNormAct) -> Result<ConvAndNorm> {
     let weight = param_values(&layer.conv.weight);
     let dims = layer.conv.weight.shape().dims::<4>();
+    let conv = &layer.conv;
+    let pad = (dims[2].saturating_sub(1) / 2, dims[3].saturating_sub(1) / 2);
+    let padding_ok = matches!(conv.padding, PaddingConfig2d::Explicit(t, l, b, r)
+        if t == pad.0 && b == pad.0 && l == pad.1 && r == pad.1);
+    if conv.dilation != [1, 1] || !padding_ok {
+        return Err(EncoderError::InvalidConfig(format!(
+            "folding needs undilated convolutions with (k - 1) / 2 padding, found dilation \
+             {:?} and padding {:?}",
+            conv.dilation, conv.padding
+        )));
+    }
+    if conv.bias.is_some() && matches!(layer.norm, Norm::Group(_)) {
+        return Err(EncoderError::InvalidConfig(
+            "folding does not handle a convolution bias before a GroupNorm".into(),
+        ));
+    }
+    let conv_bias = conv.bias.as_ref().map(param_values);
     Ok(match &layer.norm {
         Norm::Batch(bn) => {
-            let (scale, shift) = bn_affine(bn);
+            let (scale, mut shift) = bn_affine(bn);
+            // A convolution bias goes through the norm's scale.
+            if let Some(b) = conv_bias {
+                for ((t, s), b) in shift.iter_mut().zip(&scale).zip(b) {
+                    *t += s * b;
+                }
+            }
             ConvAndNorm {
                 weight,
                 dims,
@@ -283,6 +307,19 @@ fn folded(layer: &ConvNormAct) -> Result<ConvAndNorm> {
             }
         }
     })
+}
+
+/// An error unless the layer's activation is `act` (the folded block layout fixes which
+/// layers have SiLU: all but the projections).
+fn expect_act(layer: &ConvNormAct, act: bool, what: &str) -> Result<()> {
+    if layer.act == act {
+        Ok(())
+    } else {
+        Err(EncoderError::InvalidConfig(format!(
+            "the {what} convolution {} SiLU",
+            if act { "lacks" } else { "has" }
+        )))
+    }
 }
 
 fn pointwise(layer: &ConvNormAct) -> Result<Pointwise> {
@@ -390,9 +427,31 @@ fn stem(layer: &ConvNormAct) -> Result<Stem> {
 }
 
 fn block(b: &MbConv) -> Result<Block> {
+    if let Some(e) = &b.expand {
+        expect_act(e, true, "expand")?;
+    }
+    expect_act(&b.depthwise, true, "depthwise")?;
+    expect_act(&b.project, false, "project")?;
     let expand = b.expand.as_ref().map(pointwise).transpose()?;
     let depthwise = depthwise(&b.depthwise)?;
     let [c_se, c, _, _] = b.se.fc1.weight.shape().dims::<4>();
+    let [c2, c_se2, _, _] = b.se.fc2.weight.shape().dims::<4>();
+    if c2 != c || c_se2 != c_se || depthwise.bias.len() != c {
+        return Err(shape_err(
+            "folded squeeze-excitation",
+            format!(
+                "{} -> c_se -> {}",
+                depthwise.bias.len(),
+                depthwise.bias.len()
+            ),
+            format!("{c} -> {c_se} / {c_se2} -> {c2}"),
+        ));
+    }
+    if b.residual && depthwise.window.stride != 1 {
+        return Err(EncoderError::InvalidConfig(
+            "a residual block with a strided depthwise convolution".into(),
+        ));
+    }
     let bias = |conv: &Conv2d, n: usize| {
         conv.bias
             .as_ref()
@@ -427,6 +486,8 @@ impl EfficientNet {
     /// into the convolutions; see [`crate::folded`]). A GroupNorm backbone keeps its norms,
     /// computed per image after each convolution (its statistics depend on the input).
     pub fn fold_for_inference(&self) -> Result<FoldedEfficientNet> {
+        expect_act(&self.stem, true, "stem")?;
+        expect_act(&self.head, true, "head")?;
         let folded = FoldedEfficientNet {
             in_channels: self.in_channels,
             feature_dim: self.feature_dim,
@@ -465,8 +526,24 @@ impl FoldedEfficientNet {
         height: usize,
         width: usize,
     ) -> Result<Vec<f32>> {
-        let per_image = self.in_channels * height * width;
-        if batch == 0 || height == 0 || width == 0 || images.len() != batch * per_image {
+        // Checked products: the kernels' bounds checks rely on sizes that did not wrap.
+        let per_image = self
+            .in_channels
+            .checked_mul(height)
+            .and_then(|v| v.checked_mul(width));
+        let total = per_image.and_then(|v| v.checked_mul(batch));
+        let widest = self.widest_activation(height, width);
+        let (Some(per_image), Some(total), Some(_)) = (per_image, total, widest) else {
+            return Err(shape_err(
+                "backbone input",
+                "a size whose activations fit in memory",
+                format!(
+                    "{batch} images of {} x {height} x {width}",
+                    self.in_channels
+                ),
+            ));
+        };
+        if batch == 0 || height == 0 || width == 0 || images.len() != total {
             return Err(shape_err(
                 "backbone input",
                 format!("B>0 images of {} x H>0 x W>0 values", self.in_channels),
@@ -534,6 +611,22 @@ impl FoldedEfficientNet {
             TensorData::new(features, [b, self.feature_dim]),
             &device,
         ))
+    }
+
+    /// The largest activation (values) of one `height x width` image, including the stem's
+    /// patches; `None` when it overflows.
+    fn widest_activation(&self, height: usize, width: usize) -> Option<usize> {
+        let s = &self.stem;
+        let (mut h, mut w) = (s.window.out(height), s.window.out(width));
+        let patch = s.window.kernel * s.window.kernel * s.c_in;
+        let mut widest = h.checked_mul(w)?.checked_mul(patch.max(s.c_out))?;
+        for b in &self.blocks {
+            let c_exp = b.depthwise.bias.len();
+            widest = widest.max(h.checked_mul(w)?.checked_mul(c_exp)?);
+            (h, w) = (b.depthwise.window.out(h), b.depthwise.window.out(w));
+        }
+        widest = widest.max(h.checked_mul(w)?.checked_mul(self.head.c_out)?);
+        Some(widest)
     }
 
     /// Every layer's input width is the previous layer's output width.

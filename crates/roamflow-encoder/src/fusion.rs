@@ -609,7 +609,7 @@ impl ObservationEncoder {
     }
 
     /// This encoder prepared for inference: on plain Flex the backbones run folded
-    /// ([`crate::folded`]; the same numbers up to float rounding, about three times faster
+    /// ([`crate::folded`]; the same numbers up to float rounding, 2.5 to 3 times faster
     /// at batch 1 on a 2-core CPU); elsewhere (autodiff, other devices) it is the encoder
     /// itself. It borrows the encoder, so the weights cannot
     /// change under it.

@@ -43,7 +43,7 @@ pub(crate) fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
 }
 
 /// `exp(x)` for `x` in about `[-87, 88]` (clamped outside), branchless so that loops over it
-/// vectorise: Cephes' `expf` polynomial, relative error below 2e-7.
+/// vectorise: Cephes' `expf` polynomial, relative error below 5e-7 (tested).
 #[inline(always)]
 pub(crate) fn exp_fast<const FMA: bool>(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
@@ -82,7 +82,7 @@ pub(crate) fn sigmoid<const FMA: bool>(x: f32) -> f32 {
 /// Rows of `x` (`[rows, bias.len()]`): `x = silu(x + bias)`.
 pub(crate) fn bias_silu(x: &mut [f32], bias: &[f32]) {
     #[cfg(target_arch = "x86_64")]
-    if bias.len().is_multiple_of(8) && avx2::available() {
+    if !bias.is_empty() && bias.len().is_multiple_of(8) && avx2::available() {
         // SAFETY: the CPU has AVX2 and FMA.
         unsafe { avx2::bias_silu(x, bias) };
         return;
@@ -307,7 +307,7 @@ pub(crate) fn depthwise(
     );
     let out = &mut out[..rows * wo * c];
     #[cfg(target_arch = "x86_64")]
-    if c.is_multiple_of(8) && avx2::available() {
+    if c > 0 && c.is_multiple_of(8) && avx2::available() {
         // SAFETY: the CPU has AVX2 and FMA; the buffers hold the extents checked above.
         unsafe { avx2::depthwise(input, h, w, window, weight, bias, oy0, act, out, sums) };
         return;
@@ -380,6 +380,10 @@ mod avx2 {
     }
 
     /// [`super::bias_silu`] for rows whose length is a multiple of 8.
+    ///
+    /// # Safety
+    ///
+    /// The CPU has AVX2 and FMA; `bias.len()` is a positive multiple of 8.
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn bias_silu(x: &mut [f32], bias: &[f32]) {
         let n = bias.len();
@@ -396,7 +400,14 @@ mod avx2 {
         }
     }
 
-    /// [`super::depthwise`] for `c` a multiple of 8; buffers checked by the caller.
+    /// [`super::depthwise`] for `c` a multiple of 8.
+    ///
+    /// # Safety
+    ///
+    /// The CPU has AVX2 and FMA; `c = bias.len()` is a positive multiple of 8; `input`
+    /// holds `h * w * c` values, `weight` `k * k * c`, `sums` `c`, and `out` whole output
+    /// rows `oy0..` that exist (`oy0 + out.len() / (wo * c) <= ho`), as
+    /// [`super::depthwise`] asserts.
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn depthwise(
@@ -545,9 +556,10 @@ pub(crate) fn matmul(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut
     }
 }
 
-/// Rows per GEMM call in [`matmul_then`]: small enough that a block of output stays in
-/// L2 for its epilogue (a 96-channel activation at 48x48 is 0.9 MB, the whole L2 of a core
-/// here is 512 KB).
+/// Rows per GEMM call in [`matmul_then`]: small enough that a block of the early layers'
+/// output stays in L2 for its epilogue (256 rows of 96 channels are 96 KB, where the whole
+/// 48x48 activation is 0.9 MB and a core's L2 here 512 KB; the late layers have fewer
+/// rows than one block).
 const GEMM_BLOCK_ROWS: usize = 256;
 
 /// `c = a b` as [`matmul`], in blocks of rows, calling `epilogue(block, first_row)` on each

@@ -66,7 +66,7 @@ pub mod checkpoint;
 pub mod efficientnet;
 pub mod error;
 #[macro_use]
-mod kernels; // first: defines `simd_kernel!`
+mod kernels; // before the modules that use `simd_kernel!`
 mod fast;
 pub mod folded;
 pub mod fusion;
