@@ -305,8 +305,7 @@ impl RoamFlowPolicy {
         candidates: usize,
         rng: &mut impl Rng,
     ) -> Result<Action> {
-        let mut actions = self.act_batch(&[*observation], &[goal], candidates, rng)?;
-        Ok(actions.pop().expect("one action per observation"))
+        self.unfolded().act(observation, goal, candidates, rng)
     }
 
     /// [`act`](Self::act) for a batch of observations, in one pass of each network.

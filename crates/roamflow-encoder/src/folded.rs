@@ -975,27 +975,7 @@ impl Gemm {
             // writes only columns `j0..j1` of `c` (and of the sums), which no other thread
             // touches, and nothing else borrows `c` or `scratch` until the join.
             unsafe {
-                gemm::gemm(
-                    m,
-                    j1 - j0,
-                    k,
-                    c_ptr.add(j0),
-                    1,
-                    n as isize,
-                    false,
-                    a.as_ptr(),
-                    1,
-                    k as isize,
-                    b.as_ptr().add(j0),
-                    1,
-                    n as isize,
-                    0.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
+                kernels::matmul_strided(m, k, j1 - j0, a, b.as_ptr().add(j0), n, c_ptr.add(j0), n);
                 let sums: &mut [f32] = if sums_len > 0 {
                     std::slice::from_raw_parts_mut(sums_ptr.add(j0), j1 - j0)
                 } else {

@@ -531,21 +531,45 @@ pub(crate) fn matmul(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
     // SAFETY: the three buffers hold at least the row-major extents passed, as checked
     // above; `c` does not alias `a` or `b` (it is a unique borrow).
+    unsafe { matmul_strided(m, k, n, a, b.as_ptr(), n, c.as_mut_ptr(), n) }
+}
+
+/// `c = a b` on the calling thread, for row-major `a` (`[m, k]`) and `n` columns of `b` and
+/// `c` whose rows are `ldb` and `ldc` values apart (a column block of wider matrices).
+///
+/// # Safety
+///
+/// `a` holds `m * k` values; `b + p * ldb + j` is readable and `c + i * ldc + j` writable
+/// for `p < k`, `i < m`, `j < n`; `c`'s elements alias neither `a` nor `b` nor anything
+/// another thread touches meanwhile.
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn matmul_strided(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    b: *const f32,
+    ldb: usize,
+    c: *mut f32,
+    ldc: usize,
+) {
+    debug_assert!(a.len() >= m * k);
+    // SAFETY: the caller's contract.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            c.as_mut_ptr(),
+            c,
             1,
-            n as isize,
+            ldc as isize,
             false,
             a.as_ptr(),
             1,
             k as isize,
-            b.as_ptr(),
+            b,
             1,
-            n as isize,
+            ldb as isize,
             0.0,
             1.0,
             false,

@@ -106,10 +106,10 @@ fn folded_backbone_matches_burn_inference() {
         let first = to_vec(
             folded
                 .clone()
-                .forward_tensor(x.clone().slice([0..1]))
+                .forward_tensor(x.clone().narrow(0, 0, 1))
                 .unwrap(),
         );
-        let want_first = to_vec(backbone.forward(x.slice([0..1])).unwrap());
+        let want_first = to_vec(backbone.forward(x.narrow(0, 0, 1)).unwrap());
         let err = relative_error(&first, &want_first);
         assert!(err < 1e-5, "case {i}, one image: relative error {err}");
     }
@@ -173,8 +173,8 @@ fn inference_encoder_matches_the_encoder() {
     assert!(err < 1e-5, "forward: relative error {err}");
     // One frame against several goals.
     let current = Frame {
-        rgb: input.current.rgb.clone().slice([0..1]),
-        depth: input.current.depth.clone().slice([0..1]),
+        rgb: input.current.rgb.clone().narrow(0, 0, 1),
+        depth: input.current.depth.clone().narrow(0, 0, 1),
     };
     let want = to_vec(
         encoder
