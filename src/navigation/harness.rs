@@ -392,7 +392,7 @@ impl Benchmark {
                 selection,
                 oracle_localization,
             } => {
-                // Folded backbones for the episode (a few milliseconds to make).
+                // Folded backbones for the episode (folding reads the weights once).
                 let fast = if self.config.folded_backbones {
                     policy.for_inference()?
                 } else {
