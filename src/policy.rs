@@ -336,9 +336,7 @@ impl RoamFlowPolicy {
         if candidates == 0 {
             return Err(Error::config("candidates", "must be >= 1"));
         }
-        let device = self.device();
-        let input = self.encoder_input(observations, goals, &device)?;
-        let context = encoder.forward(&input)?.context;
+        let context = self.context(encoder, observations, goals)?;
         let sampler = Sampler::MeanFlow {
             steps: self.config.sampler_steps,
         };
@@ -371,6 +369,17 @@ impl RoamFlowPolicy {
             });
         }
         Ok(out)
+    }
+
+    /// `C_t` of each observation with its goal, through `encoder`.
+    fn context(
+        &self,
+        encoder: &InferenceEncoder<'_>,
+        observations: &[Observation<'_>],
+        goals: &[&[u8]],
+    ) -> Result<Tensor<2>> {
+        let input = self.encoder_input(observations, goals, &self.device())?;
+        Ok(encoder.forward(&input)?.context)
     }
 
     /// What the evaluator is conditioned on: `C_t` (`[B, d]`), followed by the depth
@@ -452,9 +461,7 @@ impl RoamFlowPolicy {
         observations: &[Observation<'_>],
         goals: &[&[u8]],
     ) -> Result<Vec<[f32; 4]>> {
-        let device = self.device();
-        let input = self.encoder_input(observations, goals, &device)?;
-        let context = encoder.forward(&input)?.context;
+        let context = self.context(encoder, observations, goals)?;
         let values = to_vec(self.encoder.goal_pose(context)?)?;
         Ok(values
             .chunks_exact(4)
@@ -474,9 +481,7 @@ impl RoamFlowPolicy {
         observations: &[Observation<'_>],
         goals: &[&[u8]],
     ) -> Result<Vec<f32>> {
-        let device = self.device();
-        let input = self.encoder_input(observations, goals, &device)?;
-        let context = encoder.forward(&input)?.context;
+        let context = self.context(encoder, observations, goals)?;
         to_vec(self.encoder.distance(context)?)
     }
 
@@ -511,7 +516,8 @@ impl RoamFlowPolicy {
     }
 
     /// This policy prepared for inference: the same methods, with the encoder's backbones
-    /// folded where that applies ([`ObservationEncoder::for_inference`]: on plain Flex). It borrows the policy, so the weights cannot change under it.
+    /// folded where that applies ([`ObservationEncoder::for_inference`]: on plain Flex). It
+    /// borrows the policy, so the weights cannot change under it.
     pub fn for_inference(&self) -> Result<InferencePolicy<'_>> {
         Ok(InferencePolicy {
             policy: self,

@@ -365,10 +365,19 @@ impl Benchmark {
         figures: Option<&Path>,
         mut progress: impl FnMut(&EpisodeResult),
     ) -> Result<Vec<EpisodeResult>> {
+        // The policy prepared for inference once for the whole run (folding reads every
+        // weight).
+        let prepared = match method {
+            Method::Policy { policy, .. } if self.config.folded_backbones => {
+                Some(policy.for_inference()?)
+            }
+            Method::Policy { policy, .. } => Some(policy.unfolded()),
+            _ => None,
+        };
         let mut out = Vec::with_capacity(self.episodes.len());
         for e in &self.episodes {
             let draw = figures.filter(|_| e.index < self.config.figures);
-            let r = self.run_episode(method, e, draw)?;
+            let r = self.run_episode(method, prepared.as_ref(), e, draw)?;
             progress(&r);
             out.push(r);
         }
@@ -378,6 +387,7 @@ impl Benchmark {
     fn run_episode(
         &self,
         method: &Method<'_>,
+        prepared: Option<&InferencePolicy<'_>>,
         e: &PreparedEpisode,
         figures: Option<&Path>,
     ) -> Result<EpisodeResult> {
@@ -387,19 +397,16 @@ impl Benchmark {
             Method::Expert => self.run_expert(scene, e, &mut trace)?,
             Method::Straight => self.run_graph_agent(scene, e, &mut trace, &mut StraightDriver)?,
             Method::Policy {
-                policy,
                 candidates,
                 selection,
                 oracle_localization,
+                ..
             } => {
-                // Folded backbones for the episode (folding reads the weights once).
-                let fast = if self.config.folded_backbones {
-                    policy.for_inference()?
-                } else {
-                    policy.unfolded()
-                };
+                let policy = prepared.ok_or_else(|| {
+                    Error::config("method", "the policy was not prepared for the run")
+                })?;
                 let mut driver = PolicyDriver {
-                    policy: &fast,
+                    policy,
                     candidates: *candidates,
                     selection: *selection,
                     oracle: *oracle_localization,

@@ -169,8 +169,6 @@ fn slot(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
 /// An [`EfficientNet`] folded for inference (see the [module docs](self)); made by
 /// [`EfficientNet::fold_for_inference`].
 pub struct FoldedEfficientNet {
-    in_channels: usize,
-    feature_dim: usize,
     stem: Stem,
     blocks: Vec<Block>,
     head: Pointwise,
@@ -180,8 +178,8 @@ pub struct FoldedEfficientNet {
 impl std::fmt::Debug for FoldedEfficientNet {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("FoldedEfficientNet")
-            .field("in_channels", &self.in_channels)
-            .field("feature_dim", &self.feature_dim)
+            .field("in_channels", &self.in_channels())
+            .field("feature_dim", &self.feature_dim())
             .field("blocks", &self.blocks.len())
             .finish_non_exhaustive()
     }
@@ -190,8 +188,6 @@ impl std::fmt::Debug for FoldedEfficientNet {
 impl Clone for FoldedEfficientNet {
     fn clone(&self) -> Self {
         Self {
-            in_channels: self.in_channels,
-            feature_dim: self.feature_dim,
             stem: self.stem.clone(),
             blocks: self.blocks.clone(),
             head: self.head.clone(),
@@ -489,8 +485,6 @@ impl EfficientNet {
         expect_act(&self.stem, true, "stem")?;
         expect_act(&self.head, true, "head")?;
         let folded = FoldedEfficientNet {
-            in_channels: self.in_channels,
-            feature_dim: self.feature_dim,
             stem: stem(&self.stem)?,
             blocks: self
                 .stages
@@ -502,6 +496,13 @@ impl EfficientNet {
             workspaces: Mutex::new(Vec::new()),
         };
         folded.check_widths()?;
+        if folded.in_channels() != self.in_channels || folded.feature_dim() != self.feature_dim {
+            return Err(shape_err(
+                "folded backbone",
+                format!("{} -> {} channels", self.in_channels, self.feature_dim),
+                format!("{} -> {}", folded.in_channels(), folded.feature_dim()),
+            ));
+        }
         Ok(folded)
     }
 }
@@ -509,12 +510,12 @@ impl EfficientNet {
 impl FoldedEfficientNet {
     /// Expected input channels.
     pub fn in_channels(&self) -> usize {
-        self.in_channels
+        self.stem.c_in
     }
 
     /// Width of the pooled feature.
     pub fn feature_dim(&self) -> usize {
-        self.feature_dim
+        self.head.c_out
     }
 
     /// Pooled features `[batch, feature_dim]` (row-major) of `batch` NCHW images
@@ -528,7 +529,7 @@ impl FoldedEfficientNet {
     ) -> Result<Vec<f32>> {
         // Checked products: the kernels' bounds checks rely on sizes that did not wrap.
         let per_image = self
-            .in_channels
+            .in_channels()
             .checked_mul(height)
             .and_then(|v| v.checked_mul(width));
         let total = per_image.and_then(|v| v.checked_mul(batch));
@@ -539,18 +540,18 @@ impl FoldedEfficientNet {
                 "a size whose activations fit in memory",
                 format!(
                     "{batch} images of {} x {height} x {width}",
-                    self.in_channels
+                    self.in_channels()
                 ),
             ));
         };
         if batch == 0 || height == 0 || width == 0 || images.len() != total {
             return Err(shape_err(
                 "backbone input",
-                format!("B>0 images of {} x H>0 x W>0 values", self.in_channels),
+                format!("B>0 images of {} x H>0 x W>0 values", self.in_channels()),
                 format!(
                     "{} values for {batch} images of {} x {height} x {width}",
                     images.len(),
-                    self.in_channels
+                    self.in_channels()
                 ),
             ));
         }
@@ -559,7 +560,7 @@ impl FoldedEfficientNet {
                 what: "backbone input".into(),
             });
         }
-        let mut out = vec![0.0; batch * self.feature_dim];
+        let mut out = vec![0.0; batch * self.feature_dim()];
         if batch == 1 {
             // One image: its layers are shared between threads.
             let mut ws = self.workspace();
@@ -570,7 +571,7 @@ impl FoldedEfficientNet {
             use rayon::prelude::*;
             images
                 .par_chunks_exact(per_image)
-                .zip(out.par_chunks_exact_mut(self.feature_dim))
+                .zip(out.par_chunks_exact_mut(self.feature_dim()))
                 .for_each(|(image, feature)| {
                     let mut ws = self.workspace();
                     self.forward_one(image, height, width, &mut ws, feature, false);
@@ -598,17 +599,17 @@ impl FoldedEfficientNet {
     /// the tensor's device.
     pub fn forward_tensor(&self, x: Tensor<4>) -> Result<Tensor<2>> {
         let [b, c, h, w] = x.dims();
-        if c != self.in_channels {
+        if c != self.in_channels() {
             return Err(shape_err(
                 "backbone input",
-                format!("[B, {}, H, W]", self.in_channels),
+                format!("[B, {}, H, W]", self.in_channels()),
                 format!("{:?}", [b, c, h, w]),
             ));
         }
         let device = x.device();
         let features = self.forward(&values(x), b, h, w)?;
         Ok(Tensor::from_data(
-            TensorData::new(features, [b, self.feature_dim]),
+            TensorData::new(features, [b, self.feature_dim()]),
             &device,
         ))
     }
@@ -659,8 +660,7 @@ impl FoldedEfficientNet {
             }
             c = b.project.c_out;
         }
-        expect("head", self.head.c_in, c)?;
-        expect("head output", self.head.c_out, self.feature_dim)
+        expect("head", self.head.c_in, c)
     }
 
     fn forward_one(
