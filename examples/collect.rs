@@ -5,14 +5,19 @@
 //!     --episodes 100 --image-size 96 --out out/dataset
 //! ```
 //!
+//! With `--starts out/navigate/episodes.jsonl` (a `navigate --visit-every N` run on the
+//! same family and split) the expert demonstrates from the states the policy visited
+//! instead of drawing episodes (DAgger-style relabelling, not in the paper).
+//!
 //! The output folder must be new or empty. Prints the summary; any error is printed
 //! with exit code 1.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
-use roamflow::dataset::{CollectConfig, collect};
+use roamflow::dataset::{CollectConfig, StartState, collect};
+use roamflow::navigation::EpisodeResult;
 use roamflow_world::{CameraConfig, SceneFamily, Split};
 
 #[derive(Parser, Debug)]
@@ -43,12 +48,44 @@ struct Args {
     /// not in the paper).
     #[arg(long, default_value_t = 0.0)]
     recovery_starts: f32,
+    /// Demonstrate from the visited states of a `navigate --visit-every` run (its
+    /// `episodes.jsonl`) instead of drawing episodes.
+    #[arg(long)]
+    starts: Option<PathBuf>,
     /// Output folder (created; must be new or empty).
     #[arg(long, default_value = "out/dataset")]
     out: PathBuf,
 }
 
+/// The visited states after each episode's start, from `navigate`'s `episodes.jsonl`.
+fn read_starts(path: &Path) -> Result<Vec<StartState>, Box<dyn std::error::Error>> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut starts = Vec::new();
+    for (i, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let result: EpisodeResult = serde_json::from_str(line)
+            .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
+        starts.extend(result.visited_starts());
+    }
+    if starts.is_empty() {
+        return Err(format!(
+            "{} lists no visited states (run navigate with --visit-every)",
+            path.display()
+        )
+        .into());
+    }
+    Ok(starts)
+}
+
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let starts = match &args.starts {
+        Some(path) => read_starts(path)?,
+        None => Vec::new(),
+    };
     let config = CollectConfig {
         family: SceneFamily::parse(&args.family)?,
         split: Split::parse(&args.split)?,
@@ -62,6 +99,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         },
         threads: args.threads,
         recovery_starts: args.recovery_starts,
+        starts,
         progress: true,
         ..CollectConfig::default()
     };

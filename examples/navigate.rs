@@ -79,6 +79,10 @@ struct Args {
     /// Coverage tours of the graph after its random tours (0: random tours only).
     #[arg(long, default_value_t = 8)]
     coverage_tours: usize,
+    /// Write the pose every this many steps into `episodes.jsonl` (`visited`), for
+    /// `collect --starts` to relabel with the expert (0: off).
+    #[arg(long, default_value_t = 0)]
+    visit_every: usize,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -105,6 +109,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         stop_rule: StopRule::parse(&args.stop_rule)?,
         approach_distance: args.approach_distance,
         folded_backbones: !args.unfolded,
+        visit_every: args.visit_every,
         graph: GraphConfig {
             max_coverage_tours: args.coverage_tours,
             ..GraphConfig::default()

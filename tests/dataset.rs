@@ -341,3 +341,78 @@ fn datasets_append_with_their_scenes() {
     assert!(a.append(smaller).is_err());
     assert_eq!(a.trajectories.len(), na + 3);
 }
+
+#[test]
+fn given_starts_are_moved_out_of_contact_and_bad_ones_are_counted_or_refused() {
+    use rand::SeedableRng;
+    use roamflow::dataset::{StartState, unstuck};
+    use roamflow_world::{Pose2, Split, World, WorldConfig, generate};
+
+    let scene_seed = Split::Train.seed(5).unwrap();
+    let world = World::new(
+        generate(roamflow_world::SceneFamily::Apartment, scene_seed).unwrap(),
+        WorldConfig::default(),
+    )
+    .unwrap();
+    let episode = world
+        .sample_episode(
+            &Default::default(),
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
+    // The start pushed against the nearest wall, as a pinned robot would be.
+    let radius = world.robot().radius;
+    let p = episode.start.position();
+    let away = world.distance_field().gradient(p).normalize();
+    let touching = p - away * (world.clearance(p) - radius);
+    let pinned = Pose2::new(touching.x, touching.y, episode.start.yaw);
+    assert!(world.clearance(touching) - radius < 0.005);
+    let moved = unstuck(&world, pinned).expect("room to move out");
+    let gap = world.clearance(moved.position()) - radius;
+    assert!((0.01..=0.03).contains(&gap), "{gap} m out of contact");
+    assert_eq!(moved.yaw, pinned.yaw, "the heading is kept");
+    assert_eq!(
+        unstuck(&world, episode.start),
+        Some(episode.start),
+        "free poses stay"
+    );
+
+    let state = |start| StartState {
+        scene_seed,
+        start,
+        goal: episode.goal,
+    };
+    let far_outside = Pose2::new(-50.0, -50.0, 0.0);
+    let mut config = small_config(1);
+    config.starts = vec![state(episode.start), state(pinned), state(far_outside)];
+    let dir = TempDir::new("starts");
+    let summary = collect(&config, dir.path()).unwrap();
+    assert_eq!((summary.trajectories, summary.rejected_episodes), (2, 1));
+    let dataset = Dataset::load(dir.path()).unwrap();
+    assert_eq!(dataset.trajectories[0].poses[0], episode.start);
+    assert_eq!(dataset.trajectories[1].poses[0], moved);
+    assert!(dataset.trajectories.iter().all(|t| t.goal == episode.goal));
+
+    // Every state failing is an error, and so is a scene outside the split.
+    config.starts = vec![state(far_outside)];
+    let err = collect(&config, TempDir::new("starts-none").path()).unwrap_err();
+    assert!(
+        matches!(err, DatasetError::NotEnoughTrajectories { got: 0, .. }),
+        "{err}"
+    );
+    config.starts = vec![StartState {
+        scene_seed: Split::Test.seed(0).unwrap(),
+        ..state(episode.start)
+    }];
+    let err = collect(&config, TempDir::new("starts-split").path()).unwrap_err();
+    assert!(
+        matches!(&err, DatasetError::Config { field, .. } if field == "starts"),
+        "{err}"
+    );
+    config.starts = vec![state(Pose2::new(f32::NAN, 0.0, 0.0))];
+    let err = collect(&config, TempDir::new("starts-nan").path()).unwrap_err();
+    assert!(
+        matches!(&err, DatasetError::Config { field, .. } if field == "starts"),
+        "{err}"
+    );
+}

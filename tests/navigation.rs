@@ -173,3 +173,80 @@ fn graphs_cover_their_scenes_and_are_connected() {
         );
     }
 }
+
+#[test]
+fn visited_states_relabel_into_expert_demonstrations() {
+    use roamflow::dataset::{CollectConfig, Dataset, collect};
+    use roamflow_world::{CameraConfig, ExpertConfig, expert};
+
+    let bench = Benchmark::prepare(HarnessConfig {
+        episodes: 2,
+        image_size: 32,
+        seed: 3,
+        figures: 0,
+        max_steps: 120,
+        visit_every: 20,
+        ..HarnessConfig::default()
+    })
+    .unwrap();
+    // The straight driver wanders and bumps into things: states the expert never visits.
+    let results = bench.run(&Method::Straight, None, |_| {}).unwrap();
+    let mut starts = Vec::new();
+    for r in &results {
+        assert_eq!(r.visited.len(), r.steps / 20 + 1, "{r:?}");
+        assert_eq!(r.visited[0], r.start);
+        let visited = r.visited_starts();
+        assert_eq!(
+            visited.len(),
+            r.visited.len() - 1,
+            "the episode's start is left out"
+        );
+        assert!(visited.iter().all(|s| s.goal == r.goal));
+        starts.extend(visited);
+    }
+    assert!(!starts.is_empty());
+    // The visited states survive the JSONL round trip that `collect --starts` reads.
+    let line = serde_json::to_string(&results[0]).unwrap();
+    let back: roamflow::navigation::EpisodeResult = serde_json::from_str(&line).unwrap();
+    assert_eq!(back.visited_starts(), results[0].visited_starts());
+
+    let config = CollectConfig {
+        split: bench.config.split,
+        camera: CameraConfig {
+            width: 32,
+            height: 32,
+            ..CameraConfig::default()
+        },
+        starts: starts.clone(),
+        threads: 2,
+        ..CollectConfig::default()
+    };
+    let dir = TempDir::new("relabel");
+    let summary = collect(&config, dir.path()).unwrap();
+    assert_eq!(
+        summary.trajectories + summary.rejected_episodes,
+        starts.len()
+    );
+    let dataset = Dataset::load(dir.path()).unwrap();
+    assert_eq!(
+        dataset.info.config.starts, starts,
+        "the states are recorded"
+    );
+    let tolerance = ExpertConfig::default().goal_position_tolerance;
+    for t in &dataset.trajectories {
+        let world = dataset.world(t.scene).unwrap();
+        let first = t.poses[0];
+        // A demonstration starts at a visited state (moved at most a few cm out of
+        // contact, heading kept) and ends at that episode's goal without a collision.
+        assert!(
+            starts.iter().any(|s| s.goal == t.goal
+                && s.start.yaw == first.yaw
+                && s.start.distance(&first) <= 0.03),
+            "{} starts at no visited state",
+            t.name
+        );
+        let (replayed, collisions) = expert::replay(&world, first, &t.commands).unwrap();
+        assert_eq!(collisions, 0, "{}", t.name);
+        assert!(replayed.last().unwrap().distance(&t.goal) <= tolerance + 1e-3);
+    }
+}

@@ -52,6 +52,13 @@ pub struct CollectConfig {
     /// from a wall, a state the expert's own paths never visit. In `[0, 1]`. Default 0 (not
     /// in the paper).
     pub recovery_starts: f32,
+    /// Demonstrate from these states instead of drawing episodes: one trajectory per
+    /// state whose plan replays without collision (see [`StartState`]). `episodes`,
+    /// `episodes_per_scene`, `attempts_per_episode`, `episode` and `recovery_starts` are
+    /// then unused, and a state that fails is counted as rejected, not an error. Default
+    /// empty.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub starts: Vec<StartState>,
     /// Worker threads; 0 uses [`std::thread::available_parallelism`]. Does not change the
     /// output.
     #[serde(skip)]
@@ -75,6 +82,7 @@ impl Default for CollectConfig {
             expert: ExpertConfig::default(),
             world: WorldConfig::default(),
             recovery_starts: 0.0,
+            starts: Vec::new(),
             threads: 0,
             progress: false,
         }
@@ -114,8 +122,23 @@ impl CollectConfig {
             }
         }
         let range = self.split.seeds();
+        for (i, s) in self.starts.iter().enumerate() {
+            if !(s.start.is_finite() && s.goal.is_finite()) {
+                return bad("starts", format!("state {i} is not finite"));
+            }
+            if !range.contains(&s.scene_seed) {
+                return bad(
+                    "starts",
+                    format!(
+                        "state {i} is in scene seed {}, outside the {} split ({range:?})",
+                        s.scene_seed,
+                        self.split.name()
+                    ),
+                );
+            }
+        }
         let capacity = (range.end - range.start) as u128 * self.episodes_per_scene as u128;
-        if self.episodes as u128 > capacity {
+        if self.starts.is_empty() && self.episodes as u128 > capacity {
             return bad(
                 "episodes",
                 format!(
@@ -171,6 +194,50 @@ impl CollectConfig {
     fn per_scene(&self) -> usize {
         self.episodes_per_scene.min(self.episodes)
     }
+
+    /// Trajectories the collection writes at most.
+    fn target(&self) -> usize {
+        if self.starts.is_empty() {
+            self.episodes
+        } else {
+            self.starts.len()
+        }
+    }
+}
+
+/// A state to demonstrate from ([`CollectConfig::starts`]): a pose in a scene, usually one
+/// a policy visited in closed loop (`navigate --visit-every`), and its episode's goal.
+/// The expert plans from there, so the dataset shows what to do in the states the policy
+/// gets itself into (DAgger-style relabelling; not in the paper).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StartState {
+    /// Generator seed of the scene (of the configuration's family and split).
+    pub scene_seed: u64,
+    /// Where the demonstration starts (moved out of contact first if it touches an
+    /// obstacle, see [`unstuck`]).
+    pub start: Pose2,
+    /// Where it ends.
+    pub goal: Pose2,
+}
+
+/// Where the scenes and their episodes come from.
+enum Scenes {
+    /// Scene `k` is the split index `order.index(k)`; episodes are drawn.
+    Drawn(SceneOrder),
+    /// Scene `k` is `seeds[k].0`, with its given start states.
+    Given(Vec<(u64, Vec<StartState>)>),
+}
+
+/// The given starts grouped by scene, scenes in order of first appearance.
+fn group_by_scene(starts: &[StartState]) -> Vec<(u64, Vec<StartState>)> {
+    let mut groups: Vec<(u64, Vec<StartState>)> = Vec::new();
+    for s in starts {
+        match groups.iter_mut().find(|(seed, _)| *seed == s.scene_seed) {
+            Some((_, list)) => list.push(*s),
+            None => groups.push((s.scene_seed, vec![*s])),
+        }
+    }
+    groups
 }
 
 /// What a collection produced.
@@ -284,7 +351,7 @@ struct Shared<'a> {
     config: &'a CollectConfig,
     out: &'a Path,
     planner: HybridAStar,
-    order: SceneOrder,
+    scenes: Scenes,
     max_scenes: usize,
     next: AtomicUsize,
     abort: AtomicBool,
@@ -307,7 +374,7 @@ impl Shared<'_> {
         for o in &outcomes[..k] {
             before += o.as_ref()?.trajectories.len();
         }
-        Some(self.config.episodes.saturating_sub(before))
+        Some(self.config.target().saturating_sub(before))
     }
 
     /// Whether the finished prefix of scenes already holds enough trajectories.
@@ -316,7 +383,7 @@ impl Shared<'_> {
         for o in self.outcomes().iter() {
             let Some(o) = o else { return false };
             total += o.trajectories.len();
-            if total >= self.config.episodes {
+            if total >= self.config.target() {
                 return true;
             }
         }
@@ -344,9 +411,16 @@ pub fn collect(
     let planner = HybridAStar::new(config.expert.clone()).map_err(config_error)?;
     let seeds = config.split.seeds();
     let n = seeds.end - seeds.start;
-    let scenes_needed = config.episodes.div_ceil(config.per_scene());
-    // Room for scenes that fail; beyond it the settings are taken to be infeasible.
-    let max_scenes = (scenes_needed.saturating_mul(2).saturating_add(8) as u64).min(n) as usize;
+    let (scenes, scenes_needed, max_scenes) = if config.starts.is_empty() {
+        let needed = config.episodes.div_ceil(config.per_scene());
+        // Room for scenes that fail; beyond it the settings are taken to be infeasible.
+        let max = (needed.saturating_mul(2).saturating_add(8) as u64).min(n) as usize;
+        (Scenes::Drawn(SceneOrder::new(config.seed, n)), needed, max)
+    } else {
+        let groups = group_by_scene(&config.starts);
+        let count = groups.len();
+        (Scenes::Given(groups), count, count)
+    };
     let threads = match config.threads {
         0 => std::thread::available_parallelism().map_or(1, |t| t.get()),
         t => t,
@@ -354,7 +428,7 @@ pub fn collect(
     .min(scenes_needed)
     .max(1);
     let bar = if config.progress {
-        let bar = ProgressBar::new(config.episodes as u64);
+        let bar = ProgressBar::new(config.target() as u64);
         if let Ok(style) = ProgressStyle::with_template(
             "{elapsed_precise} [{bar:40}] {pos}/{len} trajectories, eta {eta}",
         ) {
@@ -369,7 +443,7 @@ pub fn collect(
         config,
         out,
         planner,
-        order: SceneOrder::new(config.seed, n),
+        scenes,
         max_scenes,
         next: AtomicUsize::new(0),
         abort: AtomicBool::new(false),
@@ -402,9 +476,16 @@ pub fn collect(
         .unwrap_or_else(|e| e.into_inner());
     let assembled = assemble(config, &outcomes);
     remove_unused(out, &outcomes, &assembled)?;
-    if assembled.trajectories.len() < config.episodes {
+    // Drawn episodes must all be there; given starts may fail one by one (counted as
+    // rejected), but not all of them.
+    let wanted = if config.starts.is_empty() {
+        config.episodes
+    } else {
+        1
+    };
+    if assembled.trajectories.len() < wanted {
         return Err(DatasetError::NotEnoughTrajectories {
-            wanted: config.episodes,
+            wanted,
             got: assembled.trajectories.len(),
             scenes: outcomes.iter().flatten().count(),
         });
@@ -529,10 +610,16 @@ pub fn recovery_start(world: &World, start: Pose2, rng: &mut impl Rng) -> Option
 fn run_scene(shared: &Shared<'_>, k: usize) -> Result<SceneOutcome, DatasetError> {
     let config = shared.config;
     let world_error = |context: String| move |source| DatasetError::World { context, source };
-    let scene_seed = config
-        .split
-        .seed(shared.order.index(k))
-        .map_err(world_error(format!("scene {k}")))?;
+    let (scene_seed, given) = match &shared.scenes {
+        Scenes::Drawn(order) => (
+            config
+                .split
+                .seed(order.index(k))
+                .map_err(world_error(format!("scene {k}")))?,
+            None,
+        ),
+        Scenes::Given(groups) => (groups[k].0, Some(groups[k].1.as_slice())),
+    };
     let name = scene_name(config.family, scene_seed);
     let mut outcome = SceneOutcome {
         name: name.clone(),
@@ -550,6 +637,26 @@ fn run_scene(shared: &Shared<'_>, k: usize) -> Result<SceneOutcome, DatasetError
     let camera = Camera::new(world.scene(), config.camera)
         .map_err(world_error(format!("camera for scene {name}")))?;
     let mut rng = scene_rng(config.seed, config.family, scene_seed);
+    if let Some(starts) = given {
+        for start in starts {
+            if shared.abort.load(Ordering::Relaxed) {
+                break;
+            }
+            let Some(demo) = demonstrate_from(&world, &shared.planner, start) else {
+                outcome.rejected += 1;
+                continue;
+            };
+            record(
+                shared,
+                &mut outcome,
+                &scene_json,
+                scene_seed,
+                &camera,
+                &demo,
+            )?;
+        }
+        return Ok(outcome);
+    }
     let target = config.per_scene();
     let mut draws = 0;
     while outcome.trajectories.len() < target && draws < target * config.attempts_per_episode {
@@ -567,21 +674,86 @@ fn run_scene(shared: &Shared<'_>, k: usize) -> Result<SceneOutcome, DatasetError
             outcome.rejected += 1;
             continue;
         };
-        if outcome.trajectories.is_empty() {
-            write_atomic(&scene_path(shared.out, &name), scene_json.as_bytes())?;
-        }
-        let traj = trajectory_name(&name, outcome.trajectories.len());
-        let frames = write_trajectory(shared, &traj, &name, scene_seed, &camera, &demo)?;
-        outcome.trajectories.push(TrajRecord {
-            name: traj,
-            frames,
-            rejected_before: outcome.rejected,
-        });
-        let written = shared.written.fetch_add(1, Ordering::Relaxed) + 1;
-        shared.bar.set_position(written.min(config.episodes) as u64);
+        record(
+            shared,
+            &mut outcome,
+            &scene_json,
+            scene_seed,
+            &camera,
+            &demo,
+        )?;
     }
     Ok(outcome)
 }
+
+/// Writes `demo` as the scene's next trajectory (and the scene file with its first).
+fn record(
+    shared: &Shared<'_>,
+    outcome: &mut SceneOutcome,
+    scene_json: &str,
+    scene_seed: u64,
+    camera: &Camera,
+    demo: &Demo,
+) -> Result<(), DatasetError> {
+    if outcome.trajectories.is_empty() {
+        write_atomic(
+            &scene_path(shared.out, &outcome.name),
+            scene_json.as_bytes(),
+        )?;
+    }
+    let traj = trajectory_name(&outcome.name, outcome.trajectories.len());
+    let frames = write_trajectory(shared, &traj, &outcome.name, scene_seed, camera, demo)?;
+    outcome.trajectories.push(TrajRecord {
+        name: traj,
+        frames,
+        rejected_before: outcome.rejected,
+    });
+    let written = shared.written.fetch_add(1, Ordering::Relaxed) + 1;
+    shared
+        .bar
+        .set_position(written.min(shared.config.target()) as u64);
+    Ok(())
+}
+
+/// The expert's demonstration from a given state; `None` when it cannot plan or its
+/// replay collides.
+fn demonstrate_from(world: &World, planner: &HybridAStar, state: &StartState) -> Option<Demo> {
+    let start = unstuck(world, state.start)?;
+    let goal = state.goal;
+    let geodesic = world.geodesic_distance(start.position(), goal.position())?;
+    let episode = Episode {
+        start,
+        goal,
+        geodesic_distance: geodesic,
+        euclidean_distance: start.position().distance(goal.position()),
+    };
+    let plan = planner.plan(world, episode.start, episode.goal).ok()?;
+    let (poses, collisions) = expert::replay(world, episode.start, &plan.commands).ok()?;
+    (collisions == 0 && poses.iter().all(Pose2::is_finite)).then_some(Demo {
+        episode,
+        plan,
+        poses,
+    })
+}
+
+/// `pose`, moved straight away from the nearest obstacle to [`UNSTUCK_GAP`] beyond the
+/// robot's radius when it is nearer (a robot pinned against a wall touches it, and the
+/// planner does not start in contact); the heading is kept. `None` when it does not fit.
+pub fn unstuck(world: &World, pose: Pose2) -> Option<Pose2> {
+    let radius = world.robot().radius;
+    let p = pose.position();
+    let clearance = world.clearance(p);
+    if clearance >= radius + UNSTUCK_GAP {
+        return Some(pose);
+    }
+    let away = world.distance_field().gradient(p).try_normalize()?;
+    let moved = p + away * (radius + UNSTUCK_GAP - clearance);
+    (world.clearance(moved) >= radius + UNSTUCK_GAP / 2.0)
+        .then(|| Pose2::new(moved.x, moved.y, pose.yaw))
+}
+
+/// How far beyond the robot's radius [`unstuck`] moves a pose (m).
+const UNSTUCK_GAP: f32 = 0.02;
 
 /// Renders and writes one trajectory folder; `meta.json` goes last. Returns the frames.
 fn write_trajectory(
@@ -659,7 +831,7 @@ fn assemble(config: &CollectConfig, outcomes: &[Option<SceneOutcome>]) -> Assemb
         frames: 0,
         rejected: 0,
     };
-    let mut remaining = config.episodes;
+    let mut remaining = config.target();
     for outcome in outcomes {
         let Some(o) = outcome else { break };
         if remaining == 0 {

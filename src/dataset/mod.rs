@@ -40,7 +40,7 @@ mod format;
 mod load;
 mod resize;
 
-pub use collect::{CollectConfig, CollectSummary, collect, recovery_start};
+pub use collect::{CollectConfig, CollectSummary, StartState, collect, recovery_start, unstuck};
 pub use error::DatasetError;
 pub use format::{
     CREATED_BY, DEPTH_DIR, DEPTH_SCALE, DatasetInfo, FORMAT_VERSION, INDEX_FILE, META_FILE,

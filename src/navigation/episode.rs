@@ -7,6 +7,8 @@
 //! shortened; CR is the share of episodes with at least one.
 
 use roamflow_world::{Pose2, wrap_angle};
+
+use crate::dataset::StartState;
 use serde::{Deserialize, Serialize};
 
 /// When an episode counts as a success.
@@ -57,6 +59,9 @@ pub struct EpisodeResult {
     pub episode: usize,
     /// Scene name.
     pub scene: String,
+    /// Generator seed of the scene.
+    #[serde(default)]
+    pub scene_seed: u64,
     /// Which agent ran it.
     pub method: String,
     /// Start pose.
@@ -92,6 +97,28 @@ pub struct EpisodeResult {
     pub localizations: usize,
     /// Of those, correct ones (the true nearest node, or a node within 1 m of the robot).
     pub localizations_correct: usize,
+    /// The pose every [`HarnessConfig::visit_every`](super::HarnessConfig::visit_every)
+    /// steps, from the start (empty unless asked for).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub visited: Vec<Pose2>,
+}
+
+impl EpisodeResult {
+    /// The visited states after the start ([`EpisodeResult::visited`] without its first
+    /// pose, the episode's own start), each with the episode's goal: what
+    /// [`CollectConfig::starts`](crate::dataset::CollectConfig::starts) relabels with the
+    /// expert.
+    pub fn visited_starts(&self) -> Vec<StartState> {
+        self.visited
+            .iter()
+            .skip(1)
+            .map(|&start| StartState {
+                scene_seed: self.scene_seed,
+                start,
+                goal: self.goal,
+            })
+            .collect()
+    }
 }
 
 /// The summary of a set of episodes (`summary.json`).
@@ -208,6 +235,7 @@ mod tests {
         let r = |success: bool, collisions: usize, ms: Vec<f64>| EpisodeResult {
             episode: 0,
             scene: "s".into(),
+            scene_seed: 0,
             method: "m".into(),
             start: Pose2::default(),
             goal: Pose2::default(),
@@ -225,6 +253,7 @@ mod tests {
             inference_ms: ms,
             localizations: 2,
             localizations_correct: 1,
+            visited: Vec::new(),
         };
         let s = Summary::of(
             "m",

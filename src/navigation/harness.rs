@@ -188,6 +188,10 @@ pub struct HarnessConfig {
     /// Run the policy's backbones folded ([`RoamFlowPolicy::for_inference`]; on plain
     /// Flex). Default true; false runs burn's ops (for timing comparisons).
     pub folded_backbones: bool,
+    /// Record the robot's pose every this many steps in [`EpisodeResult::visited`] (0:
+    /// none, the default). The states a policy visits, for the expert to relabel
+    /// (`collect --starts`; DAgger-style, not in the paper).
+    pub visit_every: usize,
 }
 
 impl Default for HarnessConfig {
@@ -217,6 +221,7 @@ impl Default for HarnessConfig {
             tracker: TrackerConfig::default(),
             figures: 6,
             folded_backbones: true,
+            visit_every: 0,
         }
     }
 }
@@ -241,6 +246,8 @@ pub struct PreparedEpisode {
 pub struct PreparedScene {
     /// Scene name.
     pub name: String,
+    /// Generator seed of the scene (`roamflow_world::generate(family, seed)`).
+    pub seed: u64,
     /// The simulator.
     pub world: World,
     /// The camera at the policy's image size.
@@ -345,6 +352,7 @@ impl Benchmark {
             }
             scenes.push(PreparedScene {
                 name,
+                seed,
                 world,
                 camera,
                 graph,
@@ -420,6 +428,7 @@ impl Benchmark {
         let result = EpisodeResult {
             episode: e.index,
             scene: scene.name.clone(),
+            scene_seed: scene.seed,
             method: method.name(),
             start: e.start,
             goal: e.goal,
@@ -441,6 +450,10 @@ impl Benchmark {
             inference_ms: trace.inference_ms.clone(),
             localizations: trace.localizations,
             localizations_correct: trace.localizations_correct,
+            visited: match self.config.visit_every {
+                0 => Vec::new(),
+                n => trace.poses.iter().step_by(n).copied().collect(),
+            },
         };
         if let Some(dir) = figures {
             std::fs::create_dir_all(dir).map_err(|err| Error::io(dir, err))?;
