@@ -67,6 +67,10 @@ struct Args {
     /// head puts it within this many strides (0: only at the goal's node).
     #[arg(long, default_value_t = 5.0)]
     approach_distance: f32,
+    /// Before Stop, turn once in place and face where the goal image matches best
+    /// (`--align-before-stop false` stops as it is).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    align_before_stop: bool,
     /// Comma-separated methods: `policy`, `expert`, `straight`.
     #[arg(long, default_value = "policy")]
     methods: String,
@@ -108,6 +112,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         stop_distance: args.stop_distance,
         stop_rule: StopRule::parse(&args.stop_rule)?,
         approach_distance: args.approach_distance,
+        align_before_stop: args.align_before_stop,
         folded_backbones: !args.unfolded,
         visit_every: args.visit_every,
         graph: GraphConfig {

@@ -250,3 +250,79 @@ fn visited_states_relabel_into_expert_demonstrations() {
         assert!(replayed.last().unwrap().distance(&t.goal) <= tolerance + 1e-3);
     }
 }
+
+#[test]
+fn align_before_stop_faces_where_the_goal_image_matches_best() {
+    use roamflow::Observation;
+    use roamflow_world::wrap_angle;
+
+    let config = HarnessConfig {
+        episodes: 1,
+        image_size: 32,
+        seed: 3,
+        figures: 0,
+        // Any estimate is near enough: Stop at the first decision, then align.
+        stop_distance: f32::MAX,
+        stop_rule: StopRule::EveryDecision,
+        align_before_stop: true,
+        ..HarnessConfig::default()
+    };
+    let bench = Benchmark::prepare(config.clone()).unwrap();
+    let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
+    let method = Method::Policy {
+        policy: &policy,
+        candidates: 2,
+        selection: Selection::Evaluator,
+        oracle_localization: false,
+    };
+    let r = &bench.run(&method, None, |_| {}).unwrap()[0];
+    assert!(r.stopped);
+    let scene = &bench.scenes[bench.episodes[0].scene];
+    let e = &bench.episodes[0];
+    // The same turn by hand: a look every 2 steps of 0.1 rad over a full turn.
+    let robot = *scene.world.robot();
+    let inference = policy.for_inference().unwrap();
+    let mut pose = e.start;
+    let mut best = (f32::INFINITY, pose.yaw);
+    let steps = (std::f32::consts::TAU / (robot.omega_max * robot.dt)).ceil() as usize;
+    for k in 0..=steps {
+        if k % 2 == 0 {
+            let frame = scene.camera.render(pose).unwrap();
+            let d = inference
+                .distances(&[Observation::from(&frame)], &[&e.goal_rgb])
+                .unwrap()[0];
+            if d < best.0 {
+                best = (d, pose.yaw);
+            }
+        }
+        if k < steps {
+            pose = scene.world.step(pose, 0.0, robot.omega_max).unwrap().pose;
+        }
+    }
+    assert!(
+        r.steps > steps,
+        "a full turn and the way back: {} steps",
+        r.steps
+    );
+    assert!(
+        r.end.position().distance(e.start.position()) < 1e-4,
+        "turned in place"
+    );
+    assert!(
+        wrap_angle(r.end.yaw - best.1).abs() < 2e-3,
+        "ends at {} rad, the best look was at {} rad",
+        r.end.yaw,
+        best.1
+    );
+    assert_eq!(r.path_m, 0.0, "turning in place adds no path");
+
+    // Without it, the same Stop ends the episode where it started.
+    let bench = Benchmark::prepare(HarnessConfig {
+        align_before_stop: false,
+        ..config
+    })
+    .unwrap();
+    let r = &bench.run(&method, None, |_| {}).unwrap()[0];
+    assert!(r.stopped);
+    assert_eq!((r.steps, r.end), (0, e.start));
+}

@@ -173,6 +173,12 @@ pub struct HarnessConfig {
     /// (the final approach starts where the goal is recognised, not only at the goal's
     /// node; 0: only at the goal's node). Default 5.
     pub approach_distance: f32,
+    /// Before issuing Stop, the learned agent turns once in place, compares a view every
+    /// [`ALIGN_LOOK_DEG`] with the goal image, and turns back to the heading the distance
+    /// head likes best (the goal's heading counts for success, and the head's labels include
+    /// the heading difference). Costs about 60–90 steps per Stop. Default true (chosen on
+    /// 100 train-split episodes, see `docs/results.md`).
+    pub align_before_stop: bool,
     /// Episode sampler.
     pub episode: EpisodeConfig,
     /// Graph recording.
@@ -210,6 +216,7 @@ impl Default for HarnessConfig {
             stop_distance: 3.0,
             stop_rule: StopRule::EveryDecision,
             approach_distance: 5.0,
+            align_before_stop: true,
             episode: EpisodeConfig::default(),
             graph: GraphConfig::default(),
             // NoMaD's window is 4 nodes; ours are denser (a node at every path vertex).
@@ -522,6 +529,9 @@ impl Benchmark {
                 };
                 match driver.decide(scene, e, trace, &frame, target, c)? {
                     Decision::Stop => {
+                        if c.align_before_stop {
+                            driver.align(scene, e, trace, c)?;
+                        }
                         trace.stopped = true;
                         return Ok(());
                     }
@@ -657,7 +667,22 @@ trait Driver {
         target: Target,
         config: &HarnessConfig,
     ) -> Result<Decision>;
+    /// Called before Stop when [`HarnessConfig::align_before_stop`] is set: a last chance
+    /// to turn in place. Does nothing by default.
+    fn align(
+        &mut self,
+        _scene: &PreparedScene,
+        _e: &PreparedEpisode,
+        _trace: &mut Trace,
+        _config: &HarnessConfig,
+    ) -> Result<()> {
+        Ok(())
+    }
 }
+
+/// How often [`HarnessConfig::align_before_stop`] compares a view with the goal image
+/// while turning (degrees of heading).
+pub const ALIGN_LOOK_DEG: f32 = 11.5;
 
 /// The policy's distance head as the graph's distance model: a node's distance is the
 /// smallest over its localization views.
@@ -845,6 +870,48 @@ impl Driver for PolicyDriver<'_> {
                 .push((trace.pose, action.candidates.clone(), chosen));
         }
         Ok(Decision::Follow(action.candidates[chosen].clone()))
+    }
+
+    fn align(
+        &mut self,
+        scene: &PreparedScene,
+        e: &PreparedEpisode,
+        trace: &mut Trace,
+        config: &HarnessConfig,
+    ) -> Result<()> {
+        let robot = *scene.world.robot();
+        let turn = robot.omega_max * robot.dt;
+        if !(turn > 0.0) {
+            return Ok(()); // a robot that cannot turn stops as it is
+        }
+        let look_every = ((ALIGN_LOOK_DEG.to_radians() / turn).round() as usize).max(1);
+        let steps = (std::f32::consts::TAU / turn).ceil() as usize;
+        let mut best = (f32::INFINITY, trace.pose.yaw);
+        for k in 0..=steps {
+            if k.is_multiple_of(look_every) {
+                let frame = scene.camera.render(trace.pose)?;
+                let d = self
+                    .policy
+                    .distances(&[Observation::from(&frame)], &[&e.goal_rgb])?[0];
+                if d < best.0 {
+                    best = (d, trace.pose.yaw);
+                }
+            }
+            if k == steps || trace.steps >= config.max_steps {
+                break;
+            }
+            trace.step(&scene.world, 0.0, robot.omega_max)?;
+        }
+        // Back to the best heading the shorter way (at most half a turn).
+        for _ in 0..=steps / 2 + 1 {
+            let error = wrap_angle(best.1 - trace.pose.yaw);
+            if error.abs() < 1e-3 || trace.steps >= config.max_steps {
+                break;
+            }
+            let omega = (error / robot.dt).clamp(-robot.omega_max, robot.omega_max);
+            trace.step(&scene.world, 0.0, omega)?;
+        }
+        Ok(())
     }
 }
 

@@ -27,4 +27,4 @@ pub mod harness;
 
 pub use episode::{EpisodeResult, SuccessCriterion, Summary, spl};
 pub use graph::{GraphConfig, NavGraph, NodeViews, build_graph};
-pub use harness::{Benchmark, HarnessConfig, Method, Selection, StopRule};
+pub use harness::{ALIGN_LOOK_DEG, Benchmark, HarnessConfig, Method, Selection, StopRule};
