@@ -104,6 +104,7 @@ fn every_decision_stop_rule_tests_the_goal_image_from_the_first_decision() {
     // episodes start more than a node away from their goals).
     bench.config.stop_distance = f32::INFINITY;
     bench.config.stop_rule = StopRule::EveryDecision;
+    bench.config.align_before_stop = false; // the Stop itself, without the turn after it
     let every = bench.run(&method, None, |_| {}).unwrap();
     assert!(every.iter().all(|r| r.stopped && r.steps == 0), "{every:?}");
     bench.config.stop_rule = StopRule::GoalNode;
