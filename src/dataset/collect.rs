@@ -575,6 +575,12 @@ fn demonstrate(
             episode.euclidean_distance = start.position().distance(goal);
         }
     }
+    plan_and_replay(world, planner, episode)
+}
+
+/// The expert's plan for `episode` and its replay; `None` when planning fails or the
+/// replay collides.
+fn plan_and_replay(world: &World, planner: &HybridAStar, episode: Episode) -> Option<Demo> {
     let plan = planner.plan(world, episode.start, episode.goal).ok()?;
     let (poses, collisions) = expert::replay(world, episode.start, &plan.commands).ok()?;
     (collisions == 0 && poses.iter().all(Pose2::is_finite)).then_some(Demo {
@@ -637,51 +643,41 @@ fn run_scene(shared: &Shared<'_>, k: usize) -> Result<SceneOutcome, DatasetError
     let camera = Camera::new(world.scene(), config.camera)
         .map_err(world_error(format!("camera for scene {name}")))?;
     let mut rng = scene_rng(config.seed, config.family, scene_seed);
-    if let Some(starts) = given {
-        for start in starts {
-            if shared.abort.load(Ordering::Relaxed) {
-                break;
+    let mut given = given.map(|starts| starts.iter());
+    let target = config.per_scene();
+    let mut draws = 0;
+    while !shared.abort.load(Ordering::Relaxed) {
+        let demo = match &mut given {
+            // Every given state once.
+            Some(starts) => match starts.next() {
+                Some(start) => demonstrate_from(&world, &shared.planner, start),
+                None => break,
+            },
+            // Drawn episodes until the scene's share is written or its draws run out.
+            None => {
+                if outcome.trajectories.len() >= target
+                    || draws >= target * config.attempts_per_episode
+                    || shared
+                        .needed_from(k)
+                        .is_some_and(|needed| outcome.trajectories.len() >= needed)
+                {
+                    break;
+                }
+                draws += 1;
+                demonstrate(&world, &shared.planner, config, &mut rng)
             }
-            let Some(demo) = demonstrate_from(&world, &shared.planner, start) else {
-                outcome.rejected += 1;
-                continue;
-            };
-            record(
+        };
+        match demo {
+            Some(demo) => record(
                 shared,
                 &mut outcome,
                 &scene_json,
                 scene_seed,
                 &camera,
                 &demo,
-            )?;
+            )?,
+            None => outcome.rejected += 1,
         }
-        return Ok(outcome);
-    }
-    let target = config.per_scene();
-    let mut draws = 0;
-    while outcome.trajectories.len() < target && draws < target * config.attempts_per_episode {
-        if shared.abort.load(Ordering::Relaxed) {
-            break;
-        }
-        if shared
-            .needed_from(k)
-            .is_some_and(|needed| outcome.trajectories.len() >= needed)
-        {
-            break;
-        }
-        draws += 1;
-        let Some(demo) = demonstrate(&world, &shared.planner, config, &mut rng) else {
-            outcome.rejected += 1;
-            continue;
-        };
-        record(
-            shared,
-            &mut outcome,
-            &scene_json,
-            scene_seed,
-            &camera,
-            &demo,
-        )?;
     }
     Ok(outcome)
 }
@@ -727,13 +723,7 @@ fn demonstrate_from(world: &World, planner: &HybridAStar, state: &StartState) ->
         geodesic_distance: geodesic,
         euclidean_distance: start.position().distance(goal.position()),
     };
-    let plan = planner.plan(world, episode.start, episode.goal).ok()?;
-    let (poses, collisions) = expert::replay(world, episode.start, &plan.commands).ok()?;
-    (collisions == 0 && poses.iter().all(Pose2::is_finite)).then_some(Demo {
-        episode,
-        plan,
-        poses,
-    })
+    plan_and_replay(world, planner, episode)
 }
 
 /// `pose`, moved straight away from the nearest obstacle to [`UNSTUCK_GAP`] beyond the

@@ -176,7 +176,7 @@ pub struct HarnessConfig {
     /// Before issuing Stop, the learned agent turns once in place, compares a view every
     /// [`ALIGN_LOOK_DEG`] with the goal image, and turns back to the heading the distance
     /// head likes best (the goal's heading counts for success, and the head's labels include
-    /// the heading difference). Costs about 60–90 steps per Stop. Default true (chosen on
+    /// the heading difference). Costs 64–77 steps (6–8 s) per Stop. Default true (chosen on
     /// 100 train-split episodes, see `docs/results.md`).
     pub align_before_stop: bool,
     /// Episode sampler.
