@@ -177,7 +177,8 @@ pub struct HarnessConfig {
     /// [`ALIGN_LOOK_DEG`] with the goal image, and turns back to the heading the distance
     /// head likes best (the goal's heading counts for success, and the head's labels include
     /// the heading difference). Costs 64–77 steps (6–8 s) per Stop. Default true (chosen on
-    /// 100 train-split episodes, see `docs/results.md`).
+    /// 100 train-split episodes; on the test split it was no better, see
+    /// `docs/results.md`).
     pub align_before_stop: bool,
     /// Episode sampler.
     pub episode: EpisodeConfig,
