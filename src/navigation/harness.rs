@@ -882,8 +882,9 @@ impl Driver for PolicyDriver<'_> {
     ) -> Result<()> {
         let robot = *scene.world.robot();
         let turn = robot.omega_max * robot.dt;
-        if !(turn > 0.0) {
-            return Ok(()); // a robot that cannot turn stops as it is
+        // A robot that cannot turn (or a NaN rate) stops as it is.
+        if turn.is_nan() || turn <= 0.0 {
+            return Ok(());
         }
         let look_every = ((ALIGN_LOOK_DEG.to_radians() / turn).round() as usize).max(1);
         let steps = (std::f32::consts::TAU / turn).ceil() as usize;
