@@ -12,7 +12,9 @@
 //! goal within [`HarnessConfig::approach_distance`]), calls `act`, tracks the chosen
 //! trajectory with the proportional controller, and issues Stop when the distance head
 //! puts the goal within [`HarnessConfig::stop_distance`] strides (tested at every decision
-//! by default, see [`StopRule`]). Two reference rows go through the same
+//! by default, see [`StopRule`]), after a turn in place to the heading where the goal
+//! image matches best ([`HarnessConfig::align_before_stop`]). Two reference rows go
+//! through the same
 //! loop and scoring: the Hybrid A* expert replaying its plan, and a privileged agent that
 //! localizes by position and drives straight at the subgoal node.
 
