@@ -598,8 +598,8 @@ const RECOVERY_GAP: std::ops::Range<f32> = 0.01..0.25;
 const RECOVERY_HEADING: f32 = 1.309;
 
 /// `start` moved along the distance field's gradient to `radius + gap` from the nearest
-/// obstacle (`gap` uniform in [`RECOVERY_GAP`]) and turned to face that obstacle, within
-/// [`RECOVERY_HEADING`]; `None` when the moved pose does not fit.
+/// obstacle (`gap` uniform in 1–25 cm) and turned to face that obstacle, within 75°;
+/// `None` when the moved pose does not fit.
 pub fn recovery_start(world: &World, start: Pose2, rng: &mut impl Rng) -> Option<Pose2> {
     let radius = world.robot().radius;
     let p = start.position();
@@ -726,8 +726,8 @@ fn demonstrate_from(world: &World, planner: &HybridAStar, state: &StartState) ->
     plan_and_replay(world, planner, episode)
 }
 
-/// `pose`, moved straight away from the nearest obstacle to [`UNSTUCK_GAP`] beyond the
-/// robot's radius when it is nearer (a robot pinned against a wall touches it, and the
+/// `pose`, moved straight away from the nearest obstacle to 2 cm beyond the robot's
+/// radius when it is nearer (a robot pinned against a wall touches it, and the
 /// planner does not start in contact); the heading is kept. `None` when it does not fit.
 pub fn unstuck(world: &World, pose: Pose2) -> Option<Pose2> {
     let radius = world.robot().radius;
