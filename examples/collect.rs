@@ -58,7 +58,10 @@ struct Args {
 }
 
 /// The visited states after each episode's start, from `navigate`'s `episodes.jsonl`.
-fn read_starts(path: &Path) -> Result<Vec<StartState>, Box<dyn std::error::Error>> {
+fn read_starts(
+    path: &Path,
+    family: SceneFamily,
+) -> Result<Vec<StartState>, Box<dyn std::error::Error>> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let mut starts = Vec::new();
@@ -69,6 +72,17 @@ fn read_starts(path: &Path) -> Result<Vec<StartState>, Box<dyn std::error::Error
     {
         let result: EpisodeResult = serde_json::from_str(line)
             .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
+        // A state carries its scene's seed only: the family must be the run's.
+        if !result.scene.starts_with(&format!("{}-", family.name())) {
+            return Err(format!(
+                "{} line {}: scene {} is not of the {} family (pass --family)",
+                path.display(),
+                i + 1,
+                result.scene,
+                family.name()
+            )
+            .into());
+        }
         starts.extend(result.visited_starts());
     }
     if starts.is_empty() {
@@ -82,12 +96,13 @@ fn read_starts(path: &Path) -> Result<Vec<StartState>, Box<dyn std::error::Error
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let family = SceneFamily::parse(&args.family)?;
     let starts = match &args.starts {
-        Some(path) => read_starts(path)?,
+        Some(path) => read_starts(path, family)?,
         None => Vec::new(),
     };
     let config = CollectConfig {
-        family: SceneFamily::parse(&args.family)?,
+        family,
         split: Split::parse(&args.split)?,
         episodes: args.episodes,
         episodes_per_scene: args.episodes_per_scene,

@@ -224,7 +224,7 @@ pub struct StartState {
 enum Scenes {
     /// Scene `k` is the split index `order.index(k)`; episodes are drawn.
     Drawn(SceneOrder),
-    /// Scene `k` is `seeds[k].0`, with its given start states.
+    /// Scene `k` is the `k`-th group's seed, with that group's start states.
     Given(Vec<(u64, Vec<StartState>)>),
 }
 
