@@ -12,12 +12,12 @@
 //! The output folder must be new or empty. Prints the summary; any error is printed
 //! with exit code 1.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use roamflow::dataset::{CollectConfig, StartState, collect};
-use roamflow::navigation::EpisodeResult;
+use roamflow::dataset::{CollectConfig, collect};
+use roamflow::navigation::read_visited_starts;
 use roamflow_world::{CameraConfig, SceneFamily, Split};
 
 #[derive(Parser, Debug)]
@@ -57,48 +57,10 @@ struct Args {
     out: PathBuf,
 }
 
-/// The visited states after each episode's start, from `navigate`'s `episodes.jsonl`.
-fn read_starts(
-    path: &Path,
-    family: SceneFamily,
-) -> Result<Vec<StartState>, Box<dyn std::error::Error>> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let mut starts = Vec::new();
-    for (i, line) in text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-    {
-        let result: EpisodeResult = serde_json::from_str(line)
-            .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
-        // A state carries its scene's seed only: the family must be the run's.
-        if !result.scene.starts_with(&format!("{}-", family.name())) {
-            return Err(format!(
-                "{} line {}: scene {} is not of the {} family (pass --family)",
-                path.display(),
-                i + 1,
-                result.scene,
-                family.name()
-            )
-            .into());
-        }
-        starts.extend(result.visited_starts());
-    }
-    if starts.is_empty() {
-        return Err(format!(
-            "{} lists no visited states (run navigate with --visit-every)",
-            path.display()
-        )
-        .into());
-    }
-    Ok(starts)
-}
-
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let family = SceneFamily::parse(&args.family)?;
     let starts = match &args.starts {
-        Some(path) => read_starts(path, family)?,
+        Some(path) => read_visited_starts(path, family)?,
         None => Vec::new(),
     };
     let config = CollectConfig {

@@ -206,10 +206,28 @@ fn visited_states_relabel_into_expert_demonstrations() {
         starts.extend(visited);
     }
     assert!(!starts.is_empty());
-    // The visited states survive the JSONL round trip that `collect --starts` reads.
-    let line = serde_json::to_string(&results[0]).unwrap();
-    let back: roamflow::navigation::EpisodeResult = serde_json::from_str(&line).unwrap();
-    assert_eq!(back.visited_starts(), results[0].visited_starts());
+    // The visited states survive the JSONL round trip that `collect --starts` reads, and
+    // the reader refuses another family and a run without visited states.
+    use roamflow::navigation::read_visited_starts;
+    use roamflow_world::SceneFamily;
+    let jsonl = TempDir::new("visited");
+    std::fs::create_dir_all(jsonl.path()).unwrap();
+    let path = jsonl.path().join("episodes.jsonl");
+    let lines: Vec<String> = results
+        .iter()
+        .map(|r| serde_json::to_string(r).unwrap())
+        .collect();
+    std::fs::write(&path, lines.join("\n") + "\n\n").unwrap();
+    assert_eq!(
+        read_visited_starts(&path, bench.config.family).unwrap(),
+        starts
+    );
+    let err = read_visited_starts(&path, SceneFamily::Office).unwrap_err();
+    assert!(err.to_string().contains("line 1"), "{err}");
+    let mut bare = results[0].clone();
+    bare.visited.clear();
+    std::fs::write(&path, serde_json::to_string(&bare).unwrap()).unwrap();
+    assert!(read_visited_starts(&path, bench.config.family).is_err());
 
     let config = CollectConfig {
         split: bench.config.split,

@@ -6,10 +6,13 @@
 //! the length of the path travelled. A collision is a step whose motion the world
 //! shortened; CR is the share of episodes with at least one.
 
-use roamflow_world::{Pose2, wrap_angle};
+use std::path::Path;
+
+use roamflow_world::{Pose2, SceneFamily, wrap_angle};
+use serde::{Deserialize, Serialize};
 
 use crate::dataset::StartState;
-use serde::{Deserialize, Serialize};
+use crate::error::{Error, Result};
 
 /// When an episode counts as a success.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -119,6 +122,49 @@ impl EpisodeResult {
             })
             .collect()
     }
+}
+
+/// The visited states of every episode in a `navigate` run's `episodes.jsonl` (written
+/// with [`HarnessConfig::visit_every`](super::HarnessConfig::visit_every)), as
+/// [`EpisodeResult::visited_starts`] gives them. A state carries only its scene's seed, so
+/// the run must be of `family`: an episode from another family's scene is an error, and so
+/// is a file without any visited state.
+pub fn read_visited_starts(path: &Path, family: SceneFamily) -> Result<Vec<StartState>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let bad = |line: usize, reason: String| Error::Input {
+        what: "visited states",
+        reason: format!("{} line {line}: {reason}", path.display()),
+    };
+    let mut starts = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let result: EpisodeResult =
+            serde_json::from_str(line).map_err(|e| bad(i + 1, e.to_string()))?;
+        // Generated scenes are named `<family>-<split>-<seed>`.
+        if !result.scene.starts_with(&format!("{}-", family.name())) {
+            return Err(bad(
+                i + 1,
+                format!(
+                    "scene {} is not of the {} family",
+                    result.scene,
+                    family.name()
+                ),
+            ));
+        }
+        starts.extend(result.visited_starts());
+    }
+    if starts.is_empty() {
+        return Err(Error::Input {
+            what: "visited states",
+            reason: format!(
+                "{} lists none (run navigate with --visit-every)",
+                path.display()
+            ),
+        });
+    }
+    Ok(starts)
 }
 
 /// The summary of a set of episodes (`summary.json`).
