@@ -59,6 +59,9 @@ struct Args {
     /// Stop when the distance head puts the goal image within this many strides.
     #[arg(long, default_value_t = 3.0)]
     stop_distance: f32,
+    /// Stop only once this many decisions in a row put the goal within `--stop-distance`.
+    #[arg(long, default_value_t = 1)]
+    stop_confirmations: usize,
     /// When to test for Stop: `goal-node` (once the navigator reached the goal's node) or
     /// `every-decision` (the goal image is also compared at every decision).
     #[arg(long, default_value = "every-decision")]
@@ -110,6 +113,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         image_size,
         figures: args.figures,
         stop_distance: args.stop_distance,
+        stop_confirmations: args.stop_confirmations,
         stop_rule: StopRule::parse(&args.stop_rule)?,
         approach_distance: args.approach_distance,
         align_before_stop: args.align_before_stop,

@@ -126,6 +126,49 @@ fn every_decision_stop_rule_tests_the_goal_image_from_the_first_decision() {
 }
 
 #[test]
+fn stop_waits_for_confirmations_and_every_estimate_is_recorded_with_its_truth() {
+    let mut bench = bench(2);
+    let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
+    let method = Method::Policy {
+        policy: &policy,
+        candidates: 2,
+        selection: Selection::Evaluator,
+        oracle_localization: true,
+    };
+    // Any estimate is near enough: with three confirmations the agent stops at its third
+    // decision, having driven two decisions' worth of steps.
+    bench.config.stop_distance = f32::INFINITY;
+    bench.config.stop_rule = StopRule::EveryDecision;
+    bench.config.align_before_stop = false;
+    bench.config.stop_confirmations = 3;
+    let every = bench.config.replan_every;
+    let results = bench.run(&method, None, |_| {}).unwrap();
+    for r in &results {
+        assert!(r.stopped && r.steps == 2 * every, "{r:?}");
+        let steps: Vec<usize> = r.goal_estimates.iter().map(|g| g.step).collect();
+        assert_eq!(steps, vec![0, every, 2 * every]);
+        let first = r.goal_estimates[0];
+        assert!(first.strides.is_finite());
+        assert!((first.distance_m - r.start.distance(&r.goal)).abs() < 1e-5);
+        let last = r.goal_estimates[2];
+        assert!((last.distance_m - r.final_distance_m).abs() < 1e-5);
+        assert!((last.heading_error_deg - r.final_heading_error_deg).abs() < 1e-3);
+    }
+    // They survive the JSONL line.
+    let line = serde_json::to_string(&results[0]).unwrap();
+    let back: roamflow::navigation::EpisodeResult = serde_json::from_str(&line).unwrap();
+    assert_eq!(back.goal_estimates, results[0].goal_estimates);
+    // The reference agents make no estimates.
+    let straight = bench.run(&Method::Straight, None, |_| {}).unwrap();
+    assert!(straight.iter().all(|r| r.goal_estimates.is_empty()));
+    // Zero confirmations would never stop and is refused.
+    let mut config = bench.config.clone();
+    config.stop_confirmations = 0;
+    let err = Benchmark::prepare(config).err().expect("refused");
+    assert!(err.to_string().contains("stop_confirmations"), "{err}");
+}
+
+#[test]
 fn graphs_cover_their_scenes_and_are_connected() {
     use rand::SeedableRng;
     use roamflow_world::Vec2;

@@ -104,6 +104,24 @@ pub struct EpisodeResult {
     /// steps, from the start (empty unless asked for).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub visited: Vec<Pose2>,
+    /// The learned agent's estimate of its distance to the goal image at each decision
+    /// that made one, with the truth beside it: what a Stop rule sees, and what it should
+    /// have seen (empty for the reference agents).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub goal_estimates: Vec<GoalEstimate>,
+}
+
+/// One decision's estimate of the distance to the goal image, and the truth at that step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GoalEstimate {
+    /// Step of the decision.
+    pub step: usize,
+    /// The distance head's estimate, in strides.
+    pub strides: f32,
+    /// True straight-line distance to the goal position, metres.
+    pub distance_m: f32,
+    /// True heading error to the goal pose, degrees.
+    pub heading_error_deg: f32,
 }
 
 impl EpisodeResult {
@@ -300,6 +318,7 @@ mod tests {
             localizations: 2,
             localizations_correct: 1,
             visited: Vec::new(),
+            goal_estimates: Vec::new(),
         };
         let s = Summary::of(
             "m",

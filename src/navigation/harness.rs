@@ -32,7 +32,7 @@ use roamflow_world::{
 };
 use serde::{Deserialize, Serialize};
 
-use super::episode::{EpisodeResult, SuccessCriterion, spl};
+use super::episode::{EpisodeResult, GoalEstimate, SuccessCriterion, spl};
 use super::graph::{GraphConfig, NavGraph, NodeViews, build_graph};
 use crate::actions::{to_robot_frame, to_world_frame};
 use crate::error::{Error, Result};
@@ -167,6 +167,9 @@ pub struct HarnessConfig {
     /// Stop when the distance head puts the goal image within this many strides.
     /// Default 3 (chosen on the val split: at 2 the shipped policy never stopped).
     pub stop_distance: f32,
+    /// Stop only once this many decisions in a row put the goal image within
+    /// [`HarnessConfig::stop_distance`] (1: at the first). Default 1.
+    pub stop_confirmations: usize,
     /// When the learned agent tests for Stop. Default [`StopRule::EveryDecision`] (chosen
     /// on the val split, see `docs/results.md`).
     pub stop_rule: StopRule,
@@ -217,6 +220,7 @@ impl Default for HarnessConfig {
             localize_every: 10,
             track_index: 1,
             stop_distance: 3.0,
+            stop_confirmations: 1,
             stop_rule: StopRule::EveryDecision,
             approach_distance: 5.0,
             align_before_stop: true,
@@ -291,10 +295,12 @@ impl Benchmark {
             || config.episodes_per_scene == 0
             || config.replan_every == 0
             || config.localize_every == 0
+            || config.stop_confirmations == 0
         {
             return Err(Error::config(
                 "harness",
-                "episodes, episodes_per_scene and replan_every must be >= 1",
+                "episodes, episodes_per_scene, replan_every, localize_every and \
+                 stop_confirmations must be >= 1",
             ));
         }
         let camera_config = CameraConfig {
@@ -429,6 +435,7 @@ impl Benchmark {
                     selection: *selection,
                     oracle: *oracle_localization,
                     rng: stream(self.config.seed ^ 0x5eed, e.index as u64),
+                    stop_streak: 0,
                 };
                 self.run_graph_agent(scene, e, &mut trace, &mut driver)?
             }
@@ -464,6 +471,19 @@ impl Benchmark {
                 0 => Vec::new(),
                 n => trace.poses.iter().step_by(n).copied().collect(),
             },
+            goal_estimates: trace
+                .goal_estimates
+                .iter()
+                .map(|&(step, strides)| {
+                    let pose = trace.poses[step];
+                    GoalEstimate {
+                        step,
+                        strides,
+                        distance_m: pose.distance(&e.goal),
+                        heading_error_deg: wrap_angle(pose.yaw - e.goal.yaw).abs().to_degrees(),
+                    }
+                })
+                .collect(),
         };
         if let Some(dir) = figures {
             std::fs::create_dir_all(dir).map_err(|err| Error::io(dir, err))?;
@@ -607,6 +627,9 @@ struct Trace {
     inference_ms: Vec<f64>,
     localizations: usize,
     localizations_correct: usize,
+    /// The distance head's estimate to the goal image at each decision that made one
+    /// (step, strides).
+    goal_estimates: Vec<(usize, f32)>,
     /// Candidates and the chosen one at some decisions, for the figure.
     snapshots: Vec<Snapshot>,
 }
@@ -623,6 +646,7 @@ impl Trace {
             inference_ms: Vec::new(),
             localizations: 0,
             localizations_correct: 0,
+            goal_estimates: Vec::new(),
             snapshots: Vec::new(),
         }
     }
@@ -752,6 +776,8 @@ struct PolicyDriver<'a> {
     selection: Selection,
     oracle: bool,
     rng: ChaCha8Rng,
+    /// Decisions in a row so far that put the goal within the stop distance.
+    stop_streak: usize,
 }
 
 impl Driver for PolicyDriver<'_> {
@@ -832,11 +858,15 @@ impl Driver for PolicyDriver<'_> {
             }
             _ => None,
         };
-        if goal_estimate.is_some_and(|d| d < config.stop_distance) {
+        let near = goal_estimate.is_some_and(|d| d < config.stop_distance);
+        if near && self.stop_streak + 1 >= config.stop_confirmations {
             // Stopping: no trajectory is needed.
             trace
                 .inference_ms
                 .push(started.elapsed().as_secs_f64() * 1e3);
+            if let Some(d) = goal_estimate {
+                trace.goal_estimates.push((trace.steps, d));
+            }
             return Ok(Decision::Stop);
         }
         let to_goal = matches!(target, Target::Goal)
@@ -860,8 +890,16 @@ impl Driver for PolicyDriver<'_> {
         trace
             .inference_ms
             .push(started.elapsed().as_secs_f64() * 1e3);
+        if goal_distance.is_finite() {
+            trace.goal_estimates.push((trace.steps, goal_distance));
+        }
         if goal_distance < config.stop_distance {
-            return Ok(Decision::Stop);
+            self.stop_streak += 1;
+            if self.stop_streak >= config.stop_confirmations {
+                return Ok(Decision::Stop);
+            }
+        } else {
+            self.stop_streak = 0;
         }
         let chosen = match self.selection {
             Selection::Evaluator => action.chosen,

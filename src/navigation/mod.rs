@@ -25,6 +25,8 @@ pub mod episode;
 pub mod graph;
 pub mod harness;
 
-pub use episode::{EpisodeResult, SuccessCriterion, Summary, read_visited_starts, spl};
+pub use episode::{
+    EpisodeResult, GoalEstimate, SuccessCriterion, Summary, read_visited_starts, spl,
+};
 pub use graph::{GraphConfig, NavGraph, NodeViews, build_graph};
 pub use harness::{ALIGN_LOOK_DEG, Benchmark, HarnessConfig, Method, Selection, StopRule};
