@@ -74,6 +74,11 @@ struct Args {
     /// (`--align-before-stop false` stops as it is).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     align_before_stop: bool,
+    /// Turn in place looking for the goal when a decision puts it within this many strides
+    /// (but beyond `--stop-distance`); stop facing it if the best view is near enough
+    /// (0: never).
+    #[arg(long, default_value_t = 0.0)]
+    look_around_distance: f32,
     /// Comma-separated methods: `policy`, `expert`, `straight`.
     #[arg(long, default_value = "policy")]
     methods: String,
@@ -117,6 +122,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         stop_rule: StopRule::parse(&args.stop_rule)?,
         approach_distance: args.approach_distance,
         align_before_stop: args.align_before_stop,
+        look_around_distance: args.look_around_distance,
         folded_backbones: !args.unfolded,
         visit_every: args.visit_every,
         graph: GraphConfig {

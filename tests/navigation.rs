@@ -169,6 +169,43 @@ fn stop_waits_for_confirmations_and_every_estimate_is_recorded_with_its_truth() 
 }
 
 #[test]
+fn a_look_around_turns_in_place_and_stops_only_when_the_best_view_is_near() {
+    use roamflow::navigation::LOOK_AROUND_EVERY_STEPS;
+    let mut bench = bench(2);
+    let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
+    let method = Method::Policy {
+        policy: &policy,
+        candidates: 2,
+        selection: Selection::Evaluator,
+        oracle_localization: true,
+    };
+    bench.config.stop_rule = StopRule::EveryDecision;
+    bench.config.align_before_stop = false;
+    bench.config.look_around_distance = f32::INFINITY;
+    // Nothing is ever near enough to stop: the agent looks around as often as it may,
+    // and goes on.
+    bench.config.stop_distance = f32::NEG_INFINITY;
+    let max_steps = bench.config.max_steps;
+    let results = bench.run(&method, None, |_| {}).unwrap();
+    for r in &results {
+        assert!(!r.stopped, "{r:?}");
+        assert!(r.look_arounds >= 2, "{}", r.look_arounds);
+        assert!(r.look_arounds <= max_steps / LOOK_AROUND_EVERY_STEPS + 1);
+    }
+    // Everything is near enough, but the decision itself waits for a second one: the
+    // look around at the first decision stops, after a whole turn in place.
+    bench.config.stop_distance = f32::INFINITY;
+    bench.config.stop_confirmations = 2;
+    let results = bench.run(&method, None, |_| {}).unwrap();
+    for r in &results {
+        assert!(r.stopped && r.look_arounds == 1, "{r:?}");
+        assert!(r.steps >= 60, "a whole turn: {} steps", r.steps);
+        assert!(r.path_m < 1e-3, "in place: {} m", r.path_m);
+        assert_eq!(r.goal_estimates.len(), 1, "one decision");
+    }
+}
+
+#[test]
 fn graphs_cover_their_scenes_and_are_connected() {
     use rand::SeedableRng;
     use roamflow_world::Vec2;

@@ -109,6 +109,10 @@ pub struct EpisodeResult {
     /// have seen (empty for the reference agents).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub goal_estimates: Vec<GoalEstimate>,
+    /// Turns in place looking for the goal
+    /// ([`HarnessConfig::look_around_distance`](super::HarnessConfig::look_around_distance)).
+    #[serde(default)]
+    pub look_arounds: usize,
 }
 
 /// One decision's estimate of the distance to the goal image, and the truth at that step.
@@ -319,6 +323,7 @@ mod tests {
             localizations_correct: 1,
             visited: Vec::new(),
             goal_estimates: Vec::new(),
+            look_arounds: 0,
         };
         let s = Summary::of(
             "m",

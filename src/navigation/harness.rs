@@ -185,6 +185,15 @@ pub struct HarnessConfig {
     /// 100 train-split episodes; on the test split it was no better, see
     /// `docs/results.md`).
     pub align_before_stop: bool,
+    /// When a decision that does not stop puts the goal image within this many strides,
+    /// the learned agent turns once in place, comparing a view every [`ALIGN_LOOK_DEG`]
+    /// with the goal image, and stops facing the best view if that one is within
+    /// [`HarnessConfig::stop_distance`] (a look around needs no further confirmation);
+    /// otherwise it goes on from the best heading. At most once every
+    /// [`LOOK_AROUND_EVERY_STEPS`]. The distance labels include the heading difference, so
+    /// a robot that passes the goal facing elsewhere sees it as far; a look around finds
+    /// it. 0 (the default): never.
+    pub look_around_distance: f32,
     /// Episode sampler.
     pub episode: EpisodeConfig,
     /// Graph recording.
@@ -224,6 +233,7 @@ impl Default for HarnessConfig {
             stop_rule: StopRule::EveryDecision,
             approach_distance: 5.0,
             align_before_stop: true,
+            look_around_distance: 0.0,
             episode: EpisodeConfig::default(),
             graph: GraphConfig::default(),
             // NoMaD's window is 4 nodes; ours are denser (a node at every path vertex).
@@ -436,6 +446,7 @@ impl Benchmark {
                     oracle: *oracle_localization,
                     rng: stream(self.config.seed ^ 0x5eed, e.index as u64),
                     stop_streak: 0,
+                    last_look_around: None,
                 };
                 self.run_graph_agent(scene, e, &mut trace, &mut driver)?
             }
@@ -471,6 +482,7 @@ impl Benchmark {
                 0 => Vec::new(),
                 n => trace.poses.iter().step_by(n).copied().collect(),
             },
+            look_arounds: trace.look_arounds,
             goal_estimates: trace
                 .goal_estimates
                 .iter()
@@ -527,8 +539,12 @@ impl Benchmark {
         let mut subgoal = driver.start(&mut navigator, scene, &frame, trace.pose, goal_node)?;
         let mut approaching = false;
         let mut plan: Option<(Pose2, Vec<[f32; 2]>)> = None;
+        // After a look around, decide again at once instead of standing until the next
+        // decision step.
+        let mut decide_now = false;
         while trace.steps < c.max_steps {
-            if trace.steps.is_multiple_of(c.replan_every) {
+            if decide_now || trace.steps.is_multiple_of(c.replan_every) {
+                decide_now = false;
                 frame = scene.camera.render(trace.pose)?;
                 let localize = trace.steps.is_multiple_of(c.localize_every.max(1));
                 if trace.steps > 0 && localize {
@@ -557,6 +573,17 @@ impl Benchmark {
                         }
                         trace.stopped = true;
                         return Ok(());
+                    }
+                    Decision::LookAround => {
+                        trace.look_arounds += 1;
+                        let best = driver.align(scene, e, trace, c)?;
+                        if best.is_some_and(|d| d < c.stop_distance) {
+                            trace.stopped = true;
+                            return Ok(());
+                        }
+                        plan = None;
+                        decide_now = true;
+                        continue;
                     }
                     Decision::Follow(waypoints) => plan = Some((trace.pose, waypoints)),
                     Decision::Command(v, omega) => {
@@ -608,6 +635,9 @@ enum Target {
 
 enum Decision {
     Stop,
+    /// Turn once in place looking for the goal image ([`HarnessConfig::look_around_distance`]);
+    /// stop facing it if it is near enough, go on otherwise.
+    LookAround,
     Follow(Vec<[f32; 2]>),
     Command(f32, f32),
 }
@@ -630,6 +660,8 @@ struct Trace {
     /// The distance head's estimate to the goal image at each decision that made one
     /// (step, strides).
     goal_estimates: Vec<(usize, f32)>,
+    /// Turns in place looking for the goal ([`Decision::LookAround`]).
+    look_arounds: usize,
     /// Candidates and the chosen one at some decisions, for the figure.
     snapshots: Vec<Snapshot>,
 }
@@ -647,6 +679,7 @@ impl Trace {
             localizations: 0,
             localizations_correct: 0,
             goal_estimates: Vec::new(),
+            look_arounds: 0,
             snapshots: Vec::new(),
         }
     }
@@ -694,22 +727,27 @@ trait Driver {
         target: Target,
         config: &HarnessConfig,
     ) -> Result<Decision>;
-    /// Called before Stop when [`HarnessConfig::align_before_stop`] is set: a last chance
-    /// to turn in place. Does nothing by default.
+    /// Called before Stop when [`HarnessConfig::align_before_stop`] is set, and for a
+    /// [`Decision::LookAround`]: a chance to turn in place. Returns the best estimate of the
+    /// distance to the goal image seen on the way, if any. Does nothing by default.
     fn align(
         &mut self,
         _scene: &PreparedScene,
         _e: &PreparedEpisode,
         _trace: &mut Trace,
         _config: &HarnessConfig,
-    ) -> Result<()> {
-        Ok(())
+    ) -> Result<Option<f32>> {
+        Ok(None)
     }
 }
 
 /// How often [`HarnessConfig::align_before_stop`] compares a view with the goal image
 /// while turning (degrees of heading).
 pub const ALIGN_LOOK_DEG: f32 = 11.5;
+
+/// Fewest steps between two looks around ([`HarnessConfig::look_around_distance`]): 5 s,
+/// so that the robot has moved on before it looks again.
+pub const LOOK_AROUND_EVERY_STEPS: usize = 50;
 
 /// The policy's distance head as the graph's distance model: a node's distance is the
 /// smallest over its localization views.
@@ -778,6 +816,8 @@ struct PolicyDriver<'a> {
     rng: ChaCha8Rng,
     /// Decisions in a row so far that put the goal within the stop distance.
     stop_streak: usize,
+    /// Step of the last look around.
+    last_look_around: Option<usize>,
 }
 
 impl Driver for PolicyDriver<'_> {
@@ -901,6 +941,14 @@ impl Driver for PolicyDriver<'_> {
         } else {
             self.stop_streak = 0;
         }
+        let rested = self
+            .last_look_around
+            .is_none_or(|s| trace.steps >= s + LOOK_AROUND_EVERY_STEPS);
+        if goal_distance < config.look_around_distance && rested {
+            self.last_look_around = Some(trace.steps);
+            self.stop_streak = 0;
+            return Ok(Decision::LookAround);
+        }
         let chosen = match self.selection {
             Selection::Evaluator => action.chosen,
             Selection::Random => self.rng.random_range(0..action.candidates.len()),
@@ -919,12 +967,12 @@ impl Driver for PolicyDriver<'_> {
         e: &PreparedEpisode,
         trace: &mut Trace,
         config: &HarnessConfig,
-    ) -> Result<()> {
+    ) -> Result<Option<f32>> {
         let robot = *scene.world.robot();
         let turn = robot.omega_max * robot.dt;
         // A robot that cannot turn (or a NaN rate) stops as it is.
         if turn.is_nan() || turn <= 0.0 {
-            return Ok(());
+            return Ok(None);
         }
         let look_every = ((ALIGN_LOOK_DEG.to_radians() / turn).round() as usize).max(1);
         let steps = (std::f32::consts::TAU / turn).ceil() as usize;
@@ -953,7 +1001,7 @@ impl Driver for PolicyDriver<'_> {
             let omega = (error / robot.dt).clamp(-robot.omega_max, robot.omega_max);
             trace.step(&scene.world, 0.0, omega)?;
         }
-        Ok(())
+        Ok(best.0.is_finite().then_some(best.0))
     }
 }
 

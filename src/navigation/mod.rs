@@ -29,4 +29,6 @@ pub use episode::{
     EpisodeResult, GoalEstimate, SuccessCriterion, Summary, read_visited_starts, spl,
 };
 pub use graph::{GraphConfig, NavGraph, NodeViews, build_graph};
-pub use harness::{ALIGN_LOOK_DEG, Benchmark, HarnessConfig, Method, Selection, StopRule};
+pub use harness::{
+    ALIGN_LOOK_DEG, Benchmark, HarnessConfig, LOOK_AROUND_EVERY_STEPS, Method, Selection, StopRule,
+};
