@@ -9,14 +9,15 @@
 //! printed is the summary JSON of the first method.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
 use roamflow::RoamFlowPolicy;
 use roamflow::device::DeviceSpec;
 use roamflow::navigation::{
-    Benchmark, GraphConfig, HarnessConfig, Method, Selection, StopRule, Summary,
+    Benchmark, GraphConfig, HarnessConfig, Method, Selection, StopRule, SuccessCriterion, Summary,
+    read_episodes, replay_stop_rule,
 };
 use roamflow_world::{SceneFamily, Split};
 
@@ -95,9 +96,18 @@ struct Args {
     /// `collect --starts` to relabel with the expert (0: off).
     #[arg(long, default_value_t = 0)]
     visit_every: usize,
+    /// Instead of running episodes: replay Stop rules (2–5 strides, 1–4 decisions in a row)
+    /// on the `goal_estimates` of this `episodes.jsonl`, from a run with Stop disabled
+    /// (`--stop-distance=-1e9 --align-before-stop false`), and print what each would have
+    /// done.
+    #[arg(long)]
+    replay_stops: Option<PathBuf>,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    if let Some(path) = &args.replay_stops {
+        return replay_stops(path);
+    }
     let device = DeviceSpec::parse(&args.device)?.device(false)?;
     let methods: Vec<&str> = args.methods.split(',').map(str::trim).collect();
     let policy = if methods.contains(&"policy") {
@@ -196,4 +206,27 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn replay_stops(path: &Path) -> Result<(), Box<dyn std::error::Error>> {
+    let results = read_episodes(path)?;
+    let criterion = SuccessCriterion::default();
+    println!("stop_distance confirmations    sr  stops  stops_beyond_1m");
+    let mut rows = Vec::new();
+    for tenths in (20..=50).step_by(5) {
+        for confirmations in 1..=4 {
+            let r = replay_stop_rule(&results, tenths as f32 / 10.0, confirmations, &criterion)?;
+            println!(
+                "{:>13.1} {:>13} {:>5.1}% {:>6} {:>16}",
+                r.stop_distance,
+                r.confirmations,
+                100.0 * r.sr(),
+                r.stops,
+                r.stops_beyond
+            );
+            rows.push(r);
+        }
+    }
+    println!("{}", serde_json::to_string(&rows)?);
+    Ok(())
 }

@@ -56,7 +56,7 @@ pub fn spl(success: bool, geodesic_m: f32, path_m: f32) -> f64 {
 }
 
 /// One episode's record (a line of `episodes.jsonl`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeResult {
     /// Episode index.
     pub episode: usize,
@@ -152,28 +152,19 @@ impl EpisodeResult {
 /// the run must be of `family`: an episode from another family's scene is an error, and so
 /// is a file without any visited state.
 pub fn read_visited_starts(path: &Path, family: SceneFamily) -> Result<Vec<StartState>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let bad = |line: usize, reason: String| Error::Input {
-        what: "visited states",
-        reason: format!("{} line {line}: {reason}", path.display()),
-    };
     let mut starts = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let result: EpisodeResult =
-            serde_json::from_str(line).map_err(|e| bad(i + 1, e.to_string()))?;
+    for (line, result) in read_episode_lines(path, "visited states")? {
         // Generated scenes are named `<family>-<split>-<seed>`.
         if !result.scene.starts_with(&format!("{}-", family.name())) {
-            return Err(bad(
-                i + 1,
-                format!(
-                    "scene {} is not of the {} family",
+            return Err(Error::Input {
+                what: "visited states",
+                reason: format!(
+                    "{} line {line}: scene {} is not of the {} family",
+                    path.display(),
                     result.scene,
                     family.name()
                 ),
-            ));
+            });
         }
         starts.extend(result.visited_starts());
     }
@@ -187,6 +178,109 @@ pub fn read_visited_starts(path: &Path, family: SceneFamily) -> Result<Vec<Start
         });
     }
     Ok(starts)
+}
+
+/// The episodes of a `navigate` run's `episodes.jsonl`, in order.
+pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeResult>> {
+    Ok(read_episode_lines(path, "episodes")?
+        .into_iter()
+        .map(|(_, r)| r)
+        .collect())
+}
+
+/// The episodes of a JSONL file with their line numbers (blank lines skipped); an error
+/// names the line.
+fn read_episode_lines(path: &Path, what: &'static str) -> Result<Vec<(usize, EpisodeResult)>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let result = serde_json::from_str(line).map_err(|e| Error::Input {
+            what,
+            reason: format!("{} line {}: {e}", path.display(), i + 1),
+        })?;
+        out.push((i + 1, result));
+    }
+    Ok(out)
+}
+
+/// What a Stop rule would have done on episodes run with Stop disabled
+/// ([`replay_stop_rule`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StopReplay {
+    /// The rule: stop when the estimate is below this many strides...
+    pub stop_distance: f32,
+    /// ...at this many decisions in a row.
+    pub confirmations: usize,
+    /// Episodes replayed.
+    pub episodes: usize,
+    /// Episodes whose Stop would have succeeded (the criterion at the stopping decision,
+    /// as the agent stands, without a turn before Stop).
+    pub successes: usize,
+    /// Episodes that would have stopped.
+    pub stops: usize,
+    /// Of those, stops farther from the goal than the criterion's distance.
+    pub stops_beyond: usize,
+}
+
+impl StopReplay {
+    /// Success rate.
+    pub fn sr(&self) -> f64 {
+        self.successes as f64 / self.episodes.max(1) as f64
+    }
+}
+
+/// Replays a Stop rule on the recorded [`EpisodeResult::goal_estimates`] of episodes that
+/// ran with Stop disabled and no turn before Stop (`navigate --stop-distance=-1e9
+/// --align-before-stop false`). The path up to a Stop does not depend on the rule, so the
+/// first decision at which the rule fires is exactly where it would have stopped: one run
+/// measures every threshold. An episode that stopped or looked around is refused: its
+/// path after that point depends on the rule it ran with.
+pub fn replay_stop_rule(
+    results: &[EpisodeResult],
+    stop_distance: f32,
+    confirmations: usize,
+    criterion: &SuccessCriterion,
+) -> Result<StopReplay> {
+    if let Some(r) = results.iter().find(|r| r.stopped || r.look_arounds > 0) {
+        return Err(Error::Input {
+            what: "stop replay",
+            reason: format!(
+                "episode {} stopped or looked around; replay needs a run with Stop disabled \
+                 (navigate --stop-distance=-1e9 --align-before-stop false)",
+                r.episode
+            ),
+        });
+    }
+    let mut replay = StopReplay {
+        stop_distance,
+        confirmations,
+        episodes: results.len(),
+        successes: 0,
+        stops: 0,
+        stops_beyond: 0,
+    };
+    for r in results {
+        let mut streak = 0;
+        for g in &r.goal_estimates {
+            streak = if g.strides < stop_distance {
+                streak + 1
+            } else {
+                0
+            };
+            if streak >= confirmations.max(1) {
+                replay.stops += 1;
+                let near = g.distance_m <= criterion.distance_m;
+                replay.stops_beyond += usize::from(!near);
+                replay.successes +=
+                    usize::from(near && g.heading_error_deg <= criterion.heading_deg);
+                break;
+            }
+        }
+    }
+    Ok(replay)
 }
 
 /// The summary of a set of episodes (`summary.json`).
@@ -296,6 +390,51 @@ mod tests {
         assert!(!c.is_success(false, goal, goal), "no Stop");
         // Heading wraps: 359° is 1° off.
         assert!(c.is_success(true, Pose2::new(0.0, 0.0, 359f32.to_radians()), goal));
+    }
+
+    #[test]
+    fn stop_rules_replay_at_the_first_decision_they_fire() {
+        let at = |strides: f32, distance_m: f32, heading_error_deg: f32| GoalEstimate {
+            step: 0,
+            strides,
+            distance_m,
+            heading_error_deg,
+        };
+        let episode = |estimates: Vec<GoalEstimate>| EpisodeResult {
+            goal_estimates: estimates,
+            ..EpisodeResult::default()
+        };
+        let results = [
+            // A false dip far out, then the goal, facing it.
+            episode(vec![
+                at(9.0, 6.0, 0.0),
+                at(2.0, 4.0, 10.0),
+                at(5.0, 3.0, 0.0),
+                at(2.5, 0.5, 5.0),
+                at(2.0, 0.4, 5.0),
+            ]),
+            // The goal's position, facing away.
+            episode(vec![at(2.0, 0.3, 90.0)]),
+            // Never near.
+            episode(vec![at(8.0, 5.0, 0.0)]),
+        ];
+        let c = SuccessCriterion::default();
+        let one = replay_stop_rule(&results, 3.0, 1, &c).unwrap();
+        assert_eq!(
+            (one.episodes, one.stops, one.stops_beyond, one.successes),
+            (3, 2, 1, 0)
+        );
+        // Two in a row skips the false dip and stops at the goal.
+        let two = replay_stop_rule(&results, 3.0, 2, &c).unwrap();
+        assert_eq!((two.stops, two.stops_beyond, two.successes), (1, 0, 1));
+        assert!((two.sr() - 1.0 / 3.0).abs() < 1e-12);
+        // A threshold under every estimate never stops.
+        assert_eq!(replay_stop_rule(&results, 1.0, 1, &c).unwrap().stops, 0);
+        // A run that stopped cannot be replayed.
+        let mut stopped = results.to_vec();
+        stopped[2].stopped = true;
+        let err = replay_stop_rule(&stopped, 3.0, 1, &c).unwrap_err();
+        assert!(err.to_string().contains("Stop disabled"), "{err}");
     }
 
     #[test]

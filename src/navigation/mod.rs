@@ -26,7 +26,8 @@ pub mod graph;
 pub mod harness;
 
 pub use episode::{
-    EpisodeResult, GoalEstimate, SuccessCriterion, Summary, read_visited_starts, spl,
+    EpisodeResult, GoalEstimate, StopReplay, SuccessCriterion, Summary, read_episodes,
+    read_visited_starts, replay_stop_rule, spl,
 };
 pub use graph::{GraphConfig, NavGraph, NodeViews, build_graph};
 pub use harness::{
