@@ -80,6 +80,10 @@ struct Args {
     /// (0: never).
     #[arg(long, default_value_t = 0.0)]
     look_around_distance: f32,
+    /// Look around once the navigator has localized the robot at the goal's node, and stop
+    /// facing the goal if it is near enough (`--look-around-at-goal-node false`: do not).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    look_around_at_goal_node: bool,
     /// Comma-separated methods: `policy`, `expert`, `straight`.
     #[arg(long, default_value = "policy")]
     methods: String,
@@ -98,8 +102,8 @@ struct Args {
     visit_every: usize,
     /// Instead of running episodes: replay Stop rules (2–5 strides, 1–4 decisions in a row)
     /// on the `goal_estimates` of this `episodes.jsonl`, from a run with Stop disabled
-    /// (`--stop-distance=-1e9 --align-before-stop false`), and print what each would have
-    /// done.
+    /// (`--stop-distance=-1e9 --align-before-stop false --look-around-at-goal-node false`),
+    /// and print what each would have done.
     #[arg(long)]
     replay_stops: Option<PathBuf>,
 }
@@ -133,6 +137,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         approach_distance: args.approach_distance,
         align_before_stop: args.align_before_stop,
         look_around_distance: args.look_around_distance,
+        look_around_at_goal_node: args.look_around_at_goal_node,
         folded_backbones: !args.unfolded,
         visit_every: args.visit_every,
         graph: GraphConfig {

@@ -206,6 +206,33 @@ fn a_look_around_turns_in_place_and_stops_only_when_the_best_view_is_near() {
 }
 
 #[test]
+fn the_agent_looks_around_once_localized_at_the_goal_node() {
+    let mut bench = bench(2);
+    let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
+    let method = Method::Policy {
+        policy: &policy,
+        candidates: 2,
+        selection: Selection::Evaluator,
+        oracle_localization: true,
+    };
+    // Start at the goal's position, facing the other way: the navigator is at the goal's
+    // node from the first decision. Nothing is near enough to stop.
+    for e in &mut bench.episodes {
+        e.start = roamflow_world::Pose2::new(e.goal.x, e.goal.y, e.goal.yaw + std::f32::consts::PI);
+    }
+    bench.config.stop_rule = StopRule::EveryDecision;
+    bench.config.stop_distance = f32::NEG_INFINITY;
+    bench.config.look_around_distance = 0.0;
+    bench.config.max_steps = 120;
+    assert!(bench.config.look_around_at_goal_node, "on by default");
+    let looking = bench.run(&method, None, |_| {}).unwrap();
+    assert!(looking.iter().all(|r| r.look_arounds >= 1), "{looking:?}");
+    bench.config.look_around_at_goal_node = false;
+    let not = bench.run(&method, None, |_| {}).unwrap();
+    assert!(not.iter().all(|r| r.look_arounds == 0), "{not:?}");
+}
+
+#[test]
 fn graphs_cover_their_scenes_and_are_connected() {
     use rand::SeedableRng;
     use roamflow_world::Vec2;

@@ -194,6 +194,11 @@ pub struct HarnessConfig {
     /// a robot that passes the goal facing elsewhere sees it as far; a look around finds
     /// it. 0 (the default): never.
     pub look_around_distance: f32,
+    /// Also look around (as for [`HarnessConfig::look_around_distance`]) once the navigator
+    /// has localized the robot at the goal's node: there the robot is often at the goal's
+    /// position facing elsewhere. Default true (chosen on 30 val and 30 train-split
+    /// episodes, see `docs/results.md`).
+    pub look_around_at_goal_node: bool,
     /// Episode sampler.
     pub episode: EpisodeConfig,
     /// Graph recording.
@@ -234,6 +239,7 @@ impl Default for HarnessConfig {
             approach_distance: 5.0,
             align_before_stop: true,
             look_around_distance: 0.0,
+            look_around_at_goal_node: true,
             episode: EpisodeConfig::default(),
             graph: GraphConfig::default(),
             // NoMaD's window is 4 nodes; ours are denser (a node at every path vertex).
@@ -944,7 +950,8 @@ impl Driver for PolicyDriver<'_> {
         let rested = self
             .last_look_around
             .is_none_or(|s| trace.steps >= s + LOOK_AROUND_EVERY_STEPS);
-        if goal_distance < config.look_around_distance && rested {
+        let at_goal_node = matches!(target, Target::Goal) && config.look_around_at_goal_node;
+        if rested && (goal_distance < config.look_around_distance || at_goal_node) {
             self.last_look_around = Some(trace.steps);
             self.stop_streak = 0;
             return Ok(Decision::LookAround);
