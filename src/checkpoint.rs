@@ -69,7 +69,7 @@ pub fn write(path: &Path, header: &str, sections: &[&[u8]]) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
-/// Reads a container written by [`write`].
+/// Reads a container written by [`write`](fn@write).
 pub fn read(path: &Path) -> Result<Container> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     parse(path, &bytes)

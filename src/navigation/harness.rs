@@ -13,10 +13,15 @@
 //! trajectory with the proportional controller, and issues Stop when the distance head
 //! puts the goal within [`HarnessConfig::stop_distance`] strides (tested at every decision
 //! by default, see [`StopRule`]), after a turn in place to the heading where the goal
-//! image matches best ([`HarnessConfig::align_before_stop`]). Two reference rows go
-//! through the same
-//! loop and scoring: the Hybrid A* expert replaying its plan, and a privileged agent that
-//! localizes by position and drives straight at the subgoal node.
+//! image matches best ([`HarnessConfig::align_before_stop`]). Once localized at the goal's
+//! node it also looks around in place and stops facing the goal if the best view is near
+//! enough ([`HarnessConfig::look_around_at_goal_node`]): the robot often reaches the
+//! goal's position facing elsewhere, where the goal image does not match. Every decision's
+//! estimate is recorded with the truth beside it ([`EpisodeResult::goal_estimates`]), so
+//! [`replay_stop_rule`](super::replay_stop_rule) can measure other Stop thresholds on a run
+//! without Stop. Two reference rows go through the same loop and scoring: the Hybrid A*
+//! expert replaying its plan, and a privileged agent that localizes by position and drives
+//! straight at the subgoal node.
 
 use std::path::Path;
 use std::time::Instant;
