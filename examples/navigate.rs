@@ -84,6 +84,10 @@ struct Args {
     /// facing the goal if it is near enough (`--look-around-at-goal-node false`: do not).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     look_around_at_goal_node: bool,
+    /// Also look around while the robot is localized within this many graph hops of the
+    /// goal's node (0: never).
+    #[arg(long, default_value_t = 0)]
+    look_around_within_hops: usize,
     /// Comma-separated methods: `policy`, `expert`, `straight`.
     #[arg(long, default_value = "policy")]
     methods: String,
@@ -138,6 +142,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         align_before_stop: args.align_before_stop,
         look_around_distance: args.look_around_distance,
         look_around_at_goal_node: args.look_around_at_goal_node,
+        look_around_within_hops: args.look_around_within_hops,
         folded_backbones: !args.unfolded,
         visit_every: args.visit_every,
         graph: GraphConfig {

@@ -204,6 +204,9 @@ pub struct HarnessConfig {
     /// position facing elsewhere. Default true (chosen on 30 val and 30 train-split
     /// episodes, see `docs/results.md`).
     pub look_around_at_goal_node: bool,
+    /// Also look around while the graph path from the node the robot is localized at to the
+    /// goal's node has at most this many hops (0, the default: never).
+    pub look_around_within_hops: usize,
     /// Episode sampler.
     pub episode: EpisodeConfig,
     /// Graph recording.
@@ -245,6 +248,7 @@ impl Default for HarnessConfig {
             align_before_stop: true,
             look_around_distance: 0.0,
             look_around_at_goal_node: true,
+            look_around_within_hops: 0,
             episode: EpisodeConfig::default(),
             graph: GraphConfig::default(),
             // NoMaD's window is 4 nodes; ours are denser (a node at every path vertex).
@@ -575,7 +579,11 @@ impl Benchmark {
                 let target = if approaching {
                     Target::Goal
                 } else {
-                    Target::Node(subgoal.current, subgoal.node)
+                    Target::Node(
+                        subgoal.current,
+                        subgoal.node,
+                        subgoal.path.len().saturating_sub(1),
+                    )
                 };
                 match driver.decide(scene, e, trace, &frame, target, c)? {
                     Decision::Stop => {
@@ -638,8 +646,8 @@ fn topo(e: roamflow_topomap::TopoMapError) -> Error {
 /// What the agent heads for.
 #[derive(Clone, Copy, Debug)]
 enum Target {
-    /// The node `to`, coming from `from`.
-    Node(usize, usize),
+    /// The node `to`, coming from `from`, with the hops left from `from` to the goal's node.
+    Node(usize, usize, usize),
     /// The goal image itself.
     Goal,
 }
@@ -924,7 +932,7 @@ impl Driver for PolicyDriver<'_> {
             || (config.approach_distance > 0.0
                 && goal_estimate.is_some_and(|d| d < config.approach_distance));
         let image = match target {
-            Target::Node(from, to) if !to_goal => scene
+            Target::Node(from, to, _) if !to_goal => scene
                 .graph
                 .subgoal_image(from, to)
                 .ok_or_else(|| Error::config("graph", format!("no node {to}")))?,
@@ -956,7 +964,10 @@ impl Driver for PolicyDriver<'_> {
             .last_look_around
             .is_none_or(|s| trace.steps >= s + LOOK_AROUND_EVERY_STEPS);
         let at_goal_node = matches!(target, Target::Goal) && config.look_around_at_goal_node;
-        if rested && (goal_distance < config.look_around_distance || at_goal_node) {
+        let near_goal_node = matches!(target, Target::Node(_, _, hops)
+            if config.look_around_within_hops > 0 && hops <= config.look_around_within_hops);
+        if rested && (goal_distance < config.look_around_distance || at_goal_node || near_goal_node)
+        {
             self.last_look_around = Some(trace.steps);
             self.stop_streak = 0;
             return Ok(Decision::LookAround);
@@ -1095,7 +1106,7 @@ impl Driver for StraightDriver {
     ) -> Result<Decision> {
         let goal_point = match target {
             Target::Goal => e.goal.position(),
-            Target::Node(_, to) => scene
+            Target::Node(_, to, _) => scene
                 .graph
                 .map
                 .node(to)
