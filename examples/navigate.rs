@@ -80,7 +80,7 @@ struct Args {
     /// (0: never).
     #[arg(long, default_value_t = 0.0)]
     look_around_distance: f32,
-    /// Look around once the navigator has localized the robot at the goal's node, and stop
+    /// Look around once the navigator has reached the goal's node, and stop
     /// facing the goal if it is near enough (`--look-around-at-goal-node false`: do not).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     look_around_at_goal_node: bool,

@@ -13,8 +13,8 @@
 //! trajectory with the proportional controller, and issues Stop when the distance head
 //! puts the goal within [`HarnessConfig::stop_distance`] strides (tested at every decision
 //! by default, see [`StopRule`]), after a turn in place to the heading where the goal
-//! image matches best ([`HarnessConfig::align_before_stop`]). Once localized at the goal's
-//! node it also looks around in place and stops facing the goal if the best view is near
+//! image matches best ([`HarnessConfig::align_before_stop`]). Once the goal's node is
+//! reached it also looks around in place and stops facing the goal if the best view is near
 //! enough ([`HarnessConfig::look_around_at_goal_node`]): the robot often reaches the
 //! goal's position facing elsewhere, where the goal image does not match. Every decision's
 //! estimate is recorded with the truth beside it ([`EpisodeResult::goal_estimates`]), so
@@ -200,8 +200,9 @@ pub struct HarnessConfig {
     /// it. 0 (the default): never.
     pub look_around_distance: f32,
     /// Also look around (as for [`HarnessConfig::look_around_distance`]) once the navigator
-    /// has localized the robot at the goal's node: there the robot is often at the goal's
-    /// position facing elsewhere. Default true (chosen on 30 val and 30 train-split
+    /// has reached the goal's node (the goal node is the subgoal and the distance head puts
+    /// it within the navigator's close threshold; from then on the policy heads for the goal
+    /// image itself): there the robot is often at the goal's position facing elsewhere. Default true (chosen on 30 val and 30 train-split
     /// episodes, see `docs/results.md`).
     pub look_around_at_goal_node: bool,
     /// Also look around while the graph path from the node the robot is localized at to the
