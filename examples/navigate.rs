@@ -85,9 +85,9 @@ struct Args {
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     look_around_at_goal_node: bool,
     /// Also look around while the robot is localized within this many graph hops of the
-    /// goal's node (0: never).
-    #[arg(long, default_value_t = 0)]
-    look_around_within_hops: usize,
+    /// goal's node (0: at the goal's node; `off`: never).
+    #[arg(long, default_value = "0")]
+    look_around_within_hops: String,
     /// Comma-separated methods: `policy`, `expert`, `straight`.
     #[arg(long, default_value = "policy")]
     methods: String,
@@ -142,7 +142,12 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         align_before_stop: args.align_before_stop,
         look_around_distance: args.look_around_distance,
         look_around_at_goal_node: args.look_around_at_goal_node,
-        look_around_within_hops: args.look_around_within_hops,
+        look_around_within_hops: match args.look_around_within_hops.as_str() {
+            "off" => None,
+            n => Some(n.parse().map_err(|_| {
+                format!("--look-around-within-hops: expected a number or `off`, got `{n}`")
+            })?),
+        },
         folded_backbones: !args.unfolded,
         visit_every: args.visit_every,
         graph: GraphConfig {

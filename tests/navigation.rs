@@ -5,8 +5,8 @@ mod common;
 
 use burn::tensor::Device;
 use common::TempDir;
-use roamflow::PolicyConfig;
 use roamflow::navigation::{Benchmark, HarnessConfig, Method, Selection, StopRule, Summary};
+use roamflow::{PolicyConfig, RoamFlowPolicy};
 
 fn bench(episodes: usize) -> Benchmark {
     Benchmark::prepare(HarnessConfig {
@@ -20,6 +20,17 @@ fn bench(episodes: usize) -> Benchmark {
         ..HarnessConfig::default()
     })
     .expect("episodes are drawn")
+}
+
+/// The learned agent with 2 candidates, chosen by the evaluator, localized by the truth
+/// (an untrained head cannot localize; these tests are about the Stop logic).
+fn two_candidates_oracle(policy: &RoamFlowPolicy) -> Method<'_> {
+    Method::Policy {
+        policy,
+        candidates: 2,
+        selection: Selection::Evaluator,
+        oracle_localization: true,
+    }
 }
 
 #[test]
@@ -93,12 +104,7 @@ fn every_method_runs_the_same_episodes() {
 fn every_decision_stop_rule_tests_the_goal_image_from_the_first_decision() {
     let mut bench = bench(3);
     let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
-    let method = Method::Policy {
-        policy: &policy,
-        candidates: 2,
-        selection: Selection::Evaluator,
-        oracle_localization: true,
-    };
+    let method = two_candidates_oracle(&policy);
     // With any estimate accepted, the agent that tests the goal at every decision stops
     // at its first one; the one that waits for the goal's node drives off first (the
     // episodes start more than a node away from their goals).
@@ -129,12 +135,7 @@ fn every_decision_stop_rule_tests_the_goal_image_from_the_first_decision() {
 fn stop_waits_for_confirmations_and_every_estimate_is_recorded_with_its_truth() {
     let mut bench = bench(2);
     let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
-    let method = Method::Policy {
-        policy: &policy,
-        candidates: 2,
-        selection: Selection::Evaluator,
-        oracle_localization: true,
-    };
+    let method = two_candidates_oracle(&policy);
     // Any estimate is near enough: with three confirmations the agent stops at its third
     // decision, having driven two decisions' worth of steps.
     bench.config.stop_distance = f32::INFINITY;
@@ -173,12 +174,7 @@ fn a_look_around_turns_in_place_and_stops_only_when_the_best_view_is_near() {
     use roamflow::navigation::LOOK_AROUND_EVERY_STEPS;
     let mut bench = bench(2);
     let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
-    let method = Method::Policy {
-        policy: &policy,
-        candidates: 2,
-        selection: Selection::Evaluator,
-        oracle_localization: true,
-    };
+    let method = two_candidates_oracle(&policy);
     bench.config.stop_rule = StopRule::EveryDecision;
     bench.config.align_before_stop = false;
     bench.config.look_around_distance = f32::INFINITY;
@@ -209,12 +205,7 @@ fn a_look_around_turns_in_place_and_stops_only_when_the_best_view_is_near() {
 fn the_agent_looks_around_once_localized_at_the_goal_node() {
     let mut bench = bench(2);
     let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap();
-    let method = Method::Policy {
-        policy: &policy,
-        candidates: 2,
-        selection: Selection::Evaluator,
-        oracle_localization: true,
-    };
+    let method = two_candidates_oracle(&policy);
     // Start at the goal's position, facing the other way: the navigator is at the goal's
     // node from the first decision. Nothing is near enough to stop.
     for e in &mut bench.episodes {
@@ -225,11 +216,29 @@ fn the_agent_looks_around_once_localized_at_the_goal_node() {
     bench.config.look_around_distance = 0.0;
     bench.config.max_steps = 120;
     assert!(bench.config.look_around_at_goal_node, "on by default");
+    assert_eq!(
+        bench.config.look_around_within_hops,
+        Some(0),
+        "on by default"
+    );
     let looking = bench.run(&method, None, |_| {}).unwrap();
     assert!(looking.iter().all(|r| r.look_arounds >= 1), "{looking:?}");
     bench.config.look_around_at_goal_node = false;
+    bench.config.look_around_within_hops = None;
     let not = bench.run(&method, None, |_| {}).unwrap();
     assert!(not.iter().all(|r| r.look_arounds == 0), "{not:?}");
+    // From the episodes' own starts, several nodes out: a hop limit that any path meets
+    // looks around from the first decision, one of none does not.
+    let mut far = self::bench(2);
+    far.config.stop_distance = f32::NEG_INFINITY;
+    far.config.max_steps = 40;
+    far.config.look_around_at_goal_node = false;
+    far.config.look_around_within_hops = Some(usize::MAX);
+    let any = far.run(&method, None, |_| {}).unwrap();
+    assert!(any.iter().all(|r| r.look_arounds == 1), "{any:?}");
+    far.config.look_around_within_hops = Some(0);
+    let none = far.run(&method, None, |_| {}).unwrap();
+    assert!(none.iter().all(|r| r.look_arounds == 0), "{none:?}");
 }
 
 #[test]

@@ -202,12 +202,15 @@ pub struct HarnessConfig {
     /// Also look around (as for [`HarnessConfig::look_around_distance`]) once the navigator
     /// has reached the goal's node (the goal node is the subgoal and the distance head puts
     /// it within the navigator's close threshold; from then on the policy heads for the goal
-    /// image itself): there the robot is often at the goal's position facing elsewhere. Default true (chosen on 30 val and 30 train-split
-    /// episodes, see `docs/results.md`).
+    /// image itself): there the robot is often at the goal's position facing elsewhere.
+    /// Default true (chosen on 30 val and 30 train-split episodes, see `docs/results.md`).
     pub look_around_at_goal_node: bool,
     /// Also look around while the graph path from the node the robot is localized at to the
-    /// goal's node has at most this many hops (0, the default: never).
-    pub look_around_within_hops: usize,
+    /// goal's node has at most this many hops (`None`: never). Default `Some(0)`: while
+    /// localized at the goal's node (chosen on 30 val and 30 train-split episodes together
+    /// with [`HarnessConfig::look_around_at_goal_node`], see `docs/results.md`; 2 hops
+    /// fires too often).
+    pub look_around_within_hops: Option<usize>,
     /// Episode sampler.
     pub episode: EpisodeConfig,
     /// Graph recording.
@@ -249,7 +252,7 @@ impl Default for HarnessConfig {
             align_before_stop: true,
             look_around_distance: 0.0,
             look_around_at_goal_node: true,
-            look_around_within_hops: 0,
+            look_around_within_hops: Some(0),
             episode: EpisodeConfig::default(),
             graph: GraphConfig::default(),
             // NoMaD's window is 4 nodes; ours are denser (a node at every path vertex).
@@ -966,7 +969,7 @@ impl Driver for PolicyDriver<'_> {
             .is_none_or(|s| trace.steps >= s + LOOK_AROUND_EVERY_STEPS);
         let at_goal_node = matches!(target, Target::Goal) && config.look_around_at_goal_node;
         let near_goal_node = matches!(target, Target::Node(_, _, hops)
-            if config.look_around_within_hops > 0 && hops <= config.look_around_within_hops);
+            if config.look_around_within_hops.is_some_and(|n| hops <= n));
         if rested && (goal_distance < config.look_around_distance || at_goal_node || near_goal_node)
         {
             self.last_look_around = Some(trace.steps);
