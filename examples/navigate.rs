@@ -106,8 +106,8 @@ struct Args {
     visit_every: usize,
     /// Instead of running episodes: replay Stop rules (2–5 strides, 1–4 decisions in a row)
     /// on the `goal_estimates` of this `episodes.jsonl`, from a run with Stop disabled
-    /// (`--stop-distance=-1e9 --align-before-stop false --look-around-at-goal-node false`),
-    /// and print what each would have done.
+    /// (`--stop-distance=-1e9 --align-before-stop false --look-around-at-goal-node false
+    /// --look-around-within-hops off`), and print what each would have done.
     #[arg(long)]
     replay_stops: Option<PathBuf>,
 }

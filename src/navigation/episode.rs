@@ -234,10 +234,11 @@ impl StopReplay {
 
 /// Replays a Stop rule on the recorded [`EpisodeResult::goal_estimates`] of episodes that
 /// ran with Stop disabled and no turn in place (`navigate --stop-distance=-1e9
-/// --align-before-stop false --look-around-at-goal-node false`). The path up to a Stop does not depend on the rule, so the
-/// first decision at which the rule fires is exactly where it would have stopped: one run
-/// measures every threshold. An episode that stopped or looked around is refused: its
-/// path after that point depends on the rule it ran with.
+/// --align-before-stop false --look-around-at-goal-node false --look-around-within-hops
+/// off`). The path up to a Stop does not depend on the rule, so the first decision at which
+/// the rule fires is exactly where it would have stopped: one run measures every threshold.
+/// An episode that stopped or looked around is refused: its path after that point depends
+/// on the rule it ran with.
 pub fn replay_stop_rule(
     results: &[EpisodeResult],
     stop_distance: f32,
@@ -250,7 +251,7 @@ pub fn replay_stop_rule(
             reason: format!(
                 "episode {} stopped or looked around; replay needs a run with Stop disabled \
                  (navigate --stop-distance=-1e9 --align-before-stop false \
-                 --look-around-at-goal-node false)",
+                 --look-around-at-goal-node false --look-around-within-hops off)",
                 r.episode
             ),
         });

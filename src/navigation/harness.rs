@@ -14,8 +14,9 @@
 //! puts the goal within [`HarnessConfig::stop_distance`] strides (tested at every decision
 //! by default, see [`StopRule`]), after a turn in place to the heading where the goal
 //! image matches best ([`HarnessConfig::align_before_stop`]). Once the goal's node is
-//! reached it also looks around in place and stops facing the goal if the best view is near
-//! enough ([`HarnessConfig::look_around_at_goal_node`]): the robot often reaches the
+//! reached, or while localized at it, it also looks around in place and stops facing the
+//! goal if the best view is near enough ([`HarnessConfig::look_around_at_goal_node`],
+//! [`HarnessConfig::look_around_within_hops`]): the robot often reaches the
 //! goal's position facing elsewhere, where the goal image does not match. Every decision's
 //! estimate is recorded with the truth beside it ([`EpisodeResult::goal_estimates`]), so
 //! [`replay_stop_rule`](super::replay_stop_rule) can measure other Stop thresholds on a run
