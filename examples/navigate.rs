@@ -1,22 +1,24 @@
-//! Closed-loop image-goal navigation on the test split: SR, SPL, CR and inference time.
+//! Closed-loop image-goal navigation: SR, SPL, CR and inference time.
 //!
 //! ```sh
-//! cargo run --release --example navigate -- --family apartment --split test --episodes 20 --out out/navigate
+//! cargo run --release --example navigate -- --family apartment --split test --graph route --episodes 20 --out out/navigate
+//! cargo run --release --example navigate -- --config my-run.toml --episodes 5
 //! ```
 //!
-//! Without `--checkpoint` it uses the small Stage I policy shipped in `checkpoints/`.
-//! Writes `episodes.jsonl`, `summary.json` and top-down figures into `--out`; the last line
-//! printed is the summary JSON of the first method.
+//! Settings come from the defaults, then `--config FILE` (TOML, or JSON for `.json`: a
+//! [`NavigateConfig`], as the `config.toml` every run writes), then the flags. Without a
+//! checkpoint it uses the small Stage I policy shipped in `checkpoints/`. Writes
+//! `config.toml`, `episodes.jsonl`, `summary.json` and top-down figures into `--out`; the
+//! last line printed is the summary JSON of the first method.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
-use roamflow::RoamFlowPolicy;
-use roamflow::device::DeviceSpec;
+use roamflow::cli::choice;
+use roamflow::config_file;
 use roamflow::navigation::{
-    Benchmark, GraphConfig, HarnessConfig, Method, Selection, StopRule, SuccessCriterion, Summary,
+    GraphKind, Method, NavigateConfig, Selection, StopConfig, StopRule, SuccessCriterion, evaluate,
     read_episodes, replay_stop_rule,
 };
 use roamflow_world::{SceneFamily, Split};
@@ -27,188 +29,182 @@ const SHIPPED: &str = "checkpoints/roamflow-small-il.rfp";
 #[derive(Parser, Debug)]
 #[command(about = "Evaluate RoamFlow-rs in closed loop on a topological graph")]
 struct Args {
+    /// Settings file (TOML or JSON, the `config.toml` a run writes); flags override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Policy checkpoint (default: the shipped small Stage I policy).
     #[arg(long)]
     checkpoint: Option<PathBuf>,
-    /// Scene family (`apartment` or `office`).
-    #[arg(long, default_value = "apartment")]
-    family: String,
-    /// Seed split (`train`, `val` or `test`).
-    #[arg(long, default_value = "test")]
-    split: String,
-    /// Number of episodes.
-    #[arg(long, default_value_t = 20)]
-    episodes: usize,
-    /// Seed of the episodes, graphs and sampling noise.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// Scene family.
+    #[arg(long, value_parser = choice::<SceneFamily>(SceneFamily::NAMES))]
+    family: Option<SceneFamily>,
+    /// Seed split.
+    #[arg(long, value_parser = choice::<Split>(Split::NAMES))]
+    split: Option<Split>,
+    /// The protocol: `route` (a chain recorded along each episode's route, NoMaD's
+    /// deployment; the default) or `coverage` (one graph of the whole scene).
+    #[arg(long, value_parser = choice::<GraphKind>(GraphKind::NAMES))]
+    graph: Option<GraphKind>,
+    /// Number of episodes (default 20).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Seed of the episodes, graphs, start offsets and sampling noise.
+    #[arg(long)]
+    seed: Option<u64>,
     /// Output folder.
     #[arg(long, default_value = "out/navigate")]
     out: PathBuf,
     /// Compute device: flex, ndarray, cuda[:N], wgpu.
-    #[arg(long, default_value = "flex")]
-    device: String,
-    /// Candidate trajectories per decision.
-    #[arg(long, default_value_t = 8)]
-    candidates: usize,
-    /// `evaluator` (the paper's) or `random` (its ablation).
-    #[arg(long, default_value = "evaluator")]
-    selection: String,
-    /// Localize by the true position (diagnostic: separates localization from control).
     #[arg(long)]
-    oracle_localization: bool,
+    device: Option<String>,
+    /// Candidate trajectories per decision.
+    #[arg(long)]
+    candidates: Option<usize>,
+    /// How a candidate is chosen (the paper's evaluator, or random: its ablation).
+    #[arg(long, value_parser = choice::<Selection>(Selection::NAMES))]
+    selection: Option<Selection>,
+    /// Comma-separated methods.
+    #[arg(long, value_delimiter = ',', value_parser = choice::<Method>(Method::NAMES))]
+    methods: Option<Vec<Method>>,
+    /// Start from the Stop heuristics that were the defaults until 2026-12-16 (none is in
+    /// the paper: the goal image tested at every decision, a turn before Stop, a look
+    /// around at the goal's node); the flags below still apply on top.
+    #[arg(long)]
+    stop_heuristics: bool,
+    /// When to test for Stop: `goal-node` (the paper's) or `every-decision` (not in the
+    /// paper).
+    #[arg(long, value_parser = choice::<StopRule>(StopRule::NAMES))]
+    stop_rule: Option<StopRule>,
     /// Stop when the distance head puts the goal image within this many strides.
-    #[arg(long, default_value_t = 3.0)]
-    stop_distance: f32,
-    /// Stop only once this many decisions in a row put the goal within `--stop-distance`.
-    #[arg(long, default_value_t = 1)]
-    stop_confirmations: usize,
-    /// When to test for Stop: `goal-node` (once the navigator reached the goal's node) or
-    /// `every-decision` (the goal image is also compared at every decision).
-    #[arg(long, default_value = "every-decision")]
-    stop_rule: String,
-    /// With `--stop-rule every-decision`: head for the goal image itself once the distance
-    /// head puts it within this many strides (0: only at the goal's node).
-    #[arg(long, default_value_t = 5.0)]
-    approach_distance: f32,
-    /// Before Stop, turn once in place and face where the goal image matches best
-    /// (`--align-before-stop false` stops as it is).
-    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-    align_before_stop: bool,
-    /// Turn in place looking for the goal when a decision puts it within this many strides
-    /// (but beyond `--stop-distance`); stop facing it if the best view is near enough
-    /// (0: never).
-    #[arg(long, default_value_t = 0.0)]
-    look_around_distance: f32,
-    /// Look around once the navigator has reached the goal's node, and stop
-    /// facing the goal if it is near enough (`--look-around-at-goal-node false`: do not).
-    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-    look_around_at_goal_node: bool,
-    /// Also look around while the robot is localized within this many graph hops of the
-    /// goal's node (0: at the goal's node; `off`: never).
-    #[arg(long, default_value = "0")]
-    look_around_within_hops: String,
-    /// Comma-separated methods: `policy`, `expert`, `straight`.
-    #[arg(long, default_value = "policy")]
-    methods: String,
+    #[arg(long)]
+    stop_distance: Option<f32>,
+    /// Stop only once this many decisions in a row put the goal within `--stop-distance`
+    /// (not in the paper).
+    #[arg(long)]
+    stop_confirmations: Option<usize>,
+    /// With `--stop-rule every-decision`: head for the goal image once the distance head
+    /// puts it within this many strides (0: only at the goal's node; not in the paper).
+    #[arg(long)]
+    approach_distance: Option<f32>,
+    /// Before Stop, turn once in place and face where the goal image matches best (not in
+    /// the paper).
+    #[arg(long, action = clap::ArgAction::Set)]
+    align_before_stop: Option<bool>,
+    /// Look around in place when a decision puts the goal within this many strides (0:
+    /// never; not in the paper).
+    #[arg(long)]
+    look_around_distance: Option<f32>,
+    /// Look around once the navigator has reached the goal's node (not in the paper).
+    #[arg(long, action = clap::ArgAction::Set)]
+    look_around_at_goal_node: Option<bool>,
+    /// Look around while localized within this many hops of the goal's node (`off`:
+    /// never; not in the paper).
+    #[arg(long)]
+    look_around_within_hops: Option<String>,
     /// Top-down figures for this many episodes.
-    #[arg(long, default_value_t = 6)]
-    figures: usize,
+    #[arg(long)]
+    figures: Option<usize>,
     /// Run the backbones through burn's ops instead of folded (for timing comparisons).
     #[arg(long)]
     unfolded: bool,
-    /// Coverage tours of the graph after its random tours (0: random tours only).
-    #[arg(long, default_value_t = 8)]
-    coverage_tours: usize,
+    /// Coverage graphs: coverage tours after the random tours (0: random tours only).
+    #[arg(long)]
+    coverage_tours: Option<usize>,
+    /// Route graphs: the agent starts at most this far (metres) from the recorded start.
+    #[arg(long)]
+    start_offset_m: Option<f32>,
     /// Write the pose every this many steps into `episodes.jsonl` (`visited`), for
     /// `collect --starts` to relabel with the expert (0: off).
-    #[arg(long, default_value_t = 0)]
-    visit_every: usize,
+    #[arg(long)]
+    visit_every: Option<usize>,
     /// Instead of running episodes: replay Stop rules (2–5 strides, 1–4 decisions in a row)
     /// on the `goal_estimates` of this `episodes.jsonl`, from a run with Stop disabled
-    /// (`--stop-distance=-1e9 --align-before-stop false --look-around-at-goal-node false
-    /// --look-around-within-hops off`), and print what each would have done.
+    /// (`--stop-rule every-decision --stop-distance=-1e9`), and print what each would have
+    /// done.
     #[arg(long)]
     replay_stops: Option<PathBuf>,
+}
+
+/// The defaults, then the file, then the flags.
+fn settings(args: &Args) -> Result<NavigateConfig, Box<dyn std::error::Error>> {
+    let mut c: NavigateConfig = match &args.config {
+        Some(path) => config_file::load(path)?,
+        None => NavigateConfig::default(),
+    };
+    if let Some(v) = &args.checkpoint {
+        c.checkpoint = Some(v.clone());
+    }
+    if c.checkpoint.is_none() {
+        c.checkpoint = Some(PathBuf::from(SHIPPED));
+    }
+    let b = &mut c.benchmark;
+    macro_rules! set {
+        ($flag:expr => $field:expr) => {
+            if let Some(v) = $flag.clone() {
+                $field = v;
+            }
+        };
+    }
+    set!(args.family => b.family);
+    set!(args.split => b.split);
+    set!(args.graph => b.graph);
+    set!(args.episodes => b.episodes);
+    set!(args.seed => b.seed);
+    set!(args.figures => b.figures);
+    set!(args.visit_every => b.visit_every);
+    set!(args.coverage_tours => b.coverage.max_coverage_tours);
+    set!(args.start_offset_m => b.route.start_offset_m);
+    set!(args.device => c.device);
+    set!(args.methods => c.methods);
+    if let Some(seed) = args.seed {
+        c.agent.seed = seed;
+    }
+    if args.unfolded {
+        c.folded_backbones = false;
+    }
+    let a = &mut c.agent;
+    set!(args.candidates => a.candidates);
+    set!(args.selection => a.selection);
+    if args.stop_heuristics {
+        a.stop = StopConfig::heuristics();
+    }
+    let s = &mut a.stop;
+    set!(args.stop_rule => s.rule);
+    set!(args.stop_distance => s.stop_distance);
+    set!(args.stop_confirmations => s.confirmations);
+    set!(args.approach_distance => s.approach_distance);
+    set!(args.align_before_stop => s.align_before_stop);
+    set!(args.look_around_distance => s.look_around_distance);
+    set!(args.look_around_at_goal_node => s.look_around_at_goal_node);
+    if let Some(hops) = &args.look_around_within_hops {
+        s.look_around_within_hops = match hops.as_str() {
+            "off" => None,
+            n => Some(n.parse().map_err(|_| {
+                format!("--look-around-within-hops: expected a number or `off`, got `{n}`")
+            })?),
+        };
+    }
+    Ok(c)
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(path) = &args.replay_stops {
         return replay_stops(path);
     }
-    let device = DeviceSpec::parse(&args.device)?.device(false)?;
-    let methods: Vec<&str> = args.methods.split(',').map(str::trim).collect();
-    let policy = if methods.contains(&"policy") {
-        let path = args
-            .checkpoint
-            .clone()
-            .unwrap_or_else(|| PathBuf::from(SHIPPED));
-        Some(RoamFlowPolicy::load(&path, &device)?)
-    } else {
-        None
-    };
-    let image_size = policy.as_ref().map_or(64, |p| p.config.image_size()[0]);
-    let config = HarnessConfig {
-        family: SceneFamily::parse(&args.family)?,
-        split: Split::parse(&args.split)?,
-        episodes: args.episodes,
-        seed: args.seed,
-        image_size,
-        figures: args.figures,
-        stop_distance: args.stop_distance,
-        stop_confirmations: args.stop_confirmations,
-        stop_rule: StopRule::parse(&args.stop_rule)?,
-        approach_distance: args.approach_distance,
-        align_before_stop: args.align_before_stop,
-        look_around_distance: args.look_around_distance,
-        look_around_at_goal_node: args.look_around_at_goal_node,
-        look_around_within_hops: match args.look_around_within_hops.as_str() {
-            "off" => None,
-            n => Some(n.parse().map_err(|_| {
-                format!("--look-around-within-hops: expected a number or `off`, got `{n}`")
-            })?),
-        },
-        folded_backbones: !args.unfolded,
-        visit_every: args.visit_every,
-        graph: GraphConfig {
-            max_coverage_tours: args.coverage_tours,
-            ..GraphConfig::default()
-        },
-        ..HarnessConfig::default()
-    };
-    let bench = Benchmark::prepare(config)?;
-    let nodes: usize = bench.scenes.iter().map(|s| s.graph.map.len()).sum();
-    eprintln!(
-        "{} episodes in {} scenes, graphs of {:.0} nodes on average",
-        bench.episodes.len(),
-        bench.scenes.len(),
-        nodes as f64 / bench.scenes.len().max(1) as f64
-    );
-    std::fs::create_dir_all(&args.out)?;
-    let mut jsonl = std::fs::File::create(args.out.join("episodes.jsonl"))?;
-    let mut summaries = Vec::new();
-    for name in &methods {
-        let method = match *name {
-            "policy" => Method::Policy {
-                policy: policy.as_ref().expect("loaded above"),
-                candidates: args.candidates,
-                selection: Selection::parse(&args.selection)?,
-                oracle_localization: args.oracle_localization,
-            },
-            "expert" => Method::Expert,
-            "straight" => Method::Straight,
-            other => {
-                return Err(format!(
-                    "unknown method `{other}`: expected policy, expert or straight"
-                )
-                .into());
-            }
-        };
-        let bar = indicatif::ProgressBar::new(bench.episodes.len() as u64);
-        let mut successes = 0;
-        let mut write_error = None;
-        // Each episode is written as it finishes, so a stopped run keeps what it did.
-        let results = bench.run(&method, Some(&args.out.join("figures")), |r| {
-            successes += usize::from(r.success);
-            bar.set_message(format!("{}: {successes} successes", r.method));
-            bar.inc(1);
-            let line = serde_json::to_string(r).map_err(std::io::Error::other);
-            if let Err(e) = line.and_then(|l| writeln!(jsonl, "{l}")) {
-                write_error.get_or_insert(e);
-            }
-        })?;
-        bar.finish_and_clear();
-        if let Some(e) = write_error {
-            return Err(e.into());
-        }
-        let summary = Summary::of(&method.name(), &results, bench.config.success.distance_m);
-        eprintln!("{}", serde_json::to_string(&summary)?);
-        summaries.push(summary);
+    let config = settings(&args)?;
+    let bar =
+        indicatif::ProgressBar::new((config.benchmark.episodes * config.methods.len()) as u64);
+    let mut successes = std::collections::BTreeMap::<String, usize>::new();
+    let summaries = evaluate(&config, &args.out, |method, r| {
+        let n = successes.entry(method.to_string()).or_default();
+        *n += usize::from(r.success);
+        bar.set_message(format!("{method}: {n} successes"));
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    for s in &summaries {
+        eprintln!("{}", serde_json::to_string(s)?);
     }
-    std::fs::write(
-        args.out.join("summary.json"),
-        serde_json::to_string_pretty(&summaries)?,
-    )?;
     println!("{}", serde_json::to_string(&summaries[0])?);
     Ok(())
 }

@@ -19,6 +19,7 @@
 //! - [`navigation`]: the topological graph, the closed-loop navigation at 10 Hz and the
 //!   evaluation harness (SR, SPL, CR, inference time; expert and straight-line rows).
 //! - [`plot`]: PNG line charts of training curves.
+//! - [`config_file`]: the config structs as TOML or JSON files, read strictly.
 //!
 //! ## Quick start
 //!
@@ -41,6 +42,8 @@
 
 pub mod actions;
 pub mod checkpoint;
+pub mod cli;
+pub mod config_file;
 pub mod dataset;
 pub mod device;
 pub mod error;

@@ -100,7 +100,10 @@ pub struct EpisodeResult {
     pub localizations: usize,
     /// Of those, correct ones (the true nearest node, or a node within 1 m of the robot).
     pub localizations_correct: usize,
-    /// The pose every [`HarnessConfig::visit_every`](super::HarnessConfig::visit_every)
+    /// Nodes of the graph the episode ran on.
+    #[serde(default)]
+    pub graph_nodes: usize,
+    /// The pose every [`BenchmarkConfig::visit_every`](super::BenchmarkConfig::visit_every)
     /// steps, from the start (empty unless asked for).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub visited: Vec<Pose2>,
@@ -109,8 +112,8 @@ pub struct EpisodeResult {
     /// have seen (empty for the reference agents).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub goal_estimates: Vec<GoalEstimate>,
-    /// Turns in place looking for the goal
-    /// ([`HarnessConfig::look_around_distance`](super::HarnessConfig::look_around_distance)).
+    /// Turns in place looking for the goal (a heuristic, not in the paper:
+    /// [`StopConfig`](super::StopConfig)).
     #[serde(default)]
     pub look_arounds: usize,
 }
@@ -233,9 +236,8 @@ impl StopReplay {
 }
 
 /// Replays a Stop rule on the recorded [`EpisodeResult::goal_estimates`] of episodes that
-/// ran with Stop disabled and no turn in place (`navigate --stop-distance=-1e9
-/// --align-before-stop false --look-around-at-goal-node false --look-around-within-hops
-/// off`). The path up to a Stop does not depend on the rule, so the first decision at which
+/// ran with Stop disabled and no turn in place (`navigate --stop-rule every-decision
+/// --stop-distance=-1e9`, the other Stop options at their defaults). The path up to a Stop does not depend on the rule, so the first decision at which
 /// the rule fires is exactly where it would have stopped: one run measures every threshold.
 /// An episode that stopped or looked around is refused: its path after that point depends
 /// on the rule it ran with.
@@ -250,8 +252,7 @@ pub fn replay_stop_rule(
             what: "stop replay",
             reason: format!(
                 "episode {} stopped or looked around; replay needs a run with Stop disabled \
-                 (navigate --stop-distance=-1e9 --align-before-stop false \
-                 --look-around-at-goal-node false --look-around-within-hops off)",
+                 (navigate --stop-rule every-decision --stop-distance=-1e9, no look around)",
                 r.episode
             ),
         });
@@ -294,6 +295,8 @@ pub struct Summary {
     pub episodes: usize,
     /// Success rate.
     pub sr: f64,
+    /// Wilson 95% interval of the success rate.
+    pub sr_ci95: [f64; 2],
     /// Mean SPL.
     pub spl: f64,
     /// Share of episodes with at least one collision.
@@ -311,6 +314,64 @@ pub struct Summary {
     /// Share of episodes where the agent came within the success distance of the goal at
     /// some step, stopping or not (what SR would be with a perfect Stop decision).
     pub reached_rate: f64,
+    /// Which part of the loop lost the failed episodes.
+    pub losses: LossBreakdown,
+}
+
+/// Which part of the loop lost each failed episode, tested in this order (a rough
+/// attribution from the episode's record, see [`LossBreakdown::of`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LossBreakdown {
+    /// Failed episodes.
+    pub failures: usize,
+    /// Came within the success distance but did not succeed: the Stop decision (never
+    /// stopped there, stopped elsewhere, or stopped facing away).
+    pub stop: usize,
+    /// Of the rest: stopped early, beyond the success distance, without ever reaching it.
+    pub early_stop: usize,
+    /// Of the rest: at least one collision.
+    pub collision: usize,
+    /// Of the rest: wrong in more than half of its localizations.
+    pub localization: usize,
+    /// The rest: localized mostly right, no collision, but never got there in time
+    /// (reaching the next node).
+    pub reaching: usize,
+}
+
+impl LossBreakdown {
+    /// Attributes each failed episode of `results` to the first of: Stop, early stop,
+    /// collision, localization, reaching.
+    pub fn of(results: &[EpisodeResult], success_m: f32) -> Self {
+        let mut b = Self::default();
+        for r in results.iter().filter(|r| !r.success) {
+            b.failures += 1;
+            if r.closest_distance_m <= success_m {
+                b.stop += 1;
+            } else if r.stopped {
+                b.early_stop += 1;
+            } else if r.collisions > 0 {
+                b.collision += 1;
+            } else if r.localizations > 0 && 2 * r.localizations_correct < r.localizations {
+                b.localization += 1;
+            } else {
+                b.reaching += 1;
+            }
+        }
+        b
+    }
+}
+
+/// The Wilson score interval (95%) of `successes` out of `n`.
+pub fn wilson95(successes: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let z = 1.959_964_f64;
+    let n = n as f64;
+    let p = successes as f64 / n;
+    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / (1.0 + z * z / n);
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
 impl Summary {
@@ -339,6 +400,7 @@ impl Summary {
             method: method.to_string(),
             episodes: results.len(),
             sr: results.iter().filter(|r| r.success).count() as f64 / n,
+            sr_ci95: wilson95(results.iter().filter(|r| r.success).count(), results.len()),
             spl: results.iter().map(|r| r.spl).sum::<f64>() / n,
             cr: results.iter().filter(|r| r.collisions > 0).count() as f64 / n,
             inference_ms_mean: mean,
@@ -359,6 +421,7 @@ impl Summary {
                 .filter(|r| r.closest_distance_m <= success_m)
                 .count() as f64
                 / n,
+            losses: LossBreakdown::of(results, success_m),
         }
     }
 }
@@ -462,6 +525,7 @@ mod tests {
             inference_ms: ms,
             localizations: 2,
             localizations_correct: 1,
+            graph_nodes: 3,
             visited: Vec::new(),
             goal_estimates: Vec::new(),
             look_arounds: 0,
@@ -478,5 +542,27 @@ mod tests {
         assert_eq!(s.inference_ms_mean, 4.0);
         assert_eq!(s.inference_ms_p95, 10.0);
         assert_eq!(s.localization_accuracy, 0.5);
+        // The failure collided and never came near.
+        assert_eq!(
+            s.losses,
+            LossBreakdown {
+                failures: 1,
+                collision: 1,
+                ..LossBreakdown::default()
+            }
+        );
+    }
+
+    #[test]
+    fn wilson_intervals_match_known_values() {
+        // 8 of 100: 4.1%–15.0% (Wilson); 0 of 30 still allows up to 11.4%.
+        let [lo, hi] = wilson95(8, 100);
+        assert!(
+            (lo - 0.0411).abs() < 5e-4 && (hi - 0.1500).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        let [lo, hi] = wilson95(0, 30);
+        assert!(lo == 0.0 && (hi - 0.1135).abs() < 5e-4, "{hi}");
+        assert_eq!(wilson95(0, 0), [0.0, 1.0]);
     }
 }

@@ -1,4 +1,9 @@
-//! Building the topological graph of a scene from coverage traversals.
+//! The robot's topological graph ([`NavGraph`], images and edges, no poses), the same with
+//! its recording poses ([`RecordedGraph`], for scoring and the privileged references), and
+//! the coverage graph of a whole scene ([`build_graph`]; the route graph of one episode is
+//! in [`route`](super::route)).
+//!
+//! ## Coverage graphs
 //!
 //! A traversal is a tour through random navmesh points along shortest paths, as a person
 //! recording the graph would walk; a node is placed every [`GraphConfig::node_spacing_m`]
@@ -17,7 +22,7 @@
 use std::collections::BTreeMap;
 
 use rand::Rng;
-use roamflow_topomap::{Pose, TopoMap};
+use roamflow_topomap::TopoMap;
 use roamflow_world::{Camera, Pose2, Vec2, World, wrap_angle};
 use serde::{Deserialize, Serialize};
 
@@ -59,57 +64,122 @@ impl Default for GraphConfig {
     }
 }
 
-/// The images of a node.
+/// The images of a node: what the robot recorded there.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NodeViews {
-    /// RGB images (HWC), view `k` at heading `2πk / views` (world frame).
+    /// The node's id in its graph.
+    pub node: usize,
+    /// RGB images (HWC). On a coverage graph view `k` faces heading `2πk / views` (world
+    /// frame); a route graph's node has one view, the frame recorded there.
     pub views: Vec<Vec<u8>>,
-    /// The depth images (metres) of the same views.
-    pub depths: Vec<Vec<f32>>,
-    /// The views localization compares against (those the traversal's own edges use).
+    /// The views localization compares against (those the recording's own edges use).
     pub localization_views: Vec<usize>,
+    /// The depth images (metres) of the localization views, in the same order (goal
+    /// localization compares each such view, as an observation, with the goal image; no
+    /// other view's depth is used, so none is kept).
+    pub localization_depths: Vec<Vec<f32>>,
 }
 
-/// A scene's topological graph with its directed edge images.
+/// A scene's topological graph as the robot has it: nodes with their images, edges, and
+/// for every directed edge the image to head for. It holds no pose: the poses the graph
+/// was recorded at stay in [`RecordedGraph`], which only the benchmark and the privileged
+/// reference agents see.
 #[derive(Clone, Debug)]
 pub struct NavGraph {
-    /// The graph; node payloads are the views, node poses are evaluation-only metadata.
+    /// The graph; node payloads are the views, and the nodes carry no pose.
     pub map: TopoMap<NodeViews>,
-    /// For each directed edge `(a, b)`, the view of `b` used as the subgoal image.
+    /// For each directed edge `(a, b)`, the view of `b` facing the way from `a` to `b`.
     pub edge_view: BTreeMap<(usize, usize), usize>,
-    /// Views per node.
+    /// Views per node (1 on a route graph).
     pub views: usize,
+    /// The node the goal image was recorded at, when the graph says so (a route graph's
+    /// last node, as NoMaD's deployment names its goal node); `None` on a coverage graph,
+    /// where the agent localizes the goal image itself.
+    pub goal_node: Option<usize>,
 }
 
 impl NavGraph {
-    /// The subgoal image when travelling from node `from` to node `to` (the best-facing
-    /// view of `to`; the first view if the two are not joined by an edge).
-    pub fn subgoal_image(&self, from: usize, to: usize) -> Option<&[u8]> {
-        let node = self.map.node(to)?;
-        let k = self.edge_view.get(&(from, to)).copied().unwrap_or(0);
-        node.image.views.get(k).map(|v| v.as_slice())
+    /// The view of `path[i]` to use as the subgoal image when the agent heads along `path`
+    /// (a path of the graph, e.g. [`roamflow_topomap::Subgoal::path`]): the view facing
+    /// the way from `path[i - 1]`. For `i == 0` the way in is the robot's own, which only
+    /// the caller knows: `from_robot` names that view. An `i` past the path, or two
+    /// consecutive path nodes without an edge, is an error (it used to fall back to view 0,
+    /// an image facing an arbitrary way).
+    pub fn subgoal_view(&self, path: &[usize], i: usize, from_robot: usize) -> Result<usize> {
+        let node = *path.get(i).ok_or_else(|| {
+            Error::config(
+                "graph",
+                format!("subgoal index {i} past a path of {}", path.len()),
+            )
+        })?;
+        let k = match i {
+            0 => from_robot,
+            _ => *self.edge_view.get(&(path[i - 1], node)).ok_or_else(|| {
+                Error::config(
+                    "graph",
+                    format!("no edge {} -> {node} on the path", path[i - 1]),
+                )
+            })?,
+        };
+        if k >= self.views {
+            return Err(Error::config(
+                "graph",
+                format!("view {k} of a graph with {} views per node", self.views),
+            ));
+        }
+        Ok(k)
     }
 
-    /// The heading of view `k`.
+    /// The RGB image of view `k` of `node`.
+    pub fn image(&self, node: usize, k: usize) -> Result<&[u8]> {
+        self.map
+            .node(node)
+            .and_then(|n| n.image.views.get(k))
+            .map(Vec::as_slice)
+            .ok_or_else(|| Error::config("graph", format!("no view {k} of node {node}")))
+    }
+
+    /// The heading of view `k` (world frame; coverage graphs).
     pub fn view_yaw(&self, k: usize) -> f32 {
         view_yaw(k, self.views)
     }
+}
+
+/// A graph with the poses it was recorded at: what the benchmark scores localization
+/// against and what the privileged reference agents steer by. The learned agent is handed
+/// [`RecordedGraph::graph`] alone.
+#[derive(Clone, Debug)]
+pub struct RecordedGraph {
+    /// The robot's graph.
+    pub graph: NavGraph,
+    /// The recording pose of every node, by id (the heading is the recording's direction
+    /// of travel).
+    pub poses: Vec<Pose2>,
+}
+
+impl RecordedGraph {
+    /// Joins a graph and its nodes' poses (one per node).
+    pub fn new(graph: NavGraph, poses: Vec<Pose2>) -> Result<Self> {
+        if poses.len() != graph.map.len() {
+            return Err(Error::config(
+                "graph",
+                format!("{} poses for {} nodes", poses.len(), graph.map.len()),
+            ));
+        }
+        Ok(Self { graph, poses })
+    }
 
     /// The node whose recorded position is nearest to `p` along the navmesh (geodesic
-    /// distance, so that a node behind a wall does not count as near; evaluation only: the
-    /// agent never calls this).
+    /// distance, so that a node behind a wall does not count as near; evaluation and
+    /// privileged agents only).
     pub fn nearest_node(&self, world: &World, p: Vec2) -> Option<usize> {
         // Geodesic >= straight-line distance: visit nodes by straight-line distance and stop
         // once it exceeds the best geodesic found (navmesh queries are the cost).
         let mut by_line: Vec<(usize, f32, Vec2)> = self
-            .map
-            .nodes()
+            .poses
             .iter()
-            .filter_map(|n| {
-                let q = n.pose?;
-                let q = Vec2::new(q.x, q.y);
-                Some((n.id, p.distance(q), q))
-            })
+            .enumerate()
+            .map(|(id, q)| (id, p.distance(q.position()), q.position()))
             .collect();
         by_line.sort_by(|a, b| a.1.total_cmp(&b.1));
         let mut best: Option<(usize, f32)> = None;
@@ -125,6 +195,32 @@ impl NavGraph {
         }
         best.map(|(id, _)| id)
     }
+
+    /// The view of `node` facing most nearly from `from` towards it (the node's recording
+    /// heading when the two coincide): the way-in view of a robot standing at `from`.
+    pub fn view_facing_from(&self, node: usize, from: Vec2) -> usize {
+        let Some(q) = self.poses.get(node) else {
+            return 0;
+        };
+        let d = q.position() - from;
+        let yaw = if d.length() > 1e-3 {
+            d.y.atan2(d.x)
+        } else {
+            q.yaw
+        };
+        nearest_view(yaw, self.graph.views)
+    }
+}
+
+/// The view of `views` whose heading is nearest to `yaw`.
+pub(crate) fn nearest_view(yaw: f32, views: usize) -> usize {
+    (0..views)
+        .min_by(|&a, &b| {
+            wrap_angle(view_yaw(a, views) - yaw)
+                .abs()
+                .total_cmp(&wrap_angle(view_yaw(b, views) - yaw).abs())
+        })
+        .unwrap_or(0)
 }
 
 /// The heading (world frame) of view `k` of `views`.
@@ -172,7 +268,7 @@ pub fn build_graph(
     camera: &Camera,
     config: &GraphConfig,
     rng: &mut impl Rng,
-) -> Result<NavGraph> {
+) -> Result<RecordedGraph> {
     if config.traversals == 0 || config.stops_per_traversal == 0 || config.views == 0 {
         return Err(Error::config(
             "graph",
@@ -287,15 +383,7 @@ pub fn build_graph(
     }
     let proximity_edges = edges.len() - before;
     let views = config.views;
-    let nearest_view = |yaw: f32| {
-        (0..views)
-            .min_by(|&a, &b| {
-                wrap_angle(view_yaw(a, views) - yaw)
-                    .abs()
-                    .total_cmp(&wrap_angle(view_yaw(b, views) - yaw).abs())
-            })
-            .unwrap_or(0)
-    };
+    let view_towards = |yaw: f32| nearest_view(yaw, views);
     let mut edge_view = BTreeMap::new();
     let mut used: Vec<Vec<usize>> = vec![Vec::new(); poses.len()];
     let chain_edges = edges.len() - proximity_edges;
@@ -307,7 +395,7 @@ pub fn build_graph(
             } else {
                 poses[to].yaw
             };
-            let k = nearest_view(yaw);
+            let k = view_towards(yaw);
             edge_view.insert((from, to), k);
             // Localization compares with the views along the recorded traversal (forward
             // and backward): at most two per node, which keeps it affordable.
@@ -317,9 +405,9 @@ pub fn build_graph(
         }
     }
     let mut map: TopoMap<NodeViews> = TopoMap::new();
-    for (pose, mut localization_views) in poses.iter().zip(used) {
+    for (id, (pose, mut localization_views)) in poses.iter().zip(used).enumerate() {
         if localization_views.is_empty() {
-            localization_views.push(nearest_view(pose.yaw));
+            localization_views.push(view_towards(pose.yaw));
         }
         localization_views.sort_unstable();
         let frames = (0..views)
@@ -327,20 +415,28 @@ pub fn build_graph(
             .collect::<Result<Vec<_>>>()?;
         map.add_node(
             NodeViews {
+                node: id,
                 views: frames.iter().map(|f| f.rgb().to_vec()).collect(),
-                depths: frames.iter().map(|f| f.depth().to_vec()).collect(),
+                localization_depths: localization_views
+                    .iter()
+                    .map(|&k| frames[k].depth().to_vec())
+                    .collect(),
                 localization_views,
             },
-            Some(Pose::new(pose.x, pose.y, pose.yaw)),
+            None,
         );
     }
     for (a, b, cost) in edges {
         map.add_edge(a, b, cost)
             .map_err(|e| Error::config("graph", e.to_string()))?;
     }
-    Ok(NavGraph {
-        map,
-        edge_view,
-        views,
-    })
+    RecordedGraph::new(
+        NavGraph {
+            map,
+            edge_view,
+            views,
+            goal_node: None,
+        },
+        poses,
+    )
 }

@@ -1,35 +1,60 @@
 //! Closed-loop image-goal navigation and its evaluation (the paper's Section IV-A).
 //!
-//! - [`graph`]: the topological graph of a scene, recorded from coverage traversals, with
-//!   per-edge subgoal images;
-//! - [`harness`]: prepared episodes shared by every method, the 10 Hz loop (render,
-//!   localize, choose the subgoal, `act`, track, step, Stop), the reference rows (expert,
-//!   straight-to-subgoal) and the per-episode figures;
-//! - [`episode`]: success, SPL, CR and the summary.
+//! - [`agent`]: what drives the robot. The learned RoamFlow agent sees only what a robot
+//!   has (camera frames, odometry, the goal image, the graph's images); the expert and
+//!   straight-line references are privileged. The Stop decision is its own
+//!   [`StopConfig`]: the paper's rule by default, the heuristics added since as options,
+//!   each marked as not in the paper;
+//! - [`benchmark`]: identical episodes for every agent (streamed scene by scene), the 10 Hz
+//!   loop and the scoring; two protocols, route graphs (NoMaD's deployment, the default)
+//!   and coverage graphs;
+//! - [`route`]: the route graph of an episode, recorded by the expert driving it once;
+//! - [`graph`]: the robot's graph ([`NavGraph`]: images and edges, no poses), the same with
+//!   its recording poses ([`RecordedGraph`]), and coverage graphs;
+//! - [`run`]: the `navigate` job (a [`NavigateConfig`] in, results and figures out);
+//! - [`episode`]: success, SPL, CR, the summary and its 95% intervals;
+//! - [`sensors`]: what an agent receives at each step, and the truth only the privileged
+//!   references do.
 //!
 //! ```no_run
 //! use burn::tensor::Device;
-//! use roamflow::navigation::{Benchmark, HarnessConfig, Method, Selection, Summary};
+//! use roamflow::navigation::{
+//!     Benchmark, BenchmarkConfig, LearnedAgent, LearnedConfig, PrivilegedAgent, Summary,
+//! };
 //! use roamflow::RoamFlowPolicy;
 //!
 //! let policy = RoamFlowPolicy::load("policy.rfp", &Device::flex())?;
-//! let config = HarnessConfig { episodes: 10, image_size: policy.config.image_size()[0], ..HarnessConfig::default() };
-//! let bench = Benchmark::prepare(config)?;
-//! let method = Method::Policy { policy: &policy, candidates: 8, selection: Selection::Evaluator, oracle_localization: false };
-//! let results = bench.run(&method, None, |_| {})?;
-//! println!("{:?}", Summary::of(&method.name(), &results, bench.config.success.distance_m));
+//! let inference = policy.for_inference()?;
+//! let config = BenchmarkConfig { episodes: 10, image_size: policy.config.image_size()[0], ..BenchmarkConfig::default() };
+//! let bench = Benchmark::new(config)?;
+//! let mut agent = LearnedAgent::new(&inference, LearnedConfig::default())?;
+//! let results = bench.run(&mut [&mut agent], None, |_, _| {})?;
+//! println!("{:?}", Summary::of(&agent.label(), &results[0], bench.config.success.distance_m));
 //! # Ok::<(), roamflow::Error>(())
 //! ```
 
+pub mod agent;
+pub mod benchmark;
 pub mod episode;
+mod figure;
 pub mod graph;
-pub mod harness;
+pub mod route;
+pub mod run;
+pub mod sensors;
 
+pub use agent::{
+    Agent, AgentLog, Command, ExpertAgent, HeadLocalization, LOOK_AROUND_EVERY_STEPS, LOOK_DEG,
+    LearnedAgent, LearnedConfig, OracleLocalization, PrivilegedAgent, Selection, StopConfig,
+    StopRule, StraightAgent, Task,
+};
+pub use benchmark::{
+    Benchmark, BenchmarkConfig, GraphKind, PreparedEpisode, PreparedScene, SceneStream,
+};
 pub use episode::{
-    EpisodeResult, GoalEstimate, StopReplay, SuccessCriterion, Summary, read_episodes,
-    read_visited_starts, replay_stop_rule, spl,
+    EpisodeResult, GoalEstimate, LossBreakdown, StopReplay, SuccessCriterion, Summary,
+    read_episodes, read_visited_starts, replay_stop_rule, spl, wilson95,
 };
-pub use graph::{GraphConfig, NavGraph, NodeViews, build_graph};
-pub use harness::{
-    ALIGN_LOOK_DEG, Benchmark, HarnessConfig, LOOK_AROUND_EVERY_STEPS, Method, Selection, StopRule,
-};
+pub use graph::{GraphConfig, NavGraph, NodeViews, RecordedGraph, build_graph};
+pub use route::{RouteConfig, build_route_graph, route_node_poses};
+pub use run::{Method, NavigateConfig, evaluate};
+pub use sensors::{Sensors, Truth};

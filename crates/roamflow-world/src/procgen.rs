@@ -65,6 +65,9 @@ impl SceneFamily {
         }
     }
 
+    /// The names [`SceneFamily::parse`] (and `FromStr`) take.
+    pub const NAMES: &'static [&'static str] = &["apartment", "office"];
+
     fn stream(&self) -> u64 {
         match self {
             SceneFamily::Apartment => 0x0A9A_47E0,
@@ -132,6 +135,9 @@ impl Split {
         }
     }
 
+    /// The names [`Split::parse`] (and `FromStr`) take.
+    pub const NAMES: &'static [&'static str] = &["train", "val", "test"];
+
     /// `"train"`, `"val"` or `"test"`.
     pub fn name(&self) -> &'static str {
         match self {
@@ -139,6 +145,22 @@ impl Split {
             Split::Val => "val",
             Split::Test => "test",
         }
+    }
+}
+
+impl std::str::FromStr for SceneFamily {
+    type Err = WorldError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Self::parse(s)
+    }
+}
+
+impl std::str::FromStr for Split {
+    type Err = WorldError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Self::parse(s)
     }
 }
 

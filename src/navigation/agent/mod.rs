@@ -1,0 +1,140 @@
+//! Agents: what drives the robot through an episode.
+//!
+//! An [`Agent`] sees what a deployed robot has and nothing more: the [`Task`] (the goal
+//! image and the topological graph's images, no pose of anything) and, at each 10 Hz
+//! control step, its [`Sensors`] (the camera and odometry). It answers with a
+//! [`Command`]. The benchmark scores it from the outside; what it reports back for
+//! scoring ([`AgentLog`]) carries no ground truth either.
+//!
+//! The reference rows are [`PrivilegedAgent`]s, which also get the [`Truth`] (the true
+//! pose, the goal pose, the simulator): the Hybrid A* [`ExpertAgent`], the
+//! [`StraightAgent`] that localizes by position and drives straight at the subgoal node,
+//! and the learned agent with oracle localization (a diagnostic). Every [`Agent`] is a
+//! [`PrivilegedAgent`] that ignores the truth, so the benchmark runs both kinds alike.
+//!
+//! - [`learned`]: the RoamFlow agent (the paper's decision step: localize, subgoal image,
+//!   `act`, track), with its Stop decision in [`stop`];
+//! - [`reference`]: the expert and straight-line references.
+
+pub mod learned;
+pub mod reference;
+pub mod stop;
+
+pub use learned::{HeadLocalization, LearnedAgent, LearnedConfig, OracleLocalization, Selection};
+pub use reference::{ExpertAgent, StraightAgent};
+pub use stop::{LOOK_AROUND_EVERY_STEPS, LOOK_DEG, StopConfig, StopRule};
+
+use roamflow_world::RobotConfig;
+
+use super::graph::NavGraph;
+pub use super::sensors::{Sensors, Truth};
+use crate::error::Result;
+
+/// What an agent is given for an episode: what a robot deployed with a pre-built
+/// topological map has. There is no pose here, of the robot, the goal or the nodes.
+pub struct Task<'a> {
+    /// The goal image (RGB, HWC, the policy's size).
+    pub goal_rgb: &'a [u8],
+    /// The topological graph (images and edges; no poses).
+    pub graph: &'a NavGraph,
+    /// The robot's limits and control period.
+    pub robot: RobotConfig,
+    /// The episode's index (agents seed their per-episode noise with it, so an episode's
+    /// result does not depend on which episodes ran before it).
+    pub episode: usize,
+}
+
+/// An agent's answer at one control step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Command {
+    /// Drive at `v` m/s, turning at `omega` rad/s, for one step.
+    Drive {
+        /// Forward speed.
+        v: f32,
+        /// Turn rate.
+        omega: f32,
+    },
+    /// Stop: the agent says it has arrived, and the episode ends.
+    Stop,
+}
+
+/// A decision as the figures show it: at which step, the candidates (robot frame) and the
+/// index of the chosen one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Snapshot {
+    /// Control step of the decision.
+    pub step: usize,
+    /// Candidate trajectories, waypoints in metres in the robot frame.
+    pub candidates: Vec<Vec<[f32; 2]>>,
+    /// The chosen candidate.
+    pub chosen: usize,
+}
+
+/// What an agent reports after an episode, for the benchmark to score against the truth.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct AgentLog {
+    /// Milliseconds of each decision (the network calls of the decision step).
+    pub inference_ms: Vec<f64>,
+    /// Each localization: the control step and the node the agent placed itself at.
+    pub localizations: Vec<(usize, usize)>,
+    /// The agent's estimate of its distance to the goal image (strides) at each decision
+    /// that made one: `(step, strides)`.
+    pub goal_estimates: Vec<(usize, f32)>,
+    /// Turns in place looking for the goal (a heuristic, not in the paper).
+    pub look_arounds: usize,
+    /// Some decisions with their candidates, for the figures.
+    pub snapshots: Vec<Snapshot>,
+}
+
+/// An agent that sees what a robot sees.
+pub trait Agent {
+    /// The name used in the results.
+    fn name(&self) -> String;
+    /// Prepares for a new episode (forgets the last one).
+    fn begin(&mut self, task: &Task<'_>) -> Result<()>;
+    /// One 10 Hz control step.
+    fn step(&mut self, task: &Task<'_>, sensors: &Sensors<'_>) -> Result<Command>;
+    /// The record of the episode that just ended.
+    fn finish(&mut self) -> AgentLog;
+}
+
+/// An agent the benchmark can run: every [`Agent`], and the privileged references, which
+/// also read the [`Truth`].
+pub trait PrivilegedAgent {
+    /// The name used in the results.
+    fn label(&self) -> String;
+    /// Prepares for a new episode.
+    fn begin_episode(&mut self, task: &Task<'_>, truth: &Truth<'_>) -> Result<()>;
+    /// One 10 Hz control step.
+    fn control(
+        &mut self,
+        task: &Task<'_>,
+        sensors: &Sensors<'_>,
+        truth: &Truth<'_>,
+    ) -> Result<Command>;
+    /// The record of the episode that just ended.
+    fn end_episode(&mut self) -> AgentLog;
+}
+
+impl<A: Agent> PrivilegedAgent for A {
+    fn label(&self) -> String {
+        self.name()
+    }
+
+    fn begin_episode(&mut self, task: &Task<'_>, _truth: &Truth<'_>) -> Result<()> {
+        self.begin(task)
+    }
+
+    fn control(
+        &mut self,
+        task: &Task<'_>,
+        sensors: &Sensors<'_>,
+        _truth: &Truth<'_>,
+    ) -> Result<Command> {
+        self.step(task, sensors)
+    }
+
+    fn end_episode(&mut self) -> AgentLog {
+        self.finish()
+    }
+}

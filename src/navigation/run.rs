@@ -1,0 +1,185 @@
+//! The `navigate` job as a library call: one configuration (a file, with flags on top),
+//! a benchmark, the methods, and the output folder.
+//!
+//! [`evaluate`] writes into its folder the effective configuration (`config.toml`, which
+//! [`crate::config_file::load`] reads back to the same run), one `episodes.jsonl` line per
+//! episode as it finishes, `summary.json` and the top-down figures.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::agent::{ExpertAgent, LearnedAgent, LearnedConfig, PrivilegedAgent, StraightAgent};
+use super::benchmark::{Benchmark, BenchmarkConfig};
+use super::episode::Summary;
+use crate::device::DeviceSpec;
+use crate::error::{Error, Result};
+use crate::policy::RoamFlowPolicy;
+
+/// An agent `navigate` can run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// The learned RoamFlow agent (the paper's).
+    Roamflow,
+    /// The same with localization by the true position (privileged diagnostic).
+    RoamflowOracle,
+    /// The Hybrid A* expert (privileged reference).
+    Expert,
+    /// Localizes by position, drives straight at the subgoal node (privileged reference).
+    Straight,
+}
+
+impl Method {
+    /// The names [`FromStr`](std::str::FromStr) takes (`policy` is also taken, for
+    /// `roamflow`).
+    pub const NAMES: &'static [&'static str] = &[
+        "roamflow",
+        "roamflow-oracle",
+        "expert",
+        "straight",
+        "policy",
+    ];
+
+    /// Whether it runs the policy.
+    pub fn needs_policy(&self) -> bool {
+        matches!(self, Self::Roamflow | Self::RoamflowOracle)
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "roamflow" | "policy" => Ok(Self::Roamflow),
+            "roamflow-oracle" => Ok(Self::RoamflowOracle),
+            "expert" => Ok(Self::Expert),
+            "straight" => Ok(Self::Straight),
+            other => Err(Error::config(
+                "methods",
+                format!(
+                    "unknown method `{other}`: expected roamflow, roamflow-oracle, expert or \
+                     straight"
+                ),
+            )),
+        }
+    }
+}
+
+/// Everything a `navigate` run depends on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NavigateConfig {
+    /// Policy checkpoint (`None`: the caller's default, e.g. the shipped one).
+    pub checkpoint: Option<PathBuf>,
+    /// Compute device: flex, ndarray, cuda[:N], wgpu.
+    pub device: String,
+    /// Run the policy's backbones folded ([`RoamFlowPolicy::for_inference`]). Default true;
+    /// false runs burn's ops (for timing comparisons).
+    pub folded_backbones: bool,
+    /// The agents, in order.
+    pub methods: Vec<Method>,
+    /// The episodes and the protocol.
+    pub benchmark: BenchmarkConfig,
+    /// The learned agent (its navigator and controller serve the straight agent too).
+    pub agent: LearnedConfig,
+}
+
+impl Default for NavigateConfig {
+    fn default() -> Self {
+        Self {
+            checkpoint: None,
+            device: "flex".into(),
+            folded_backbones: true,
+            methods: vec![Method::Roamflow],
+            benchmark: BenchmarkConfig {
+                episodes: 20,
+                ..BenchmarkConfig::default()
+            },
+            agent: LearnedConfig::default(),
+        }
+    }
+}
+
+/// Runs `config` and writes its outputs into `out` (created); `progress` is called after
+/// each episode with the method's name and the episode's result. Returns one summary per
+/// method. The policy's image size overrides the benchmark's, and the configuration written
+/// says so.
+pub fn evaluate(
+    config: &NavigateConfig,
+    out: &Path,
+    mut progress: impl FnMut(&str, &super::EpisodeResult),
+) -> Result<Vec<Summary>> {
+    if config.methods.is_empty() {
+        return Err(Error::config("methods", "name at least one"));
+    }
+    let mut config = config.clone();
+    let policy = if config.methods.iter().any(Method::needs_policy) {
+        let path = config
+            .checkpoint
+            .clone()
+            .ok_or_else(|| Error::config("checkpoint", "the methods need a policy checkpoint"))?;
+        let device = DeviceSpec::parse(&config.device)?.device(false)?;
+        let policy = RoamFlowPolicy::load(&path, &device)?;
+        config.benchmark.image_size = policy.config.image_size()[0];
+        Some(policy)
+    } else {
+        None
+    };
+    let inference = match &policy {
+        Some(p) if config.folded_backbones => Some(p.for_inference()?),
+        Some(p) => Some(p.unfolded()),
+        None => None,
+    };
+    let bench = Benchmark::new(config.benchmark.clone())?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    crate::config_file::save(&config, &out.join("config.toml"))?;
+    let mut agents: Vec<Box<dyn PrivilegedAgent + '_>> = Vec::new();
+    for method in &config.methods {
+        agents.push(match method {
+            Method::Roamflow => Box::new(LearnedAgent::new(
+                inference.as_ref().expect("loaded above"),
+                config.agent.clone(),
+            )?),
+            Method::RoamflowOracle => Box::new(LearnedAgent::oracle(
+                inference.as_ref().expect("loaded above"),
+                config.agent.clone(),
+            )?),
+            Method::Expert => Box::new(ExpertAgent::new(config.benchmark.route.expert.clone())),
+            Method::Straight => Box::new(StraightAgent::new(
+                config.agent.navigator,
+                config.agent.tracker,
+                config.agent.localize_every,
+            )?),
+        });
+    }
+    let labels: Vec<String> = agents.iter().map(|a| a.label()).collect();
+    let jsonl_path = out.join("episodes.jsonl");
+    let mut jsonl = std::fs::File::create(&jsonl_path).map_err(|e| Error::io(&jsonl_path, e))?;
+    let mut write_error = None;
+    let mut refs: Vec<&mut dyn PrivilegedAgent> =
+        agents.iter_mut().map(|a| &mut **a as _).collect();
+    // Each episode is written as it finishes, so a stopped run keeps what it did.
+    let results = bench.run(&mut refs, Some(&out.join("figures")), |a, r| {
+        progress(&labels[a], r);
+        let line = serde_json::to_string(r).map_err(std::io::Error::other);
+        if let Err(e) = line.and_then(|l| writeln!(jsonl, "{l}")) {
+            write_error.get_or_insert(e);
+        }
+    })?;
+    if let Some(e) = write_error {
+        return Err(Error::io(&jsonl_path, e));
+    }
+    let summaries: Vec<Summary> = labels
+        .iter()
+        .zip(&results)
+        .map(|(label, r)| Summary::of(label, r, bench.config.success.distance_m))
+        .collect();
+    let summary_path = out.join("summary.json");
+    let text = serde_json::to_string_pretty(&summaries)
+        .map_err(|e| Error::config("summary", e.to_string()))?;
+    std::fs::write(&summary_path, text).map_err(|e| Error::io(&summary_path, e))?;
+    Ok(summaries)
+}
