@@ -9,45 +9,53 @@
 //! same family and split) the expert demonstrates from the states the policy visited
 //! instead of drawing episodes (DAgger-style relabelling, not in the paper).
 //!
-//! The output folder must be new or empty. Prints the summary; any error is printed
-//! with exit code 1.
+//! Settings come from the defaults, then `--config FILE`, then the flags; the effective
+//! settings are written to `config.toml` beside the data (and into `dataset.json`). The
+//! output folder must be new or empty. Prints the summary; any error is printed with exit
+//! code 1.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use roamflow::cli::choice;
+use roamflow::config_file;
 use roamflow::dataset::{CollectConfig, collect};
 use roamflow::navigation::read_visited_starts;
-use roamflow_world::{CameraConfig, SceneFamily, Split};
+use roamflow_world::{SceneFamily, Split};
 
 #[derive(Parser, Debug)]
 #[command(about = "Collect RoamFlow-rs expert demonstrations (Hybrid A* + RGB-D frames)")]
 struct Args {
-    /// Scene family (`apartment` or `office`).
-    #[arg(long, default_value = "apartment")]
-    family: String,
-    /// Seed split (`train`, `val` or `test`).
-    #[arg(long, default_value = "train")]
-    split: String,
-    /// Total number of trajectories.
-    #[arg(long, default_value_t = 100)]
-    episodes: usize,
-    /// Trajectories per scene.
-    #[arg(long, default_value_t = 2)]
-    episodes_per_scene: usize,
-    /// Seeds the choice of scenes and episodes.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Width and height of the square camera in pixels.
-    #[arg(long, default_value_t = 96)]
-    image_size: usize,
-    /// Worker threads (0: all cores).
+    /// Settings file (TOML or JSON of `CollectConfig`, as the `config.toml` a run writes);
+    /// the flags below override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Scene family (default apartment).
+    #[arg(long, value_parser = choice::<SceneFamily>(SceneFamily::NAMES))]
+    family: Option<SceneFamily>,
+    /// Seed split (default train).
+    #[arg(long, value_parser = choice::<Split>(Split::NAMES))]
+    split: Option<Split>,
+    /// Total number of trajectories (default 100).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Trajectories per scene (default 2).
+    #[arg(long)]
+    episodes_per_scene: Option<usize>,
+    /// Seeds the choice of scenes and episodes (default 0).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Width and height of the square camera in pixels (default 96).
+    #[arg(long)]
+    image_size: Option<usize>,
+    /// Worker threads (0, the default: all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
     /// Share of episodes that start next to a wall, facing it (recovery demonstrations;
     /// not in the paper).
-    #[arg(long, default_value_t = 0.0)]
-    recovery_starts: f32,
+    #[arg(long)]
+    recovery_starts: Option<f32>,
     /// Demonstrate from the visited states of a `navigate --visit-every` run (its
     /// `episodes.jsonl`) instead of drawing episodes.
     #[arg(long)]
@@ -58,29 +66,40 @@ struct Args {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    let family = SceneFamily::parse(&args.family)?;
-    let starts = match &args.starts {
-        Some(path) => read_visited_starts(path, family)?,
-        None => Vec::new(),
+    let mut config: CollectConfig = match &args.config {
+        Some(path) => config_file::load(path)?,
+        None => CollectConfig::default(),
     };
-    let config = CollectConfig {
-        family,
-        split: Split::parse(&args.split)?,
-        episodes: args.episodes,
-        episodes_per_scene: args.episodes_per_scene,
-        seed: args.seed,
-        camera: CameraConfig {
-            width: args.image_size,
-            height: args.image_size,
-            ..CameraConfig::default()
-        },
-        threads: args.threads,
-        recovery_starts: args.recovery_starts,
-        starts,
-        progress: true,
-        ..CollectConfig::default()
-    };
+    if let Some(v) = args.family {
+        config.family = v;
+    }
+    if let Some(v) = args.split {
+        config.split = v;
+    }
+    if let Some(v) = args.episodes {
+        config.episodes = v;
+    }
+    if let Some(v) = args.episodes_per_scene {
+        config.episodes_per_scene = v;
+    }
+    if let Some(v) = args.seed {
+        config.seed = v;
+    }
+    if let Some(size) = args.image_size {
+        config.camera.width = size;
+        config.camera.height = size;
+    }
+    if let Some(v) = args.recovery_starts {
+        config.recovery_starts = v;
+    }
+    if let Some(path) = &args.starts {
+        config.starts = read_visited_starts(path, config.family)?;
+    }
+    config.threads = args.threads;
+    config.progress = true;
     let s = collect(&config, &args.out)?;
+    // Written last: the folder must be empty when the collection starts.
+    config_file::save(&config, &args.out.join("config.toml"))?;
     println!("wrote {}", args.out.display());
     println!("trajectories: {}", s.trajectories);
     println!("frames:       {}", s.frames);

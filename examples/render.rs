@@ -21,9 +21,9 @@ use roamflow_world::preview::{PreviewRequest, SceneSource, render_preview};
     about = "Render a RoamFlow-rs scene: top-down map with an expert path, RGB and depth from the start pose"
 )]
 struct Args {
-    /// Scene family to generate (`apartment` or `office`).
-    #[arg(long, default_value = "apartment")]
-    family: String,
+    /// Scene family to generate.
+    #[arg(long, default_value = "apartment", value_parser = roamflow::cli::choice::<SceneFamily>(SceneFamily::NAMES))]
+    family: SceneFamily,
     /// Generator seed; also seeds the episode sampler.
     #[arg(long, default_value_t = 7)]
     seed: u64,
@@ -39,15 +39,9 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let source = match args.scene {
         Some(path) => SceneSource::File(path),
-        None => match SceneFamily::parse(&args.family) {
-            Ok(family) => SceneSource::Generated {
-                family,
-                seed: args.seed,
-            },
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::FAILURE;
-            }
+        None => SceneSource::Generated {
+            family: args.family,
+            seed: args.seed,
         },
     };
     match render_preview(&PreviewRequest {

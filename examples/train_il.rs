@@ -18,7 +18,8 @@
 //!     --max-steps 600 --out out/runs/small-scan
 //! ```
 //!
-//! Writes `checkpoint.rfp` (resumable), `train.csv`, `val.csv`, `curves.png`, and at the
+//! Writes `config.toml` (the effective `Stage1Config`: `--config config.toml` runs it
+//! again), `checkpoint.rfp` (resumable), `train.csv`, `val.csv`, `curves.png`, and at the
 //! end `policy.rfp` (weights and configuration) and `metrics.json` into `--out`.
 
 use std::path::PathBuf;
@@ -26,6 +27,8 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use roamflow::RoamFlowPolicy;
+use roamflow::cli::ScaleOrFile;
+use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
 use roamflow::stage1::{Stage1Config, Stage1Trainer};
@@ -42,9 +45,10 @@ struct Args {
     /// Validation dataset on held-out scenes (optional).
     #[arg(long)]
     val: Option<PathBuf>,
-    /// Scale: `tiny`, `small` or `paper`.
+    /// Scale (`tiny`, `small` or `paper`), or a settings file (TOML or JSON of
+    /// `Stage1Config`, as the `config.toml` a run writes); the flags below override it.
     #[arg(long, default_value = "small")]
-    config: String,
+    config: ScaleOrFile,
     /// Output folder.
     #[arg(long, default_value = "out/runs/stage1")]
     out: PathBuf,
@@ -67,8 +71,8 @@ struct Args {
     #[arg(long)]
     lr: Option<f64>,
     /// Seed of the run.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[arg(long)]
+    seed: Option<u64>,
     /// Start from this policy's weights (its configuration replaces `--config`'s policy).
     #[arg(long)]
     init: Option<PathBuf>,
@@ -93,8 +97,13 @@ struct Args {
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let device = DeviceSpec::parse(&args.device)?.device(true)?;
-    let mut config = Stage1Config::named(&args.config)?;
-    config.seed = args.seed;
+    let mut config = match &args.config {
+        ScaleOrFile::Scale(scale) => Stage1Config::named(scale.name())?,
+        ScaleOrFile::File(path) => config_file::load(path)?,
+    };
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
     if let Some(e) = args.epochs {
         config.epochs = e;
     }
@@ -105,7 +114,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         config.learning_rate = lr;
     }
     config.max_steps = args.max_steps.or(config.max_steps);
-    config.evaluator_only = args.evaluator_only;
+    config.evaluator_only |= args.evaluator_only;
     if let Some(p) = args.final_goal_prob {
         config.samples.final_goal_prob = p;
     }
@@ -192,6 +201,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         trainer.steps_per_epoch(),
         trainer.total_steps()
     );
+    std::fs::create_dir_all(&args.out)?;
+    config_file::save(trainer.config(), &args.out.join("config.toml"))?;
     let summary = trainer.run(&args.out, true)?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())

@@ -1,5 +1,6 @@
 //! Command-line helpers shared by the examples.
 
+use std::path::PathBuf;
 use std::str::FromStr;
 
 use clap::builder::{PossibleValuesParser, TypedValueParser};
@@ -26,4 +27,25 @@ where
     T::Err: std::fmt::Display,
 {
     PossibleValuesParser::new(names).try_map(|s| s.parse::<T>().map_err(|e| e.to_string()))
+}
+
+/// A named scale (`tiny`, `small`, `paper`) or a configuration file (TOML or JSON) in its
+/// place: what `train_il --config` takes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ScaleOrFile {
+    /// One of [`crate::policy::Scale`]'s names.
+    Scale(crate::policy::Scale),
+    /// Anything else: a file to read with [`crate::config_file::load`].
+    File(PathBuf),
+}
+
+impl FromStr for ScaleOrFile {
+    type Err = std::convert::Infallible;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Ok(match s.parse() {
+            Ok(scale) => Self::Scale(scale),
+            Err(_) => Self::File(PathBuf::from(s)),
+        })
+    }
 }

@@ -668,6 +668,41 @@ impl InferencePolicy<'_> {
     }
 }
 
+/// The named scales of every configuration: `tiny` (tests, CI: seconds), `small` (this
+/// 2-core machine: an hour or two), `paper` (the paper's sizes, for a GPU).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scale {
+    /// Tests and CI.
+    Tiny,
+    /// A CPU.
+    Small,
+    /// The paper's sizes.
+    Paper,
+}
+
+impl Scale {
+    /// The names [`FromStr`](std::str::FromStr) takes.
+    pub const NAMES: &'static [&'static str] = &["tiny", "small", "paper"];
+
+    /// The name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Tiny => "tiny",
+            Self::Small => "small",
+            Self::Paper => "paper",
+        }
+    }
+}
+
+impl std::str::FromStr for Scale {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        named_scale(s, || Self::Tiny, || Self::Small, || Self::Paper)
+    }
+}
+
 /// Picks one of the named scales `tiny`, `small`, `paper`; anything else is an error
 /// listing them.
 pub fn named_scale<T>(

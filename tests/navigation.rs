@@ -404,13 +404,11 @@ fn an_empty_or_disconnected_graph_is_an_error_not_a_panic() {
             let mut learned = LearnedAgent::new(&inference, config).unwrap();
             bench.run_scenes(&scenes, &mut [&mut learned], None, |_, _| {})
         }
-        .err()
-        .expect("an error");
+        .expect_err("an error");
         assert!(err.to_string().contains("topological"), "{err}");
         let err = bench
             .run_scenes(&scenes, &mut [&mut straight()], None, |_, _| {})
-            .err()
-            .expect("an error");
+            .expect_err("an error");
         let text = err.to_string();
         assert!(
             text.contains("topological") || text.contains("graph"),

@@ -182,14 +182,13 @@ mod tests {
         let goal = Pose2::new(3.05, 0.0, 1.6);
         let nodes = route_node_poses(&drive, goal, 1.0, 45f32.to_radians());
         let xs: Vec<f32> = nodes.iter().map(|p| p.x).collect();
-        // Start, 1, 2 m, the 3 m node moved into the turn (it came 5 cm before the turn's
-        // nodes, which replace it: one node, 90° into the turn), then the goal.
-        assert_eq!(nodes.len(), 5, "{nodes:?}");
-        for (x, want) in xs.iter().zip([0.0, 1.0, 2.0, 3.05, 3.05]) {
+        // Start, 1, 2 m, then the goal: the nodes of the in-place turn at the end replace
+        // the 3 m node (5 cm before it, one place), and the last of them is the goal pose.
+        assert_eq!(nodes.len(), 4, "{nodes:?}");
+        for (x, want) in xs.iter().zip([0.0, 1.0, 2.0, 3.05]) {
             // Within one 5 cm step (the metres are summed in floating point).
             assert!((x - want).abs() < 0.051, "{xs:?}");
         }
-        assert!((nodes[3].yaw - 1.6).abs() < 1e-5, "{:?}", nodes[3]);
         assert_eq!(*nodes.last().unwrap(), goal);
         // An in-place turn at the start leaves the start and one node after the turn.
         let mut spin: Vec<Pose2> = (0..=16)

@@ -102,8 +102,12 @@ impl StraightAgent {
     }
 }
 
-/// How far ahead along the graph's edges the straight agent steers (metres).
-pub const LOOKAHEAD_M: f32 = 0.3;
+/// How far ahead along the graph's edges the straight agent steers (metres). Pure pursuit
+/// cuts inside a curve of radius `r` by about `lookahead² / 2r`: 0.15 m keeps that near
+/// 2 cm on the expert's tightest arcs (0.5 m), inside its 5 cm margin. Chosen on 30 val
+/// episodes per family (SR apartment / office: 0.30 m 77% / 80%, 0.20 m 87% / 83%,
+/// 0.15 m 97% / 87%; `docs/results.md`, session 8).
+pub const LOOKAHEAD_M: f32 = 0.15;
 
 /// The point `ahead` metres along the polyline `points` past the robot's projection onto
 /// its first two segments (the last point if the polyline ends sooner).
