@@ -9,6 +9,10 @@
 //! same family and split) the expert demonstrates from the states the policy visited
 //! instead of drawing episodes (DAgger-style relabelling, not in the paper).
 //!
+//! With `--nearby-goals-from out/data/train64x6` the expert demonstrates from states of
+//! that dataset to goals drawn nearby in several directions, so that one view has several
+//! imitation targets that only its goal tells apart (not in the paper).
+//!
 //! Settings come from the defaults, then `--config FILE`, then the flags; the effective
 //! settings are written to `config.toml` beside the data (and into `dataset.json`). The
 //! output folder must be new or empty. Prints the summary; any error is printed with exit
@@ -20,7 +24,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use roamflow::cli::choice;
 use roamflow::config_file;
-use roamflow::dataset::{CollectConfig, collect};
+use roamflow::dataset::{CollectConfig, Dataset, NearbyGoalConfig, collect, nearby_goal_starts};
 use roamflow::navigation::read_visited_starts;
 use roamflow_world::{SceneFamily, Split};
 
@@ -60,6 +64,17 @@ struct Args {
     /// `episodes.jsonl`) instead of drawing episodes.
     #[arg(long)]
     starts: Option<PathBuf>,
+    /// Demonstrate from states of this collected dataset to goals drawn nearby in several
+    /// directions (goal-dependent imitation targets; not in the paper), instead of drawing
+    /// episodes. Family and split come from the dataset.
+    #[arg(long)]
+    nearby_goals_from: Option<PathBuf>,
+    /// With `--nearby-goals-from`: a state every this many frames (default 40).
+    #[arg(long)]
+    frame_every: Option<usize>,
+    /// With `--nearby-goals-from`: goals per state (default 3).
+    #[arg(long)]
+    goals_per_state: Option<usize>,
     /// Output folder (created; must be new or empty).
     #[arg(long, default_value = "out/dataset")]
     out: PathBuf,
@@ -94,6 +109,28 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(path) = &args.starts {
         config.starts = read_visited_starts(path, config.family)?;
+    }
+    if let Some(path) = &args.nearby_goals_from {
+        // Only the poses and scenes are needed: tiny frames keep the load light.
+        let source = Dataset::load_resized(path, [8, 8])?;
+        config.family = source.info.config.family;
+        config.split = source.info.config.split;
+        let mut nearby = NearbyGoalConfig {
+            seed: config.seed,
+            ..NearbyGoalConfig::default()
+        };
+        if let Some(v) = args.frame_every {
+            nearby.frame_every = v;
+        }
+        if let Some(v) = args.goals_per_state {
+            nearby.goals_per_state = v;
+        }
+        config.starts = nearby_goal_starts(&source, &nearby)?;
+        eprintln!(
+            "{} nearby goals from {} trajectories",
+            config.starts.len(),
+            source.trajectories.len()
+        );
     }
     config.threads = args.threads;
     config.progress = true;

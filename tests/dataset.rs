@@ -416,3 +416,90 @@ fn given_starts_are_moved_out_of_contact_and_bad_ones_are_counted_or_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn nearby_goals_give_one_state_several_demonstrations() {
+    use roamflow::dataset::{NearbyGoalConfig, nearby_goal_starts};
+    use roamflow_world::wrap_angle;
+
+    let source = collect_small("nearby-source", 2);
+    let dataset = Dataset::load(source.path()).unwrap();
+    let config = NearbyGoalConfig {
+        frame_every: 30,
+        goals_per_state: 3,
+        ..NearbyGoalConfig::default()
+    };
+    let starts = nearby_goal_starts(&dataset, &config).unwrap();
+    assert_eq!(
+        starts,
+        nearby_goal_starts(&dataset, &config).unwrap(),
+        "seeded"
+    );
+    let other = NearbyGoalConfig {
+        seed: 1,
+        ..config.clone()
+    };
+    assert_ne!(starts, nearby_goal_starts(&dataset, &other).unwrap());
+    let states: usize = dataset
+        .trajectories
+        .iter()
+        .map(|t| t.poses.len().div_ceil(config.frame_every))
+        .sum();
+    assert!(
+        starts.len() >= 2 * states,
+        "{} goals for {states} states",
+        starts.len()
+    );
+    for s in &starts {
+        let d = s.start.distance(&s.goal);
+        assert!(
+            (config.min_strides * config.stride_m - 1e-4
+                ..=config.max_strides * config.stride_m + 1e-4)
+                .contains(&d),
+            "{d} m"
+        );
+        let way = (s.goal.y - s.start.y).atan2(s.goal.x - s.start.x);
+        assert!(
+            wrap_angle(s.goal.yaw - way).abs() <= config.heading_spread_deg.to_radians() + 1e-4
+        );
+        // Every state is a recorded pose.
+        assert!(
+            dataset
+                .trajectories
+                .iter()
+                .any(|t| t.poses.contains(&s.start))
+        );
+    }
+    // The expert demonstrates them: the same first view, several futures.
+    let out = TempDir::new("nearby-demos");
+    let collect_config = CollectConfig {
+        starts: starts.clone(),
+        ..small_config(2)
+    };
+    let summary = collect(&collect_config, out.path()).unwrap();
+    assert!(summary.trajectories * 10 >= starts.len() * 9, "{summary:?}");
+    let demos = Dataset::load(out.path()).unwrap();
+    let first = &demos.trajectories[0];
+    let siblings: Vec<_> = demos
+        .trajectories
+        .iter()
+        .filter(|t| t.poses[0] == first.poses[0])
+        .collect();
+    assert!(siblings.len() >= 2, "one state, several goals");
+    assert!(
+        siblings
+            .iter()
+            .all(|t| t.frames[0].rgb == first.frames[0].rgb)
+    );
+    assert!(
+        siblings
+            .iter()
+            .any(|t| t.goal != first.goal && t.poses[5] != first.poses[5])
+    );
+    // Bad settings are refused.
+    let zero = NearbyGoalConfig {
+        goals_per_state: 0,
+        ..config
+    };
+    assert!(nearby_goal_starts(&dataset, &zero).is_err());
+}

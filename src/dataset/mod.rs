@@ -11,6 +11,10 @@
 //!
 //! The same configuration gives byte-identical files for any number of threads.
 //!
+//! [`nearby_goal_starts`] draws, from the states of a collected dataset, goals nearby in
+//! several directions for the expert to demonstrate (`collect --nearby-goals-from`), so
+//! that one view has several imitation targets that only the goal tells apart.
+//!
 //! ```
 //! use roamflow::dataset::{CollectConfig, Dataset, collect};
 //! use roamflow_world::CameraConfig;
@@ -38,6 +42,7 @@ mod collect;
 mod error;
 mod format;
 mod load;
+mod nearby;
 mod resize;
 
 pub use collect::{CollectConfig, CollectSummary, StartState, collect, recovery_start, unstuck};
@@ -48,4 +53,5 @@ pub use format::{
     trajectory_name,
 };
 pub use load::{Dataset, Frame, SceneRecord, Trajectory};
+pub use nearby::{NearbyGoalConfig, nearby_goal_starts};
 pub use resize::resize_frame;

@@ -10,8 +10,10 @@
 //!   waypoints, checked every 5 cm) comes closer than the robot radius to an obstacle;
 //! - the distance head's mean absolute error in strides;
 //! - whether the policy uses its goal: the first candidate's ADE when every sample gets
-//!   the goal image of a sample half a batch away (equal to the normal first-candidate
-//!   ADE for a policy that ignores the goal);
+//!   the goal image of a sample of another trajectory (the first one from half a batch
+//!   away on; equal to the normal first-candidate ADE for a policy that ignores the goal),
+//!   over all samples and over those whose goal lies within the action horizon (the
+//!   subgoals a graph hands out, where the goal must steer);
 //! - with a goal pose head, its bearing and heading errors (and the bearing error of the
 //!   guess "straight ahead").
 
@@ -50,14 +52,25 @@ pub struct OfflineMetrics {
     pub random_close_share: f64,
     /// Mean absolute error of the distance head, strides.
     pub distance_mae: f64,
-    /// ADE of the first candidate with the goal images shifted by half a batch (the goal
-    /// of another observation, mostly of another trajectory), metres; NaN for batches of
-    /// one.
+    /// ADE of the first candidate with the goal image of another trajectory's sample (the
+    /// first from half a batch away on), metres; NaN where no batch holds two trajectories.
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub shuffled_goal_ade_m: f64,
     /// Mean distance-head estimate with the true goals, strides.
     #[serde(default)]
     pub distance_mean: f64,
+    /// First-candidate ADE with the sample's own goal, over the samples whose goal lies
+    /// within the action horizon (distance label at most `T` strides) and that have a
+    /// sample of another trajectory in their batch, metres.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub near_goal_ade_m: f64,
+    /// The same samples with the goal of another trajectory: a policy that uses its goal
+    /// does worse here than in [`OfflineMetrics::near_goal_ade_m`].
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub near_shuffled_goal_ade_m: f64,
+    /// Samples of the two near-goal figures.
+    #[serde(default)]
+    pub near_samples: usize,
     /// Mean distance-head estimate with the shifted goals, strides (a head that uses the
     /// goal puts other trajectories' goals far away, near the cap).
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
@@ -143,6 +156,7 @@ pub fn evaluate(
     let mut spearman_sum = 0.0;
     let mut spearman_n = 0usize;
     let (mut shuffled_sum, mut shuffled_distance, mut shuffled_n) = (0.0f64, 0.0f64, 0usize);
+    let (mut near_own, mut near_other) = (0.0f64, 0.0f64);
     let has_pose_head = policy.config.encoder.goal_pose_head;
     let (mut bearing, mut bearing_ahead, mut bearing_n) = (0.0f64, 0.0f64, 0usize);
     let (mut heading, mut heading_n) = (0.0f64, 0usize);
@@ -165,15 +179,31 @@ pub fn evaluate(
                 heading_n += 1;
             }
         }
-        if chunk.len() > 1 {
-            // Half a batch away: neighbouring samples share a trajectory (and its goal).
-            let mut shifted = goals.clone();
-            shifted.rotate_left(chunk.len() / 2);
-            let other = policy.act_batch(&observations, &shifted, 1, rng)?;
-            for (s, a) in chunk.iter().zip(&other) {
-                shuffled_sum += ade(&a.candidates[0], &s.waypoints);
+        // The goal of another trajectory's sample: neighbouring samples share a trajectory
+        // (and its goal), so start half a batch away.
+        let partners = other_trajectory_partners(chunk);
+        let kept: Vec<usize> = (0..chunk.len())
+            .filter(|&i| partners[i].is_some())
+            .collect();
+        if !kept.is_empty() {
+            let kept_observations: Vec<_> = kept.iter().map(|&i| observations[i]).collect();
+            let other_goals: Vec<&[u8]> = kept
+                .iter()
+                .map(|&i| goals[partners[i].expect("kept")])
+                .collect();
+            let other = policy.act_batch(&kept_observations, &other_goals, 1, rng)?;
+            let horizon = chunk[0].waypoints.len() as f32;
+            for (&i, a) in kept.iter().zip(&other) {
+                let s = &chunk[i];
+                let shuffled = ade(&a.candidates[0], &s.waypoints);
+                shuffled_sum += shuffled;
                 shuffled_distance += a.distance as f64;
                 shuffled_n += 1;
+                if s.kind.imitated() && s.distance <= horizon {
+                    near_own += ade(&actions[i].candidates[0], &s.waypoints);
+                    near_other += shuffled;
+                    m.near_samples += 1;
+                }
             }
         }
         for (s, a) in chunk.iter().zip(&actions) {
@@ -227,6 +257,8 @@ pub fn evaluate(
     m.shuffled_goal_ade_m = per_shuffled(shuffled_sum);
     m.shuffled_goal_distance_mean = per_shuffled(shuffled_distance);
     let per = |v: f64, n: usize| if n > 0 { v / n as f64 } else { f64::NAN };
+    m.near_goal_ade_m = per(near_own, m.near_samples);
+    m.near_shuffled_goal_ade_m = per(near_other, m.near_samples);
     m.goal_bearing_error_deg = per(bearing, bearing_n);
     m.goal_bearing_error_ahead_deg = per(bearing_ahead, bearing_n);
     m.goal_heading_error_deg = per(heading, heading_n);
@@ -238,9 +270,51 @@ pub fn evaluate(
     Ok(m)
 }
 
+/// For each sample of a batch, the first sample of another trajectory from half a batch
+/// away on (cyclically), if any.
+fn other_trajectory_partners(chunk: &[Sample]) -> Vec<Option<usize>> {
+    let n = chunk.len();
+    (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|k| (i + n / 2 + k) % n)
+                .find(|&j| chunk[j].index.trajectory != chunk[i].index.trajectory)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shuffled_goals_come_from_another_trajectory() {
+        use super::super::samples::{GoalKind, SampleIndex};
+        let sample = |trajectory: usize| Sample {
+            index: SampleIndex {
+                trajectory,
+                frame: 0,
+            },
+            goal_trajectory: trajectory,
+            goal_frame: 1,
+            kind: GoalKind::Ahead,
+            pose: Pose2::default(),
+            waypoints: Vec::new(),
+            normalized: Vec::new(),
+            distance: 1.0,
+            goal_pose: None,
+        };
+        // Half a batch away is sample 2 (trajectory 0 again for sample 0): the next one of
+        // another trajectory is taken instead.
+        let chunk: Vec<Sample> = [0, 0, 0, 1].into_iter().map(sample).collect();
+        assert_eq!(
+            other_trajectory_partners(&chunk),
+            vec![Some(3), Some(3), Some(3), Some(1)]
+        );
+        // One trajectory only: no partner at all.
+        let same: Vec<Sample> = [4, 4].into_iter().map(sample).collect();
+        assert_eq!(other_trajectory_partners(&same), vec![None, None]);
+    }
 
     #[test]
     fn metrics_with_nan_survive_json() {
