@@ -24,22 +24,26 @@ use roamflow_meanflow::toy::{ToyConfig, run_comparison, write_outputs};
 #[derive(Parser, Debug)]
 #[command(about = "MeanFlow vs flow matching on eight 2-D Gaussians: distances and scatter plots")]
 struct Args {
+    /// Settings file (TOML or JSON of `ToyConfig`, as the `config.toml` a run writes;
+    /// default: `ToyConfig::small()`); the flags below override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Training steps of each model.
-    #[arg(long, default_value_t = ToyConfig::small().train_steps)]
-    steps: usize,
+    #[arg(long)]
+    steps: Option<usize>,
     /// Batch size.
-    #[arg(long, default_value_t = ToyConfig::small().batch_size)]
-    batch: usize,
+    #[arg(long)]
+    batch: Option<usize>,
     /// Share of each MeanFlow batch with r != t.
-    #[arg(long, default_value_t = ToyConfig::small().meanflow.ratio_r_neq_t)]
-    ratio: f64,
+    #[arg(long)]
+    ratio: Option<f64>,
     /// How MeanFlow's du/dt is computed: `exact`, `fd` (central difference, eps 3e-3) or
     /// `alpha:A` (the alpha-Flow target with alpha = A).
-    #[arg(long, default_value = "exact")]
-    jvp: String,
+    #[arg(long)]
+    jvp: Option<String>,
     /// Seed of weights, data, noise and evaluation.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[arg(long)]
+    seed: Option<u64>,
     /// Compute device (`flex`, `ndarray`, `cuda[:N]`, `wgpu`).
     #[arg(long, default_value = "flex")]
     device: String,
@@ -62,14 +66,29 @@ fn parse_jvp(s: &str) -> Result<JvpMethod, String> {
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let device = DeviceSpec::parse(&args.device)?.device(false)?;
-    let mut config = ToyConfig::small();
-    config.train_steps = args.steps;
-    config.batch_size = args.batch;
-    config.meanflow.ratio_r_neq_t = args.ratio;
-    config.meanflow.jvp = parse_jvp(&args.jvp)?;
-    config.seed = args.seed;
-    config.model.seed = args.seed;
-    config.trainer.seed = args.seed;
+    let mut config: ToyConfig = match &args.config {
+        Some(path) => roamflow::config_file::load(path)?,
+        None => ToyConfig::small(),
+    };
+    if let Some(v) = args.steps {
+        config.train_steps = v;
+    }
+    if let Some(v) = args.batch {
+        config.batch_size = v;
+    }
+    if let Some(v) = args.ratio {
+        config.meanflow.ratio_r_neq_t = v;
+    }
+    if let Some(v) = &args.jvp {
+        config.meanflow.jvp = parse_jvp(v)?;
+    }
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+        config.model.seed = seed;
+        config.trainer.seed = seed;
+    }
+    std::fs::create_dir_all(&args.out)?;
+    roamflow::config_file::save(&config, &args.out.join("config.toml"))?;
 
     let steps = config.train_steps as u64;
     let bar = ProgressBar::new(2 * steps);
