@@ -143,7 +143,8 @@ impl BenchmarkConfig {
                 "episodes, episodes_per_scene and image_size must be >= 1",
             ));
         }
-        self.route.validate()
+        self.route.validate()?;
+        self.coverage.validate()
     }
 }
 
@@ -202,6 +203,14 @@ pub struct SceneStream<'b> {
     camera: CameraConfig,
     k: u64,
     drawn: usize,
+    scenes_passed_over: usize,
+}
+
+impl SceneStream<'_> {
+    /// Scenes passed over so far because their coverage graph could not be recorded.
+    pub fn scenes_passed_over(&self) -> usize {
+        self.scenes_passed_over
+    }
 }
 
 impl Iterator for SceneStream<'_> {
@@ -234,7 +243,25 @@ impl SceneStream<'_> {
                 continue;
             };
             let camera = Camera::new(world.scene(), self.camera)?;
-            let prepared = self.prepare_scene(name, seed, world, camera)?;
+            // A scene whose coverage graph cannot be recorded (no tour found a route) is
+            // passed over like one that does not generate: the settings were checked up
+            // front, so this is the scene's doing.
+            let coverage = match config.graph {
+                GraphKind::Coverage => {
+                    let Ok(graph) = build_graph(
+                        &world,
+                        &camera,
+                        &config.coverage,
+                        &mut stream(config.seed, seed),
+                    ) else {
+                        self.scenes_passed_over += 1;
+                        continue;
+                    };
+                    Some(Rc::new(graph))
+                }
+                GraphKind::Route => None,
+            };
+            let prepared = self.prepare_scene(name, seed, world, camera, coverage)?;
             if prepared.episodes.is_empty() && prepared.skipped == 0 {
                 continue;
             }
@@ -249,6 +276,7 @@ impl SceneStream<'_> {
         seed: u64,
         world: World,
         camera: Camera,
+        coverage: Option<Rc<RecordedGraph>>,
     ) -> Result<PreparedScene> {
         let config = self.config;
         // Episodes stay on the navmesh piece the coverage graph is recorded on (its first
@@ -257,15 +285,6 @@ impl SceneStream<'_> {
         let piece = navmesh
             .sample_point(&mut stream(config.seed, seed))
             .and_then(|p| navmesh.piece_of(p));
-        let coverage = match config.graph {
-            GraphKind::Coverage => Some(Rc::new(build_graph(
-                &world,
-                &camera,
-                &config.coverage,
-                &mut stream(config.seed, seed),
-            )?)),
-            GraphKind::Route => None,
-        };
         let mut rng = stream(config.seed ^ EPISODE_SALT, seed);
         let mut episodes = Vec::new();
         let mut skipped = 0;
@@ -371,6 +390,7 @@ impl Benchmark {
             },
             k: 0,
             drawn: 0,
+            scenes_passed_over: 0,
         }
     }
 

@@ -14,10 +14,10 @@ const BLUE: [u8; 3] = [0, 114, 178];
 const ORANGE: [u8; 3] = [230, 159, 0];
 const GREEN: [u8; 3] = [0, 158, 115];
 const RED: [u8; 3] = [213, 94, 0];
-const EDGE: [u8; 3] = [200, 200, 230];
+const EDGE: [u8; 3] = [140, 140, 205];
 
 /// Candidates in grey and the chosen one in orange at some decisions, the executed path in
-/// blue, the graph's edges in pale blue, start green, goal red.
+/// blue, the graph's edges in lilac, start green, goal red.
 pub(crate) fn draw_episode(
     scene: &PreparedScene,
     e: &PreparedEpisode,
@@ -30,7 +30,7 @@ pub(crate) fn draw_episode(
     let node_poses = &e.graph.poses;
     for edge in e.graph.graph.map.edges() {
         if let (Some(pa), Some(pb)) = (node_poses.get(edge.a), node_poses.get(edge.b)) {
-            top.draw_path(&[pa.position(), pb.position()], EDGE, 1.0);
+            top.draw_path(&[pa.position(), pb.position()], EDGE, 1.5);
         }
     }
     for snapshot in &log.snapshots {

@@ -64,6 +64,25 @@ impl Default for GraphConfig {
     }
 }
 
+impl GraphConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        if self.traversals == 0 || self.stops_per_traversal == 0 || self.views == 0 {
+            return Err(Error::config(
+                "coverage",
+                "traversals, stops_per_traversal and views must be >= 1",
+            ));
+        }
+        if !(self.node_spacing_m > 0.0 && self.connect_radius_m >= 0.0) {
+            return Err(Error::config(
+                "coverage.node_spacing_m / connect_radius_m",
+                "must be positive / >= 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The images of a node: what the robot recorded there.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NodeViews {
@@ -269,15 +288,7 @@ pub fn build_graph(
     config: &GraphConfig,
     rng: &mut impl Rng,
 ) -> Result<RecordedGraph> {
-    if config.traversals == 0 || config.stops_per_traversal == 0 || config.views == 0 {
-        return Err(Error::config(
-            "graph",
-            "traversals, stops_per_traversal and views must be >= 1",
-        ));
-    }
-    if !(config.node_spacing_m > 0.0 && config.connect_radius_m >= 0.0) {
-        return Err(Error::config("graph.node_spacing_m", "must be positive"));
-    }
+    config.validate()?;
     let navmesh = world.navmesh();
     // All tours stay on the largest-area piece the first point falls in.
     let anchor = navmesh

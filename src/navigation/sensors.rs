@@ -4,7 +4,15 @@
 //!
 //! [`Sensors`] keeps the true pose in a private field: the camera renders from it and
 //! odometry reports it relative to the episode's start, and no agent can read it in the
-//! world frame. The boundary is the type system's, not a convention:
+//! world frame. The boundary is the type system's, not a convention: odometry is there,
+//!
+//! ```
+//! fn where_am_i(sensors: &roamflow::navigation::Sensors<'_>) -> roamflow_world::Pose2 {
+//!     sensors.odometry()
+//! }
+//! ```
+//!
+//! the pose is not:
 //!
 //! ```compile_fail
 //! fn peek(sensors: &roamflow::navigation::Sensors<'_>) -> roamflow_world::Pose2 {

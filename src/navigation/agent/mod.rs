@@ -31,7 +31,22 @@ pub use super::sensors::{Sensors, Truth};
 use crate::error::Result;
 
 /// What an agent is given for an episode: what a robot deployed with a pre-built
-/// topological map has. There is no pose here, of the robot, the goal or the nodes.
+/// topological map has. There is no pose here, of the robot, the goal or the nodes: an
+/// agent reads the goal image,
+///
+/// ```
+/// fn goal_of<'a>(task: &roamflow::navigation::Task<'a>) -> &'a [u8] {
+///     task.goal_rgb
+/// }
+/// ```
+///
+/// and cannot read the goal pose:
+///
+/// ```compile_fail
+/// fn goal_of(task: &roamflow::navigation::Task<'_>) -> roamflow_world::Pose2 {
+///     task.goal // no such field: the goal is an image
+/// }
+/// ```
 pub struct Task<'a> {
     /// The goal image (RGB, HWC, the policy's size).
     pub goal_rgb: &'a [u8],
