@@ -7,7 +7,10 @@
 //! ```
 //!
 //! Prints the metrics as JSON (see `roamflow::stage1::OfflineMetrics`), computed on the
-//! held-out samples whose goals the expert's waypoints lead to.
+//! held-out samples whose goals the expert's waypoints lead to; with `--out DIR` also
+//! writes them, and the settings (`config.toml`, which `--config` reads back), there. The
+//! goal-use figures are `random_ade_m` against `shuffled_goal_ade_m` (all samples) and
+//! `near_goal_ade_m` against `near_shuffled_goal_ade_m` (goals within the action horizon).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -16,43 +19,104 @@ use clap::Parser;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow::RoamFlowPolicy;
+use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
 use roamflow::stage1::{Stage1Config, distance_fields, evaluate, validation_samples};
+use serde::{Deserialize, Serialize};
+
+/// What an offline evaluation depends on (the `config.toml` a run with `--out` writes).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+struct OfflineConfig {
+    /// Policy checkpoint.
+    checkpoint: PathBuf,
+    /// Held-out dataset (written by the `collect` example).
+    val: PathBuf,
+    /// Held-out samples.
+    samples: usize,
+    /// Candidates per sample.
+    candidates: usize,
+    /// Seed of the samples' goals and of the sampling noise.
+    seed: u64,
+    /// Compute device: flex, ndarray, cuda[:N], wgpu.
+    device: String,
+}
+
+impl Default for OfflineConfig {
+    fn default() -> Self {
+        Self {
+            checkpoint: PathBuf::from("checkpoints/roamflow-small-il.rfp"),
+            val: PathBuf::from("out/data/val64b"),
+            samples: 256,
+            candidates: 8,
+            seed: 0,
+            device: "flex".into(),
+        }
+    }
+}
 
 #[derive(Parser, Debug)]
 #[command(about = "Offline metrics of a policy on held-out demonstrations")]
 struct Args {
-    /// Policy checkpoint.
+    /// Settings file (TOML or JSON); the flags below override it.
     #[arg(long)]
-    checkpoint: PathBuf,
-    /// Held-out dataset (written by the `collect` example).
+    config: Option<PathBuf>,
+    /// Policy checkpoint (default: the shipped one).
     #[arg(long)]
-    val: PathBuf,
-    /// Held-out samples.
-    #[arg(long, default_value_t = 256)]
-    samples: usize,
-    /// Candidates per sample.
-    #[arg(long, default_value_t = 8)]
-    candidates: usize,
-    /// Seed of the samples' goals and of the sampling noise.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    checkpoint: Option<PathBuf>,
+    /// Held-out dataset (default `out/data/val64b`).
+    #[arg(long)]
+    val: Option<PathBuf>,
+    /// Held-out samples (default 256).
+    #[arg(long)]
+    samples: Option<usize>,
+    /// Candidates per sample (default 8).
+    #[arg(long)]
+    candidates: Option<usize>,
+    /// Seed of the samples' goals and of the sampling noise (default 0).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Compute device: flex, ndarray, cuda[:N], wgpu.
-    #[arg(long, default_value = "flex")]
-    device: String,
+    #[arg(long)]
+    device: Option<String>,
+    /// Also write `config.toml` and `metrics.json` into this folder.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    let device = DeviceSpec::parse(&args.device)?.device(false)?;
-    let policy = RoamFlowPolicy::load(&args.checkpoint, &device)?;
+    let mut c: OfflineConfig = match &args.config {
+        Some(path) => config_file::load(path)?,
+        None => OfflineConfig::default(),
+    };
+    if let Some(v) = args.checkpoint {
+        c.checkpoint = v;
+    }
+    if let Some(v) = args.val {
+        c.val = v;
+    }
+    if let Some(v) = args.samples {
+        c.samples = v;
+    }
+    if let Some(v) = args.candidates {
+        c.candidates = v;
+    }
+    if let Some(v) = args.seed {
+        c.seed = v;
+    }
+    if let Some(v) = args.device {
+        c.device = v;
+    }
+    let device = DeviceSpec::parse(&c.device)?.device(false)?;
+    let policy = RoamFlowPolicy::load(&c.checkpoint, &device)?;
     let config = Stage1Config {
         policy: policy.config.clone(),
-        val_samples: args.samples,
-        seed: args.seed,
+        val_samples: c.samples,
+        seed: c.seed,
         ..Stage1Config::default()
     };
-    let val = Dataset::load_resized(&args.val, policy.config.image_size())?;
+    let val = Dataset::load_resized(&c.val, policy.config.image_size())?;
     let samples: Vec<_> = validation_samples(&val, &config)?
         .into_iter()
         .filter(|s| s.kind.imitated())
@@ -62,13 +126,19 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         &val,
         &distance_fields(&val)?,
         &samples,
-        args.candidates,
+        c.candidates,
         &config.target,
         config.robot_radius,
         32,
-        &mut ChaCha8Rng::seed_from_u64(args.seed),
+        &mut ChaCha8Rng::seed_from_u64(c.seed),
     )?;
-    println!("{}", serde_json::to_string_pretty(&metrics)?);
+    let text = serde_json::to_string_pretty(&metrics)?;
+    if let Some(out) = &args.out {
+        std::fs::create_dir_all(out)?;
+        config_file::save(&c, &out.join("config.toml"))?;
+        std::fs::write(out.join("metrics.json"), &text)?;
+    }
+    println!("{text}");
     Ok(())
 }
 
