@@ -4,7 +4,7 @@
 //! RGB-D frame and a goal image it proposes several future trajectories with a single
 //! MeanFlow network pass, scores them with a learned evaluator and drives the best one.
 //! This root package composes the component crates under `crates/` into the policy, the
-//! datasets, the two training stages, the navigation loop and the evaluation harness.
+//! datasets, the two training stages, the navigation loop and the benchmark.
 //!
 //! What is here today:
 //! - [`device`]: the runtime choice of compute device (`flex`, `ndarray`, `cuda:N`, `wgpu`)
@@ -16,8 +16,9 @@
 //!   head, with `act` and one-file checkpoints.
 //! - [`stage1`]: imitation learning (the paper's Stage I) with resumable checkpoints,
 //!   curves and offline metrics.
-//! - [`navigation`]: the topological graph, the closed-loop navigation at 10 Hz and the
-//!   evaluation harness (SR, SPL, CR, inference time; expert and straight-line rows).
+//! - [`navigation`]: topological graphs (route and coverage), agents that see what a robot
+//!   sees (the learned one, the expert and straight-line references), and the benchmark
+//!   that runs them at 10 Hz on identical episodes (SR, SPL, CR, inference time).
 //! - [`plot`]: PNG line charts of training curves.
 //! - [`config_file`]: the config structs as TOML or JSON files, read strictly.
 //!

@@ -150,7 +150,7 @@ impl EpisodeResult {
 }
 
 /// The visited states of every episode in a `navigate` run's `episodes.jsonl` (written
-/// with [`HarnessConfig::visit_every`](super::HarnessConfig::visit_every)), as
+/// with [`BenchmarkConfig::visit_every`](super::BenchmarkConfig::visit_every)), as
 /// [`EpisodeResult::visited_starts`] gives them. A state carries only its scene's seed, so
 /// the run must be of `family`: an episode from another family's scene is an error, and so
 /// is a file without any visited state.
