@@ -171,3 +171,51 @@ fn every_goal_kind_has_its_label() {
         }
     }
 }
+
+#[test]
+fn the_observation_and_its_goal_share_one_photometric_jitter() {
+    use roamflow::stage1::Augmentation;
+    use roamflow::stage1::samples::batch_images;
+    let tmp = TempDir::new("jitter");
+    let config = CollectConfig {
+        episodes: 1,
+        seed: 2,
+        camera: CameraConfig {
+            width: 16,
+            height: 16,
+            ..CameraConfig::default()
+        },
+        ..CollectConfig::default()
+    };
+    collect(&config, tmp.path()).unwrap();
+    let data = Dataset::load(tmp.path()).unwrap();
+    let worlds = scene_worlds(&data).unwrap();
+    let index = sample_indices(&data)[3];
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut sample = draw_sample(
+        &data,
+        &ActionSpace::default(),
+        &SampleConfig::default(),
+        worlds.as_slice(),
+        index,
+        &mut rng,
+    )
+    .unwrap();
+    // The goal is the observation's own frame: with one draw for both halves, the two
+    // jittered images stay equal (two independent draws would light them differently).
+    sample.goal_trajectory = index.trajectory;
+    sample.goal_frame = index.frame;
+    let augment = Augmentation {
+        depth_noise_m: 0.0,
+        ..Augmentation::default()
+    };
+    let raw = &data.trajectories[index.trajectory].frames[index.frame].rgb;
+    for seed in 0..8 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let images = batch_images(&data, &[sample.clone()], Some(&augment), &mut rng);
+        assert_eq!(images.rgb[0], images.goal[0], "seed {seed}");
+        if seed == 0 {
+            assert_ne!(&images.rgb[0], raw, "the jitter did change the light");
+        }
+    }
+}

@@ -21,7 +21,10 @@ pub struct Stage1Config {
     pub warmup_steps: usize,
     /// AdamW weight decay.
     pub weight_decay: f32,
-    /// Global gradient-norm clip.
+    /// Global gradient-norm clip: the imitation update's gradients (and, separately, the
+    /// evaluator's) are scaled by one factor so that their joint L2 norm is at most this
+    /// ([`clip`](super::clip); until 2026-12-16 it was burn's per-tensor clip, whatever
+    /// this doc said).
     pub grad_clip_norm: Option<f32>,
     /// Samples per step.
     pub batch_size: usize,

@@ -5,6 +5,7 @@
 //!   augmentation;
 //! - [`Stage1Trainer`]: the training loop with resumable checkpoints, curves (CSV, PNG) and
 //!   validation on held-out scenes;
+//! - [`clip`]: gradient clipping by the global norm;
 //! - [`metrics`]: offline metrics (waypoint errors, the evaluator's rank correlation, close
 //!   calls).
 //!
@@ -23,6 +24,7 @@
 //! # Ok::<(), roamflow::Error>(())
 //! ```
 
+pub mod clip;
 pub mod config;
 pub mod metrics;
 pub mod samples;

@@ -21,8 +21,8 @@
 //! - a *negative* ([`SampleConfig::other_scene_goal_prob`]): a frame of another scene,
 //!   labelled with the cap.
 //!
-//! Augmentation (optional, seeded): per-image brightness and contrast jitter on the RGB
-//! observation and goal, and Gaussian noise on the depth.
+//! Augmentation (optional, seeded): brightness and contrast jitter, one draw per sample for
+//! both the RGB observation and its goal, and Gaussian noise on the depth.
 
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -404,8 +404,12 @@ pub fn batch_images(
         let mut depth = frame.depth.clone();
         let mut goal_rgb = goal.rgb.clone();
         if let Some(a) = augment.filter(|a| a.enabled) {
-            jitter(&mut rgb, a, rng);
-            jitter(&mut goal_rgb, a, rng);
+            // One draw for both halves of the 6-channel input: deployment shows the
+            // observation and the goal under the same light, and an independent offset is as
+            // large as a one-stride change of view.
+            let (brightness, contrast) = draw_jitter(a, rng);
+            apply_jitter(&mut rgb, brightness, contrast);
+            apply_jitter(&mut goal_rgb, brightness, contrast);
             if a.depth_noise_m > 0.0 {
                 let noise = Normal::new(0.0f32, a.depth_noise_m).expect("checked sigma");
                 for d in depth.iter_mut() {
@@ -420,7 +424,8 @@ pub fn batch_images(
     out
 }
 
-fn jitter(rgb: &mut [u8], a: &Augmentation, rng: &mut impl Rng) {
+/// A brightness offset (in 0–255 units) and a contrast factor drawn from `a`'s ranges.
+fn draw_jitter(a: &Augmentation, rng: &mut impl Rng) -> (f32, f32) {
     let b = if a.brightness > 0.0 {
         rng.random_range(-a.brightness..=a.brightness) * 255.0
     } else {
@@ -431,8 +436,12 @@ fn jitter(rgb: &mut [u8], a: &Augmentation, rng: &mut impl Rng) {
     } else {
         1.0
     };
+    (b, c)
+}
+
+fn apply_jitter(rgb: &mut [u8], brightness: f32, contrast: f32) {
     for v in rgb.iter_mut() {
-        *v = ((*v as f32 - 128.0) * c + 128.0 + b)
+        *v = ((*v as f32 - 128.0) * contrast + 128.0 + brightness)
             .round()
             .clamp(0.0, 255.0) as u8;
     }

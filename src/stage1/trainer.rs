@@ -26,7 +26,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::record::OptimizerRecord;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
@@ -40,6 +39,7 @@ use roamflow_world::collision::CollisionWorld;
 use roamflow_world::{DistanceField, World, distance_field::DEFAULT_CELL};
 use serde::{Deserialize, Serialize};
 
+use super::clip::clip_global_norm;
 use super::config::Stage1Config;
 use super::metrics::{OfflineMetrics, RobotFrameClearance, evaluate};
 use super::samples::{BatchImages, Sample, SampleIndex, batch_images, draw_sample, sample_indices};
@@ -407,10 +407,9 @@ impl<'a> Stage1Trainer<'a> {
                 ),
             ));
         }
-        let mut adamw = AdamWConfig::new().with_weight_decay(config.weight_decay);
-        if let Some(c) = config.grad_clip_norm {
-            adamw = adamw.with_grad_clipping(Some(GradientClippingConfig::Norm(c)));
-        }
+        // Clipping is by the global norm, before each optimizer step (`clip`), not burn's
+        // per-tensor clip.
+        let adamw = AdamWConfig::new().with_weight_decay(config.weight_decay);
         let mut optimizer = adamw.clone().init();
         let mut evaluator_optimizer = adamw.init();
         if let Some((main, evaluator)) = optimizer_records {
@@ -739,8 +738,12 @@ impl<'a> Stage1Trainer<'a> {
         // imitation losses, φ by the regression, each with its own AdamW state and
         // gradient clipping (the evaluator's larger gradients must not shrink the others').
         let mut grads = losses.total.backward();
-        let evaluator_grads = GradientsParams::from_module(&mut grads, &policy.evaluator);
-        let main_grads = GradientsParams::from_module(&mut grads, &policy);
+        let mut evaluator_grads = GradientsParams::from_module(&mut grads, &policy.evaluator);
+        let mut main_grads = GradientsParams::from_module(&mut grads, &policy);
+        if let Some(max_norm) = self.config.grad_clip_norm {
+            clip_global_norm(&policy, &mut main_grads, max_norm);
+            clip_global_norm(&policy.evaluator, &mut evaluator_grads, max_norm);
+        }
         let policy = if self.config.evaluator_only {
             policy
         } else {
