@@ -1,0 +1,58 @@
+//! One Stage I training step of the shipped checkpoint with its last run's settings (the
+//! `small` scale: batch 32, 64x64, three width-0.5 backbones with BatchNorm, the depth-scan
+//! evaluator and the goal pose head): the figure the Stage I issue's speed target is about.
+//!
+//! ```sh
+//! cargo bench --bench stage1_step
+//! ```
+//!
+//! The data are a small collection made in a temporary folder at start-up (24 episodes).
+
+#![allow(missing_docs)] // criterion_group! generates an undocumented function
+
+use burn::tensor::Device;
+use criterion::{Criterion, criterion_group, criterion_main};
+use roamflow::RoamFlowPolicy;
+use roamflow::dataset::{CollectConfig, Dataset, collect};
+use roamflow::stage1::{Stage1Config, Stage1Trainer};
+use roamflow_world::CameraConfig;
+
+fn stage1_step(c: &mut Criterion) {
+    let dir = std::env::temp_dir().join(format!("roamflow-bench-stage1-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let collection = CollectConfig {
+        episodes: 24,
+        episodes_per_scene: 4,
+        camera: CameraConfig {
+            width: 64,
+            height: 64,
+            ..CameraConfig::default()
+        },
+        ..CollectConfig::default()
+    };
+    collect(&collection, &dir).expect("collect the bench data");
+    let data = Dataset::load(&dir).expect("load the bench data");
+    // The shipped checkpoint and its last run's settings (checkpoints/README.md): the
+    // depth-scan evaluator, the goal pose head, nearer goals.
+    let device = Device::flex().autodiff();
+    let policy = RoamFlowPolicy::load("checkpoints/roamflow-small-il.rfp", &device.clone().inner())
+        .expect("the shipped checkpoint");
+    let mut config = Stage1Config::small();
+    config.policy = policy.config.clone();
+    config.goal_pose_weight = 1.0;
+    config.samples.final_goal_prob = 0.1;
+    config.samples.max_goal_strides = 12;
+    config.epochs = 1_000;
+    let mut trainer =
+        Stage1Trainer::from_policy(config, policy, &data, None, &device).expect("a trainer");
+    let mut group = c.benchmark_group("stage1");
+    group.sample_size(10);
+    group.bench_function("small_step_batch32_64px", |b| {
+        b.iter(|| trainer.step().expect("a step"))
+    });
+    group.finish();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+criterion_group!(benches, stage1_step);
+criterion_main!(benches);
