@@ -459,3 +459,31 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
         fitted.valid().goal_poses(&[obs], &[goal]).unwrap()
     );
 }
+
+#[test]
+fn global_gradient_clipping_is_an_option_that_changes_the_steps() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new("clip");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let device = Device::flex().autodiff();
+    let run = |global: bool| {
+        let config = Stage1Config {
+            max_steps: Some(3),
+            grad_clip_norm: Some(0.05),
+            grad_clip_global: global,
+            ..Stage1Config::tiny()
+        };
+        let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
+        let losses: Vec<f64> = (0..3).map(|_| trainer.step().unwrap().loss).collect();
+        assert!(losses.iter().all(|l| l.is_finite()), "{losses:?}");
+        losses
+    };
+    let per_tensor = run(false);
+    let global = run(true);
+    // The first loss comes before any update; the later ones see the clipped steps.
+    assert_eq!(per_tensor[0], global[0]);
+    assert_ne!(per_tensor[2], global[2]);
+    // Not set, it reads as off: old checkpoints' configurations keep their behaviour.
+    let old: Stage1Config = serde_json::from_str("{}").unwrap();
+    assert!(!old.grad_clip_global);
+}

@@ -21,11 +21,17 @@ pub struct Stage1Config {
     pub warmup_steps: usize,
     /// AdamW weight decay.
     pub weight_decay: f32,
-    /// Global gradient-norm clip: the imitation update's gradients (and, separately, the
-    /// evaluator's) are scaled by one factor so that their joint L2 norm is at most this
-    /// ([`clip`](super::clip); until 2026-12-16 it was burn's per-tensor clip, whatever
-    /// this doc said).
+    /// Gradient-norm clip. By default per parameter tensor (burn's
+    /// `GradientClippingConfig::Norm`: each tensor's gradient is scaled to at most this
+    /// norm on its own; the doc called it global until 2026-12-16, and every run so far
+    /// used it); with [`Stage1Config::grad_clip_global`], by the global norm.
     pub grad_clip_norm: Option<f32>,
+    /// Clip by the global norm instead ([`clip`](super::clip)): the imitation update's
+    /// gradients (and, separately, the evaluator's) scaled by one factor so that their joint
+    /// L2 norm is at most [`Stage1Config::grad_clip_norm`], which keeps the update's
+    /// direction. Default false (not yet measured on a run: at the same limit it is much
+    /// stricter, a tiny run learns its goal pose head more slowly).
+    pub grad_clip_global: bool,
     /// Samples per step.
     pub batch_size: usize,
     /// Passes over the training samples.
@@ -88,6 +94,7 @@ impl Stage1Config {
             warmup_steps: 0,
             weight_decay: 1e-6,
             grad_clip_norm: Some(1.0),
+            grad_clip_global: false,
             batch_size: 128,
             epochs: 25,
             max_steps: None,

@@ -26,6 +26,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
+use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::record::OptimizerRecord;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
@@ -407,9 +408,11 @@ impl<'a> Stage1Trainer<'a> {
                 ),
             ));
         }
-        // Clipping is by the global norm, before each optimizer step (`clip`), not burn's
-        // per-tensor clip.
-        let adamw = AdamWConfig::new().with_weight_decay(config.weight_decay);
+        // Per-tensor clipping is the optimizer's; the global one happens before each step.
+        let mut adamw = AdamWConfig::new().with_weight_decay(config.weight_decay);
+        if let Some(c) = config.grad_clip_norm.filter(|_| !config.grad_clip_global) {
+            adamw = adamw.with_grad_clipping(Some(GradientClippingConfig::Norm(c)));
+        }
         let mut optimizer = adamw.clone().init();
         let mut evaluator_optimizer = adamw.init();
         if let Some((main, evaluator)) = optimizer_records {
@@ -740,7 +743,11 @@ impl<'a> Stage1Trainer<'a> {
         let mut grads = losses.total.backward();
         let mut evaluator_grads = GradientsParams::from_module(&mut grads, &policy.evaluator);
         let mut main_grads = GradientsParams::from_module(&mut grads, &policy);
-        if let Some(max_norm) = self.config.grad_clip_norm {
+        if let Some(max_norm) = self
+            .config
+            .grad_clip_norm
+            .filter(|_| self.config.grad_clip_global)
+        {
             clip_global_norm(&policy, &mut main_grads, max_norm);
             clip_global_norm(&policy.evaluator, &mut evaluator_grads, max_norm);
         }
