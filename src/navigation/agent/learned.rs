@@ -160,10 +160,6 @@ enum Target {
     Goal,
 }
 
-/// Strides of the distance head, in metres (the action space's waypoint spacing), for the
-/// oracle's geodesic distances.
-pub(crate) const STRIDE_M: f32 = 0.25;
-
 /// How the learned agent localizes; the truth is given only to privileged variants.
 trait Localize {
     /// The name suffix in the results.
@@ -289,7 +285,7 @@ impl Localize for OracleLocalization {
 
     fn locate(
         &self,
-        _policy: &InferencePolicy<'_>,
+        policy: &InferencePolicy<'_>,
         nav: &mut Navigator,
         task: &Task<'_>,
         _frame: &RgbdFrame,
@@ -297,7 +293,10 @@ impl Localize for OracleLocalization {
         truth: Option<&Truth<'_>>,
     ) -> Result<Subgoal> {
         let truth = truth.ok_or_else(no_truth)?;
-        let mut model = PoseDistance { truth };
+        let mut model = PoseDistance {
+            truth,
+            stride_m: policy.policy().config.actions.spacing_m,
+        };
         match start {
             Some(goal) => nav.start(&task.graph.map, &mut model, &truth.pose, goal),
             None => nav.update(&task.graph.map, &mut model, &truth.pose),
@@ -740,9 +739,11 @@ impl DistanceModel<NodeViews, Query<'_>> for HeadDistance<'_> {
 }
 
 /// The truth as a distance model: geodesic distance from the robot to each node's
-/// recording pose (straight-line where the robot is off the navmesh), in strides.
+/// recording pose (straight-line where the robot is off the navmesh), in strides of
+/// `stride_m` (the action space's waypoint spacing, the distance head's unit).
 pub(crate) struct PoseDistance<'a, 't> {
     pub(crate) truth: &'a Truth<'t>,
+    pub(crate) stride_m: f32,
 }
 
 impl DistanceModel<NodeViews, Pose2> for PoseDistance<'_, '_> {
@@ -766,7 +767,7 @@ impl DistanceModel<NodeViews, Pose2> for PoseDistance<'_, '_> {
                             .geodesic_distance(pose.position(), q.position())
                             .unwrap_or_else(|| pose.position().distance(q.position()))
                     })
-                    .map_or(f32::INFINITY, |d| d / STRIDE_M)
+                    .map_or(f32::INFINITY, |d| d / self.stride_m)
             })
             .collect())
     }

@@ -17,6 +17,7 @@ use roamflow_world::{ExpertConfig, HybridAStar, Vec2, wrap_angle};
 
 use super::learned::{PoseDistance, topo};
 use super::{AgentLog, Command, PrivilegedAgent, Sensors, Task, Truth};
+use crate::actions::ActionSpace;
 use crate::error::{Error, Result};
 
 /// The Hybrid A* expert replaying its plan.
@@ -171,7 +172,10 @@ impl PrivilegedAgent for StraightAgent {
                 .nearest_node(truth.world, truth.goal.position())
                 .ok_or_else(|| Error::config("graph", "no node is reachable from the goal"))?,
         };
-        let mut model = PoseDistance { truth };
+        let mut model = PoseDistance {
+            truth,
+            stride_m: ActionSpace::default().spacing_m,
+        };
         let subgoal = navigator
             .start(&task.graph.map, &mut model, &truth.pose, goal)
             .map_err(topo)?;
@@ -194,7 +198,10 @@ impl PrivilegedAgent for StraightAgent {
             .ok_or_else(|| Error::config("agent", "step before begin"))?;
         let step = sensors.step();
         if step > 0 && step.is_multiple_of(self.localize_every) {
-            let mut model = PoseDistance { truth };
+            let mut model = PoseDistance {
+                truth,
+                stride_m: ActionSpace::default().spacing_m,
+            };
             *subgoal = navigator
                 .update(&task.graph.map, &mut model, &truth.pose)
                 .map_err(topo)?;
