@@ -6,6 +6,9 @@
 //! cargo bench --bench stage1_step
 //! ```
 //!
+//! Two functions: the step as training runs it, and the same step on burn's own ops for the
+//! layers `roamflow_encoder::training_ops` replaces (the reference path).
+//!
 //! The data are a small collection made in a temporary folder at start-up (24 episodes).
 
 #![allow(missing_docs)] // criterion_group! generates an undocumented function
@@ -49,6 +52,11 @@ fn stage1_step(c: &mut Criterion) {
     group.sample_size(10);
     group.bench_function("small_step_batch32_64px", |b| {
         b.iter(|| trainer.step().expect("a step"))
+    });
+    // The same step with burn's own depthwise convolution and BatchNorm + SiLU in place of
+    // the encoder's training kernels (`roamflow_encoder::training_ops`), side by side.
+    group.bench_function("small_step_batch32_64px_burn_ops", |b| {
+        b.iter(|| roamflow_encoder::training_ops::with_burn_ops(|| trainer.step().expect("a step")))
     });
     group.finish();
     let _ = std::fs::remove_dir_all(&dir);

@@ -308,6 +308,9 @@ impl ConvNormAct {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        if crate::training_ops::applies(&x.device()) {
+            return self.forward_training_ops(x);
+        }
         let y = self.conv.forward(x);
         if crate::fast::applies(&y.device()) {
             match &self.norm {
@@ -321,6 +324,42 @@ impl ConvNormAct {
         }
         let y = self.norm.forward(y);
         if self.act { silu(y) } else { y }
+    }
+}
+
+impl ConvNormAct {
+    /// [`Self::forward`] on Flex with autodiff: the depthwise convolution and a training
+    /// BatchNorm (+ SiLU) through [`crate::training_ops`], whose backward passes are
+    /// hand-written; other convolutions and GroupNorm stay burn's.
+    fn forward_training_ops(&self, x: Tensor<4>) -> Tensor<4> {
+        use crate::training_ops as ops;
+        let conv = &self.conv;
+        let weight = conv.weight.val();
+        let [k, _] = conv.kernel_size;
+        let y = if conv.groups > 1
+            && conv.groups == weight.dims()[0]
+            && conv.stride[0] == conv.stride[1]
+            && conv.dilation == [1, 1]
+            && conv.bias.is_none()
+            && conv.padding
+                == PaddingConfig2d::Explicit((k - 1) / 2, (k - 1) / 2, (k - 1) / 2, (k - 1) / 2)
+            && ops::depthwise_applies(&x, &weight)
+        {
+            ops::depthwise_conv2d(x, weight, conv.stride[0], (k - 1) / 2)
+        } else {
+            conv.forward(x)
+        };
+        match &self.norm {
+            Norm::Batch(bn)
+                if bn.training.is_enabled() && y.dtype() == burn::tensor::DType::F32 =>
+            {
+                ops::batch_norm_act(bn, y, self.act)
+            }
+            _ => {
+                let y = self.norm.forward(y);
+                if self.act { silu(y) } else { y }
+            }
+        }
     }
 }
 

@@ -227,7 +227,7 @@ impl Window {
     /// The kernel taps `[lo, hi)` that fall inside `[0, n)` for output index `o`, and the
     /// input index of tap 0 (possibly negative).
     #[inline(always)]
-    fn taps(&self, o: usize, n: usize) -> (usize, usize, isize) {
+    pub(crate) fn taps(&self, o: usize, n: usize) -> (usize, usize, isize) {
         let start = (o * self.stride) as isize - self.pad as isize;
         let lo = (-start).max(0) as usize;
         let hi = (n as isize - start).clamp(0, self.kernel as isize) as usize;

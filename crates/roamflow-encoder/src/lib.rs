@@ -73,6 +73,7 @@ pub mod fusion;
 mod init;
 pub mod preprocess;
 pub mod torchvision;
+pub mod training_ops;
 
 pub use checkpoint::{load_weights, save_weights};
 pub use efficientnet::{BackboneParams, EfficientNet, EfficientNetConfig, NormKind};

@@ -1,0 +1,296 @@
+//! Depthwise convolution (one filter per channel, square kernel, "same"-style symmetric
+//! padding, no dilation) on NCHW `f32` planes: forward, input gradient and weight gradient.
+//!
+//! The planes of late EfficientNet stages are 2 to 16 pixels wide, too narrow for SIMD
+//! along a row, while their channels number in the hundreds: so each image is turned
+//! channels-last (`[h, w, c]`) and the kernels run with channels in the SIMD lanes, as
+//! oneDNN does. Rayon shares the images between threads; each image's results are written
+//! by one thread in a fixed order and per-image weight gradients are summed in batch order,
+//! so results do not depend on the thread count.
+
+use rayon::prelude::*;
+
+use crate::kernels::{self, Window, madd};
+
+/// The geometry of one depthwise convolution over `[b, c, h, w]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Depthwise {
+    pub batch: usize,
+    pub channels: usize,
+    pub h: usize,
+    pub w: usize,
+    pub kernel: usize,
+    pub stride: usize,
+    pub pad: usize,
+}
+
+impl Depthwise {
+    /// Output height and width.
+    pub(crate) fn out_hw(&self) -> (usize, usize) {
+        let out = |n: usize| (n + 2 * self.pad).saturating_sub(self.kernel) / self.stride + 1;
+        (out(self.h), out(self.w))
+    }
+
+    fn plane_in(&self) -> usize {
+        self.h * self.w
+    }
+
+    fn plane_out(&self) -> usize {
+        let (ho, wo) = self.out_hw();
+        ho * wo
+    }
+}
+
+/// `src` (`[rows, cols]`) transposed into `dst` (`[cols, rows]`), in tiles of 8 x 8 so that
+/// both sides are read and written a cache line at a time.
+fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+    const T: usize = 8;
+    let (src, dst) = (&src[..rows * cols], &mut dst[..rows * cols]);
+    let (rows8, cols8) = (rows - rows % T, cols - cols % T);
+    for r0 in (0..rows8).step_by(T) {
+        for c0 in (0..cols8).step_by(T) {
+            // A whole tile: fixed trip counts, which the compiler unrolls into shuffles.
+            let mut tile = [[0.0f32; T]; T];
+            for (i, row) in tile.iter_mut().enumerate() {
+                row.copy_from_slice(&src[(r0 + i) * cols + c0..][..T]);
+            }
+            for j in 0..T {
+                let out = &mut dst[(c0 + j) * rows + r0..][..T];
+                for i in 0..T {
+                    out[i] = tile[i][j];
+                }
+            }
+        }
+    }
+    // The ragged edges.
+    for r in 0..rows {
+        let c_start = if r < rows8 { cols8 } else { 0 };
+        for c in c_start..cols {
+            dst[c * rows + r] = src[r * cols + c];
+        }
+    }
+}
+
+simd_kernel! {
+    /// One image's input gradient, channels-last: each output pixel's gradient (`dy`,
+    /// `[ho, wo, c]`) scattered onto the inputs its taps read (`dx`, `[h, w, c]`, zeroed by
+    /// the caller), with `weight` as `[k * k, c]`.
+    fn input_grad_image<FMA>(dy: &[f32], weight: &[f32], g: Depthwise, dx: &mut [f32]) {
+        let (c, k) = (g.channels, g.kernel);
+        let window = Window { kernel: k, stride: g.stride, pad: g.pad };
+        let (ho, wo) = g.out_hw();
+        for oy in 0..ho {
+            let (ky0, ky1, y0) = window.taps(oy, g.h);
+            for ox in 0..wo {
+                let (kx0, kx1, x0) = window.taps(ox, g.w);
+                let src = &dy[(oy * wo + ox) * c..][..c];
+                for ky in ky0..ky1 {
+                    let iy = (y0 + ky as isize) as usize;
+                    for kx in kx0..kx1 {
+                        let ix = (x0 + kx as isize) as usize;
+                        let dst = &mut dx[(iy * g.w + ix) * c..][..c];
+                        let t = &weight[(ky * k + kx) * c..][..c];
+                        for ((d, &v), &tv) in dst.iter_mut().zip(src).zip(t) {
+                            *d = madd::<FMA>(v, tv, *d);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+simd_kernel! {
+    /// One image's weight gradient, channels-last, added to `dw` (`[k * k, c]`):
+    /// `dw[tap, :] += sum_pixels dy[oy, ox, :] * x[iy, ix, :]`.
+    fn weight_grad_image<FMA>(x: &[f32], dy: &[f32], g: Depthwise, dw: &mut [f32]) {
+        let (c, k) = (g.channels, g.kernel);
+        let window = Window { kernel: k, stride: g.stride, pad: g.pad };
+        let (ho, wo) = g.out_hw();
+        for oy in 0..ho {
+            let (ky0, ky1, y0) = window.taps(oy, g.h);
+            for ox in 0..wo {
+                let (kx0, kx1, x0) = window.taps(ox, g.w);
+                let d = &dy[(oy * wo + ox) * c..][..c];
+                for ky in ky0..ky1 {
+                    let iy = (y0 + ky as isize) as usize;
+                    for kx in kx0..kx1 {
+                        let ix = (x0 + kx as isize) as usize;
+                        let src = &x[(iy * g.w + ix) * c..][..c];
+                        let acc = &mut dw[(ky * k + kx) * c..][..c];
+                        for ((a, &dv), &xv) in acc.iter_mut().zip(d).zip(src) {
+                            *a = madd::<FMA>(dv, xv, *a);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `weight` (`[c, 1, k, k]`) as `[k * k, c]`.
+fn taps_by_channel(weight: &[f32], g: Depthwise) -> Vec<f32> {
+    let kk = g.kernel * g.kernel;
+    let mut t = vec![0.0; kk * g.channels];
+    transpose(&weight[..g.channels * kk], g.channels, kk, &mut t);
+    t
+}
+
+/// Forward pass: `x` is `[b, c, h, w]`, `weight` `[c, 1, k, k]`; returns `[b, c, ho, wo]`.
+/// Each image is turned channels-last, convolved by the inference kernel (channels in the
+/// SIMD lanes) and turned back.
+pub(crate) fn forward(x: &[f32], weight: &[f32], g: Depthwise) -> Vec<f32> {
+    let (pin, pout, c) = (g.plane_in(), g.plane_out(), g.channels);
+    let taps = taps_by_channel(weight, g);
+    let zeros = vec![0.0; c];
+    let window = Window {
+        kernel: g.kernel,
+        stride: g.stride,
+        pad: g.pad,
+    };
+    let mut out = vec![0.0f32; g.batch * c * pout];
+    out.par_chunks_mut(c * pout)
+        .enumerate()
+        .for_each(|(b, image_out)| {
+            let mut xt = vec![0.0; pin * c];
+            transpose(&x[b * c * pin..(b + 1) * c * pin], c, pin, &mut xt);
+            let mut yt = vec![0.0; pout * c];
+            let mut sums = vec![0.0; c];
+            kernels::depthwise(
+                &xt, g.h, g.w, window, &taps, &zeros, 0, false, &mut yt, &mut sums,
+            );
+            transpose(&yt, pout, c, image_out);
+        });
+    out
+}
+
+/// Gradient with respect to the input: `dy` is `[b, c, ho, wo]`; returns `[b, c, h, w]`.
+pub(crate) fn input_grad(dy: &[f32], weight: &[f32], g: Depthwise) -> Vec<f32> {
+    let (pin, pout, c) = (g.plane_in(), g.plane_out(), g.channels);
+    let taps = taps_by_channel(weight, g);
+    let mut dx = vec![0.0f32; g.batch * c * pin];
+    dx.par_chunks_mut(c * pin)
+        .enumerate()
+        .for_each(|(b, image_dx)| {
+            let mut dyt = vec![0.0; pout * c];
+            transpose(&dy[b * c * pout..(b + 1) * c * pout], c, pout, &mut dyt);
+            let mut dxt = vec![0.0; pin * c];
+            input_grad_image(&dyt, &taps, g, &mut dxt);
+            transpose(&dxt, pin, c, image_dx);
+        });
+    dx
+}
+
+/// Gradient with respect to the weight: returns `[c, 1, k, k]`. Each image's part is taken
+/// on its own and the parts are summed in batch order, so the result does not depend on
+/// the thread count.
+pub(crate) fn weight_grad(x: &[f32], dy: &[f32], g: Depthwise) -> Vec<f32> {
+    let (pin, pout, c) = (g.plane_in(), g.plane_out(), g.channels);
+    let kk = g.kernel * g.kernel;
+    let mut parts = vec![0.0f32; g.batch * kk * c];
+    parts
+        .par_chunks_mut(kk * c)
+        .enumerate()
+        .for_each(|(b, part)| {
+            let mut xt = vec![0.0; pin * c];
+            transpose(&x[b * c * pin..(b + 1) * c * pin], c, pin, &mut xt);
+            let mut dyt = vec![0.0; pout * c];
+            transpose(&dy[b * c * pout..(b + 1) * c * pout], c, pout, &mut dyt);
+            weight_grad_image(&xt, &dyt, g, part);
+        });
+    let mut total = vec![0.0f32; kk * c];
+    for part in parts.chunks_exact(kk * c) {
+        for (t, v) in total.iter_mut().zip(part) {
+            *t += v;
+        }
+    }
+    let mut dw = vec![0.0f32; c * kk];
+    transpose(&total, kk, c, &mut dw);
+    dw
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The definition, one output at a time.
+    fn direct(x: &[f32], weight: &[f32], g: Depthwise) -> Vec<f32> {
+        let (ho, wo) = g.out_hw();
+        let k = g.kernel;
+        let mut out = vec![0.0; g.batch * g.channels * ho * wo];
+        for b in 0..g.batch {
+            for c in 0..g.channels {
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        let mut s = 0.0;
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let iy = (oy * g.stride + ky) as isize - g.pad as isize;
+                                let ix = (ox * g.stride + kx) as isize - g.pad as isize;
+                                if iy >= 0 && ix >= 0 && (iy as usize) < g.h && (ix as usize) < g.w
+                                {
+                                    let xi = ((b * g.channels + c) * g.h + iy as usize) * g.w
+                                        + ix as usize;
+                                    s += x[xi] * weight[c * k * k + ky * k + kx];
+                                }
+                            }
+                        }
+                        out[((b * g.channels + c) * ho + oy) * wo + ox] = s;
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn transpose_by_hand() {
+        for &(rows, cols) in &[(1, 1), (3, 5), (8, 8), (9, 17), (16, 4), (24, 40)] {
+            let src: Vec<f32> = (0..rows * cols).map(|i| i as f32).collect();
+            let mut dst = vec![-1.0; rows * cols];
+            transpose(&src, rows, cols, &mut dst);
+            for r in 0..rows {
+                for c in 0..cols {
+                    assert_eq!(
+                        dst[c * rows + r],
+                        src[r * cols + c],
+                        "{rows}x{cols} at {r},{c}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn forward_matches_the_definition() {
+        for &(h, w, k, s) in &[
+            (7, 5, 3, 1),
+            (7, 5, 3, 2),
+            (9, 6, 5, 1),
+            (9, 6, 5, 2),
+            (1, 1, 5, 2),
+            (2, 3, 5, 1),
+        ] {
+            let g = Depthwise {
+                batch: 2,
+                channels: 3,
+                h,
+                w,
+                kernel: k,
+                stride: s,
+                pad: (k - 1) / 2,
+            };
+            let x: Vec<f32> = (0..2 * 3 * h * w)
+                .map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1)
+                .collect();
+            let wt: Vec<f32> = (0..3 * k * k)
+                .map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.2)
+                .collect();
+            let want = direct(&x, &wt, g);
+            let got = forward(&x, &wt, g);
+            for (a, b) in want.iter().zip(&got) {
+                assert!((a - b).abs() < 1e-5, "{h}x{w} k{k} s{s}: {a} vs {b}");
+            }
+        }
+    }
+}

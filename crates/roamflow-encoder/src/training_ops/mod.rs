@@ -1,0 +1,633 @@
+//! Training-time kernels for the backbones on Flex with autodiff: the depthwise convolution
+//! and BatchNorm (+ SiLU) with hand-written backward passes, both sharing their work
+//! between rayon's threads.
+//!
+//! burn-flex has a fast depthwise *forward*, but its backward goes through burn's generic
+//! grouped-convolution code: the weight gradient is one full convolution plus a slice
+//! assignment per channel, the input gradient a transposed convolution with one tiny GEMM
+//! per batch item and channel. BatchNorm with batch statistics and SiLU are a dozen
+//! element-wise ops each way. In a `small` Stage I step those two took more than half the
+//! time (the session-8 profile in `docs/results.md`).
+//!
+//! The operations are a burn backend extension ([`TrainingOps`], `#[backend_extension]`)
+//! implemented for Flex and for `Autodiff<Flex>`, where each registers its own `Backward`
+//! step. [`applies`] says when they are used: on a Flex device with autodiff and `f32`
+//! values. Every other device keeps burn's own ops, and so does inference (the folded
+//! path in [`crate::folded`] and the fused pass in `fast` cover it).
+
+mod batch_norm;
+mod depthwise;
+
+use burn::backend::TensorMetadata;
+use burn::backend::autodiff::NodeId;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
+use burn::nn::BatchNorm;
+use burn::tensor::{DType, Device, Shape, Tensor, TensorData};
+
+use batch_norm::Planes;
+use depthwise::Depthwise;
+
+/// Custom backbone operations with their own backward passes.
+#[backend_extension(Flex, Autodiff)]
+pub trait TrainingOps: Backend {
+    /// Depthwise convolution of `x` (`[b, c, h, w]`) with `weight` (`[c, 1, k, k]`), no
+    /// bias, no dilation, the same `stride` and `padding` on both axes.
+    fn depthwise_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self>;
+
+    /// BatchNorm of `x` (`[b, c, ...]`) with the batch's statistics, then SiLU when `act`:
+    /// `(output, mean, biased variance)`. Only the output carries gradients.
+    fn batch_norm_act_train(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f64,
+        act: bool,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+}
+
+thread_local! {
+    static BURN_OPS_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` with burn's own ops in place of these on the calling thread: the reference
+/// path, for tests and for checking a suspected kernel bug.
+pub fn with_burn_ops<R>(f: impl FnOnce() -> R) -> R {
+    let before = BURN_OPS_ONLY.with(|b| b.replace(true));
+    let out = f();
+    BURN_OPS_ONLY.with(|b| b.set(before));
+    out
+}
+
+/// Whether the custom training ops are used for tensors on `device`: Flex with autodiff,
+/// outside [`with_burn_ops`]. (The callers also check that values are `f32`.)
+pub(crate) fn applies(device: &Device) -> bool {
+    !BURN_OPS_ONLY.with(|b| b.get())
+        && device.is_autodiff()
+        && device.clone().without_autodiff() == Device::flex()
+}
+
+/// `x`'s values as a contiguous `f32` slice, copied only when `x` is strided.
+fn with_values<R>(x: &FlexTensor, f: impl FnOnce(&[f32]) -> R) -> R {
+    match x.as_slice::<f32>() {
+        Some(v) => f(v),
+        None => f(x.to_contiguous().as_slice::<f32>().unwrap_or_default()),
+    }
+}
+
+fn flex_tensor(values: Vec<f32>, shape: impl Into<Shape>) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape.into()))
+}
+
+fn depthwise_geometry(
+    x: &FlexTensor,
+    weight: &FlexTensor,
+    stride: usize,
+    padding: usize,
+) -> Depthwise {
+    let xs = x.shape();
+    let ws = weight.shape();
+    Depthwise {
+        batch: xs[0],
+        channels: xs[1],
+        h: xs[2],
+        w: xs[3],
+        kernel: ws[2],
+        stride,
+        pad: padding,
+    }
+}
+
+fn depthwise_forward(x: &FlexTensor, weight: &FlexTensor, g: Depthwise) -> FlexTensor {
+    let out = with_values(x, |xv| {
+        with_values(weight, |wv| depthwise::forward(xv, wv, g))
+    });
+    let (ho, wo) = g.out_hw();
+    flex_tensor(out, [g.batch, g.channels, ho, wo])
+}
+
+fn planes(x: &FlexTensor) -> Planes {
+    let s = x.shape();
+    Planes {
+        batch: s[0],
+        channels: s[1],
+        hw: s.num_elements() / (s[0] * s[1]).max(1),
+    }
+}
+
+fn batch_norm_forward(
+    x: &FlexTensor,
+    gamma: &FlexTensor,
+    beta: &FlexTensor,
+    epsilon: f64,
+    act: bool,
+) -> (FlexTensor, FlexTensor, FlexTensor) {
+    let p = planes(x);
+    let f = with_values(x, |xv| {
+        with_values(gamma, |g| {
+            with_values(beta, |b| {
+                batch_norm::forward(xv, g, b, epsilon as f32, act, p)
+            })
+        })
+    });
+    (
+        flex_tensor(f.output, x.shape()),
+        flex_tensor(f.mean, [p.channels]),
+        flex_tensor(f.variance, [p.channels]),
+    )
+}
+
+impl TrainingOps for Flex {
+    fn depthwise_conv2d(
+        x: FlexTensor,
+        weight: FlexTensor,
+        stride: usize,
+        padding: usize,
+    ) -> FlexTensor {
+        let g = depthwise_geometry(&x, &weight, stride, padding);
+        depthwise_forward(&x, &weight, g)
+    }
+
+    fn batch_norm_act_train(
+        x: FlexTensor,
+        gamma: FlexTensor,
+        beta: FlexTensor,
+        epsilon: f64,
+        act: bool,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        batch_norm_forward(&x, &gamma, &beta, epsilon, act)
+    }
+}
+
+/// The depthwise convolution's backward step: the input and weight gradients.
+#[derive(Debug)]
+struct DepthwiseBackward;
+
+impl Backward<Flex, 2> for DepthwiseBackward {
+    type State = (NodeId, NodeId, Depthwise);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_weight] = ops.parents;
+        let grad: FlexTensor = grads.consume::<Flex>(&ops.node);
+        let (x_state, weight_state, g) = ops.state;
+        let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
+        let weight: FlexTensor = checkpointer.retrieve_node_output(weight_state);
+        with_values(&grad, |dy| {
+            if let Some(node) = node_x {
+                let dx = with_values(&weight, |w| depthwise::input_grad(dy, w, g));
+                grads.register::<Flex>(node.id, flex_tensor(dx, [g.batch, g.channels, g.h, g.w]));
+            }
+            if let Some(node) = node_weight {
+                let dw = with_values(&x, |xv| depthwise::weight_grad(xv, dy, g));
+                grads.register::<Flex>(
+                    node.id,
+                    flex_tensor(dw, [g.channels, 1, g.kernel, g.kernel]),
+                );
+            }
+        });
+    }
+}
+
+/// The fused BatchNorm (+ SiLU) backward step: the input, `gamma` and `beta` gradients.
+#[derive(Debug)]
+struct BatchNormActBackward;
+
+impl Backward<Flex, 3> for BatchNormActBackward {
+    /// The input, gamma and beta (checkpointed), the batch mean and variance, epsilon, act.
+    type State = (NodeId, NodeId, NodeId, FlexTensor, FlexTensor, f64, bool);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_gamma, node_beta] = ops.parents;
+        let grad: FlexTensor = grads.consume::<Flex>(&ops.node);
+        let (x_state, gamma_state, beta_state, mean, variance, epsilon, act) = ops.state;
+        let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
+        let gamma: FlexTensor = checkpointer.retrieve_node_output(gamma_state);
+        let beta: FlexTensor = checkpointer.retrieve_node_output(beta_state);
+        let p = planes(&x);
+        let b = with_values(&x, |xv| {
+            with_values(&gamma, |gv| {
+                with_values(&beta, |bv| {
+                    with_values(&mean, |m| {
+                        with_values(&variance, |v| {
+                            with_values(&grad, |d| {
+                                batch_norm::backward(xv, gv, bv, m, v, epsilon as f32, act, d, p)
+                            })
+                        })
+                    })
+                })
+            })
+        });
+        if let Some(node) = node_x {
+            grads.register::<Flex>(node.id, flex_tensor(b.x, x.shape()));
+        }
+        if let Some(node) = node_gamma {
+            grads.register::<Flex>(node.id, flex_tensor(b.gamma, [p.channels]));
+        }
+        if let Some(node) = node_beta {
+            grads.register::<Flex>(node.id, flex_tensor(b.beta, [p.channels]));
+        }
+    }
+}
+
+impl<C: CheckpointStrategy> TrainingOps for Autodiff<Flex, C> {
+    fn depthwise_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self> {
+        let g = depthwise_geometry(x.primitive(), weight.primitive(), stride, padding);
+        match DepthwiseBackward
+            .prepare::<C>([x.node(), weight.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let x_state = prep.checkpoint(&x);
+                let weight_state = prep.checkpoint(&weight);
+                let out = depthwise_forward(x.primitive(), weight.primitive(), g);
+                prep.finish((x_state, weight_state, g), out)
+            }
+            OpsKind::UnTracked(prep) => {
+                prep.finish(depthwise_forward(x.primitive(), weight.primitive(), g))
+            }
+        }
+    }
+
+    fn batch_norm_act_train(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f64,
+        act: bool,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        let (out, mean, variance) = batch_norm_forward(
+            x.primitive(),
+            gamma.primitive(),
+            beta.primitive(),
+            epsilon,
+            act,
+        );
+        let output = match BatchNormActBackward
+            .prepare::<C>([x.node(), gamma.node(), beta.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let x_state = prep.checkpoint(&x);
+                let gamma_state = prep.checkpoint(&gamma);
+                let beta_state = prep.checkpoint(&beta);
+                prep.finish(
+                    (
+                        x_state,
+                        gamma_state,
+                        beta_state,
+                        mean.clone(),
+                        variance.clone(),
+                        epsilon,
+                        act,
+                    ),
+                    out,
+                )
+            }
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        };
+        (output, Self::from_inner(mean), Self::from_inner(variance))
+    }
+}
+
+/// Whether `x` and `weight` can take [`TrainingOps::depthwise_conv2d`]: an autodiff Flex
+/// device, `f32` values, a canonical depthwise weight `[c, 1, k, k]` for `c` input channels.
+pub(crate) fn depthwise_applies(x: &Tensor<4>, weight: &Tensor<4>) -> bool {
+    let [_, c, _, _] = x.dims();
+    let [co, ci, kh, kw] = weight.dims();
+    applies(&x.device())
+        && x.dtype() == DType::F32
+        && weight.dtype() == DType::F32
+        && co == c
+        && ci == 1
+        && kh == kw
+}
+
+/// Depthwise convolution through [`TrainingOps`]; the caller checks [`depthwise_applies`].
+pub(crate) fn depthwise_conv2d(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    stride: usize,
+    padding: usize,
+) -> Tensor<4> {
+    Tensor::from_dispatch(<Dispatch as TrainingOps>::depthwise_conv2d(
+        x.into_dispatch(),
+        weight.into_dispatch(),
+        stride,
+        padding,
+    ))
+}
+
+/// `act(bn(x))` with the batch's statistics through [`TrainingOps`], updating `bn`'s running
+/// averages exactly as burn's `BatchNorm::forward` does (momentum, biased variance). The
+/// caller checks [`applies`], that `bn` is training, and that values are `f32`.
+pub(crate) fn batch_norm_act(bn: &BatchNorm, x: Tensor<4>, act: bool) -> Tensor<4> {
+    let device = x.device();
+    let (output, mean, variance) = <Dispatch as TrainingOps>::batch_norm_act_train(
+        x.into_dispatch(),
+        bn.gamma.val().into_dispatch(),
+        bn.beta.val().into_dispatch(),
+        bn.epsilon,
+        act,
+    );
+    let mean = Tensor::<1>::from_dispatch(mean).detach();
+    let variance = Tensor::<1>::from_dispatch(variance).detach();
+    let m = bn.momentum;
+    let running_mean = bn.running_mean.value_sync().to_device(&device);
+    let running_var = bn.running_var.value_sync().to_device(&device);
+    bn.running_mean.update(
+        running_mean
+            .mul_scalar(1.0 - m)
+            .add(mean.mul_scalar(m))
+            .detach(),
+    );
+    bn.running_var.update(
+        running_var
+            .mul_scalar(1.0 - m)
+            .add(variance.mul_scalar(m))
+            .detach(),
+    );
+    Tensor::from_dispatch(output)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::nn::BatchNormConfig;
+    use burn::tensor::Distribution;
+    use burn::tensor::activation::silu;
+    use burn::tensor::module::conv2d;
+    use burn::tensor::ops::ConvOptions;
+
+    fn device() -> Device {
+        Device::flex().autodiff()
+    }
+
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap()
+    }
+
+    /// `max |got - want| / max |want|`.
+    fn rel_err(got: &[f32], want: &[f32]) -> f32 {
+        assert_eq!(got.len(), want.len());
+        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12);
+        got.iter()
+            .zip(want)
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
+            / scale
+    }
+
+    /// Output, input gradient and weight gradient of `f` under the loss `sum(out * dy)`.
+    fn conv_grads(
+        f: impl Fn(Tensor<4>, Tensor<4>) -> Tensor<4>,
+        x: &Tensor<4>,
+        w: &Tensor<4>,
+        seed: u64,
+    ) -> [Vec<f32>; 3] {
+        let d = device();
+        let x = Tensor::<4>::from_data(x.to_data(), &d).require_grad();
+        let w = Tensor::<4>::from_data(w.to_data(), &d).require_grad();
+        let y = f(x.clone(), w.clone());
+        d.seed(seed);
+        let dy = Tensor::<4>::random(y.dims(), Distribution::Normal(0.0, 1.0), &d);
+        let grads = (y.clone() * dy).sum().backward();
+        [
+            values(y.detach()),
+            values(x.grad(&grads).unwrap()),
+            values(w.grad(&grads).unwrap()),
+        ]
+    }
+
+    #[test]
+    fn depthwise_forward_and_gradients_match_burn() {
+        let d = device();
+        for &(b, c, h, w, k, s) in &[
+            (1, 3, 7, 5, 3, 1),
+            (3, 5, 9, 6, 3, 2),
+            (2, 4, 11, 11, 5, 1),
+            (2, 3, 10, 7, 5, 2),
+            (4, 8, 2, 3, 5, 2),
+            (1, 16, 1, 1, 3, 1),
+        ] {
+            d.seed(7);
+            let x = Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.0, 1.0), &d);
+            let wt = Tensor::<4>::random([c, 1, k, k], Distribution::Normal(0.0, 0.5), &d);
+            let p = (k - 1) / 2;
+            let want = conv_grads(
+                |x, w| conv2d(x, w, None, ConvOptions::new([s, s], [p, p], [1, 1], c)),
+                &x,
+                &wt,
+                11,
+            );
+            assert!(depthwise_applies(&x, &wt));
+            let got = conv_grads(|x, w| depthwise_conv2d(x, w, s, p), &x, &wt, 11);
+            for (name, g, w) in [
+                ("output", &got[0], &want[0]),
+                ("dx", &got[1], &want[1]),
+                ("dw", &got[2], &want[2]),
+            ] {
+                let e = rel_err(g, w);
+                assert!(
+                    e < 1e-4,
+                    "{name} b{b} c{c} {h}x{w:?} k{k} s{s}: relative error {e}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn depthwise_forward_on_plain_flex_matches_burn() {
+        let d = Device::flex();
+        d.seed(3);
+        let x = Tensor::<4>::random([2, 6, 9, 8], Distribution::Normal(0.0, 1.0), &d);
+        let w = Tensor::<4>::random([6, 1, 5, 5], Distribution::Normal(0.0, 1.0), &d);
+        let want = values(conv2d(
+            x.clone(),
+            w.clone(),
+            None,
+            ConvOptions::new([2, 2], [2, 2], [1, 1], 6),
+        ));
+        let got = values(depthwise_conv2d(x, w, 2, 2));
+        assert!(rel_err(&got, &want) < 1e-5);
+    }
+
+    #[test]
+    fn batch_norm_act_matches_burn_with_running_statistics() {
+        let d = device();
+        for &(b, c, h, w, act) in &[
+            (4, 3, 5, 7, true),
+            (1, 5, 3, 3, false),
+            (3, 8, 1, 1, true),
+            (2, 16, 9, 4, false),
+        ] {
+            d.seed(5);
+            let gamma = Tensor::<1>::random([c], Distribution::Normal(1.0, 0.5), &d).to_data();
+            let beta = Tensor::<1>::random([c], Distribution::Normal(0.0, 0.5), &d).to_data();
+            // Two layers with the same values but their own parameters and running state.
+            let make = || BatchNorm {
+                gamma: burn::module::Param::from_tensor(Tensor::from_data(gamma.clone(), &d)),
+                beta: burn::module::Param::from_tensor(Tensor::from_data(beta.clone(), &d)),
+                ..BatchNormConfig::new(c).init(&d)
+            };
+            let (reference, ours) = (make(), make());
+            let x0 = Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.5, 2.0), &d);
+            let dy = Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.0, 1.0), &d);
+            let run = |bn: &BatchNorm, custom: bool| {
+                let x = Tensor::<4>::from_data(x0.to_data(), &d).require_grad();
+                let y = if custom {
+                    batch_norm_act(bn, x.clone(), act)
+                } else {
+                    let y = bn.forward(x.clone());
+                    if act { silu(y) } else { y }
+                };
+                let grads = (y.clone() * Tensor::from_data(dy.to_data(), &d))
+                    .sum()
+                    .backward();
+                [
+                    values(y.detach()),
+                    values(x.grad(&grads).unwrap()),
+                    values(bn.gamma.val().grad(&grads).unwrap()),
+                    values(bn.beta.val().grad(&grads).unwrap()),
+                    values(bn.running_mean.value()),
+                    values(bn.running_var.value()),
+                ]
+            };
+            let want = run(&reference, false);
+            let got = run(&ours, true);
+            for (name, g, w) in [
+                "output",
+                "dx",
+                "dgamma",
+                "dbeta",
+                "running mean",
+                "running var",
+            ]
+            .iter()
+            .zip(&got)
+            .zip(&want)
+            .map(|((n, g), w)| (n, g, w))
+            {
+                let e = rel_err(g, w);
+                assert!(
+                    e < 1e-4,
+                    "{name} b{b} c{c} {h}x{w:?} act {act}: relative error {e}"
+                );
+            }
+        }
+    }
+
+    /// Every parameter gradient of `net` under `sum(features * r)`, in visiting order.
+    fn backbone_grads(
+        net: &crate::EfficientNet,
+        x: &Tensor<4>,
+        r: &Tensor<2>,
+    ) -> Vec<(String, Vec<f32>)> {
+        struct Collect<'a> {
+            grads: &'a burn::tensor::Gradients,
+            out: Vec<(String, Vec<f32>)>,
+            path: Vec<String>,
+        }
+        impl burn::module::ModuleVisitor for Collect<'_> {
+            fn enter_module(&mut self, name: &str, _container_type: &str) {
+                self.path.push(name.to_string());
+            }
+            fn exit_module(&mut self, _name: &str, _container_type: &str) {
+                self.path.pop();
+            }
+            fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+                if let Some(g) = param.val().grad(self.grads) {
+                    self.out.push((self.path.join("."), values(g)));
+                }
+            }
+        }
+        let y = net.forward(x.clone()).unwrap();
+        let grads = (y * r.clone()).sum().backward();
+        let mut c = Collect {
+            grads: &grads,
+            out: Vec::new(),
+            path: Vec::new(),
+        };
+        burn::module::Module::visit(net, &mut c);
+        c.out
+    }
+
+    #[test]
+    fn whole_backbone_gradients_match_the_reference_path() {
+        use crate::{EfficientNetConfig, NormKind};
+        let d = device();
+        for (width, depth, size, norm) in [
+            (1.0, 1.0, 64, NormKind::Batch),
+            (0.5, 0.5, 40, NormKind::Batch),
+            (0.5, 0.5, 40, NormKind::Group),
+        ] {
+            let config = EfficientNetConfig {
+                in_channels: 6,
+                width_mult: width,
+                depth_mult: depth,
+                norm,
+                stochastic_depth: 0.0,
+                seed: 3,
+            };
+            let net = config.init(&d).unwrap();
+            d.seed(9);
+            let x = Tensor::<4>::random([3, 6, size, size], Distribution::Normal(0.0, 1.0), &d);
+            let r = Tensor::<2>::random(
+                [3, config.feature_dim()],
+                Distribution::Normal(0.0, 1.0),
+                &d,
+            );
+            let want = with_burn_ops(|| backbone_grads(&net, &x, &r));
+            let got = backbone_grads(&net, &x, &r);
+            assert_eq!(got.len(), want.len());
+            assert!(want.len() > 50, "{} parameters with gradients", want.len());
+            // Gradients that are zero in exact arithmetic (the beta of a BatchNorm whose output
+            // only reaches later BatchNorms, which remove per-channel shifts) are float noise on
+            // both paths: measure each tensor against at least a thousandth of the largest.
+            let largest = want
+                .iter()
+                .flat_map(|(_, w)| w.iter())
+                .fold(0.0f32, |m, v| m.max(v.abs()));
+            for ((name, g), (_, w)) in got.iter().zip(&want) {
+                let scale = w.iter().fold(1e-3 * largest, |m, v| m.max(v.abs()));
+                let e = g
+                    .iter()
+                    .zip(w)
+                    .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
+                    / scale;
+                assert!(
+                    e < 2e-3,
+                    "{width}/{depth} {norm:?} {name}: relative error {e}"
+                );
+            }
+        }
+    }
+}
