@@ -90,8 +90,9 @@ fn bench(c: &mut Criterion) {
 }
 
 /// One AdamW training step of a B0 backbone at batch 16, 96x96, on Flex with autodiff
-/// (forward, a mean-square loss on the pooled features, backward, optimizer step): the
-/// issue's comparison point is PyTorch eager at 230 ms.
+/// (forward, a mean-square loss on the pooled features, backward, optimizer step), on the
+/// encoder's training kernels and on burn's own ops. PyTorch eager beside it:
+/// `docs/results.md` (session 9).
 fn train_step(c: &mut Criterion) {
     let device = Device::flex().autodiff();
     let mut group = c.benchmark_group("train_step");
@@ -107,13 +108,19 @@ fn train_step(c: &mut Criterion) {
         );
         let mut optim = AdamWConfig::new().init();
         let x = Tensor::<4>::random([16, 3, 96, 96], Distribution::Normal(0.0, 1.0), &device);
+        let mut step = || {
+            let model = net.take().unwrap();
+            let loss = model.forward(x.clone()).unwrap().powi_scalar(2).mean();
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            net = Some(optim.step(1e-4, model, grads));
+        };
         group.bench_function(format!("b0-{norm:?}/96x96/batch16"), |bench| {
-            bench.iter(|| {
-                let model = net.take().unwrap();
-                let loss = model.forward(x.clone()).unwrap().powi_scalar(2).mean();
-                let grads = GradientsParams::from_grads(loss.backward(), &model);
-                net = Some(optim.step(1e-4, model, grads));
-            })
+            bench.iter(&mut step)
+        });
+        // The same step on burn's own depthwise convolution and BatchNorm + SiLU (the
+        // reference path of `training_ops`), side by side.
+        group.bench_function(format!("b0-{norm:?}-burn-ops/96x96/batch16"), |bench| {
+            bench.iter(|| roamflow_encoder::training_ops::with_burn_ops(&mut step))
         });
     }
     group.finish();

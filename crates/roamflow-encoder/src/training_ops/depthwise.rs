@@ -164,49 +164,65 @@ pub(crate) fn forward(x: &[f32], weight: &[f32], g: Depthwise) -> Vec<f32> {
     out
 }
 
-/// Gradient with respect to the input: `dy` is `[b, c, ho, wo]`; returns `[b, c, h, w]`.
-pub(crate) fn input_grad(dy: &[f32], weight: &[f32], g: Depthwise) -> Vec<f32> {
+/// The gradients of [`forward`] given `dy` (`[b, c, ho, wo]`): with respect to the input
+/// (`[b, c, h, w]`) when `input`, and to the weight (`[c, 1, k, k]`) when `weight_grad`.
+/// Each image is turned channels-last once for both. Per-image weight gradients are summed
+/// in batch order, so the result does not depend on the thread count.
+pub(crate) fn backward(
+    x: &[f32],
+    weight: &[f32],
+    dy: &[f32],
+    g: Depthwise,
+    input: bool,
+    weight_grad: bool,
+) -> (Option<Vec<f32>>, Option<Vec<f32>>) {
     let (pin, pout, c) = (g.plane_in(), g.plane_out(), g.channels);
+    let kk = g.kernel * g.kernel;
     let taps = taps_by_channel(weight, g);
-    let mut dx = vec![0.0f32; g.batch * c * pin];
-    dx.par_chunks_mut(c * pin)
-        .enumerate()
-        .for_each(|(b, image_dx)| {
-            let mut dyt = vec![0.0; pout * c];
-            transpose(&dy[b * c * pout..(b + 1) * c * pout], c, pout, &mut dyt);
+    let mut dx = vec![0.0f32; if input { g.batch * c * pin } else { 0 }];
+    let mut parts = vec![0.0f32; if weight_grad { g.batch * kk * c } else { 0 }];
+    let image = |b: usize, image_dx: Option<&mut [f32]>, part: Option<&mut [f32]>| {
+        let mut dyt = vec![0.0; pout * c];
+        transpose(&dy[b * c * pout..(b + 1) * c * pout], c, pout, &mut dyt);
+        if let Some(image_dx) = image_dx {
             let mut dxt = vec![0.0; pin * c];
             input_grad_image(&dyt, &taps, g, &mut dxt);
             transpose(&dxt, pin, c, image_dx);
-        });
-    dx
-}
-
-/// Gradient with respect to the weight: returns `[c, 1, k, k]`. Each image's part is taken
-/// on its own and the parts are summed in batch order, so the result does not depend on
-/// the thread count.
-pub(crate) fn weight_grad(x: &[f32], dy: &[f32], g: Depthwise) -> Vec<f32> {
-    let (pin, pout, c) = (g.plane_in(), g.plane_out(), g.channels);
-    let kk = g.kernel * g.kernel;
-    let mut parts = vec![0.0f32; g.batch * kk * c];
-    parts
-        .par_chunks_mut(kk * c)
-        .enumerate()
-        .for_each(|(b, part)| {
+        }
+        if let Some(part) = part {
             let mut xt = vec![0.0; pin * c];
             transpose(&x[b * c * pin..(b + 1) * c * pin], c, pin, &mut xt);
-            let mut dyt = vec![0.0; pout * c];
-            transpose(&dy[b * c * pout..(b + 1) * c * pout], c, pout, &mut dyt);
             weight_grad_image(&xt, &dyt, g, part);
-        });
-    let mut total = vec![0.0f32; kk * c];
-    for part in parts.chunks_exact(kk * c) {
-        for (t, v) in total.iter_mut().zip(part) {
-            *t += v;
         }
+    };
+    match (input, weight_grad) {
+        (true, true) => dx
+            .par_chunks_mut(c * pin)
+            .zip(parts.par_chunks_mut(kk * c))
+            .enumerate()
+            .for_each(|(b, (d, p))| image(b, Some(d), Some(p))),
+        (true, false) => dx
+            .par_chunks_mut(c * pin)
+            .enumerate()
+            .for_each(|(b, d)| image(b, Some(d), None)),
+        (false, true) => parts
+            .par_chunks_mut(kk * c)
+            .enumerate()
+            .for_each(|(b, p)| image(b, None, Some(p))),
+        (false, false) => {}
     }
-    let mut dw = vec![0.0f32; c * kk];
-    transpose(&total, kk, c, &mut dw);
-    dw
+    let dw = weight_grad.then(|| {
+        let mut total = vec![0.0f32; kk * c];
+        for part in parts.chunks_exact(kk * c) {
+            for (t, v) in total.iter_mut().zip(part) {
+                *t += v;
+            }
+        }
+        let mut dw = vec![0.0f32; c * kk];
+        transpose(&total, kk, c, &mut dw);
+        dw
+    });
+    (input.then_some(dx), dw)
 }
 
 #[cfg(test)]

@@ -187,19 +187,22 @@ impl Backward<Flex, 2> for DepthwiseBackward {
         let (x_state, weight_state, g) = ops.state;
         let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
         let weight: FlexTensor = checkpointer.retrieve_node_output(weight_state);
-        with_values(&grad, |dy| {
-            if let Some(node) = node_x {
-                let dx = with_values(&weight, |w| depthwise::input_grad(dy, w, g));
-                grads.register::<Flex>(node.id, flex_tensor(dx, [g.batch, g.channels, g.h, g.w]));
-            }
-            if let Some(node) = node_weight {
-                let dw = with_values(&x, |xv| depthwise::weight_grad(xv, dy, g));
-                grads.register::<Flex>(
-                    node.id,
-                    flex_tensor(dw, [g.channels, 1, g.kernel, g.kernel]),
-                );
-            }
+        let (dx, dw) = with_values(&grad, |dy| {
+            with_values(&x, |xv| {
+                with_values(&weight, |w| {
+                    depthwise::backward(xv, w, dy, g, node_x.is_some(), node_weight.is_some())
+                })
+            })
         });
+        if let (Some(node), Some(dx)) = (node_x, dx) {
+            grads.register::<Flex>(node.id, flex_tensor(dx, [g.batch, g.channels, g.h, g.w]));
+        }
+        if let (Some(node), Some(dw)) = (node_weight, dw) {
+            grads.register::<Flex>(
+                node.id,
+                flex_tensor(dw, [g.channels, 1, g.kernel, g.kernel]),
+            );
+        }
     }
 }
 
