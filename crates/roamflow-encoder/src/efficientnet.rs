@@ -328,32 +328,16 @@ impl ConvNormAct {
 }
 
 impl ConvNormAct {
-    /// [`Self::forward`] on Flex with autodiff: the depthwise convolution and a training
-    /// BatchNorm (+ SiLU) through [`crate::training_ops`], whose backward passes are
-    /// hand-written; other convolutions and GroupNorm stay burn's.
+    /// [`Self::forward`] on Flex with autodiff: the depthwise and 1x1 convolutions and a
+    /// training BatchNorm (+ SiLU) through [`crate::training_ops`], whose backward passes
+    /// are hand-written; the stem convolution and GroupNorm stay burn's.
     fn forward_training_ops(&self, x: Tensor<4>) -> Tensor<4> {
-        use crate::training_ops as ops;
-        let conv = &self.conv;
-        let weight = conv.weight.val();
-        let [k, _] = conv.kernel_size;
-        let y = if conv.groups > 1
-            && conv.groups == weight.dims()[0]
-            && conv.stride[0] == conv.stride[1]
-            && conv.dilation == [1, 1]
-            && conv.bias.is_none()
-            && conv.padding
-                == PaddingConfig2d::Explicit((k - 1) / 2, (k - 1) / 2, (k - 1) / 2, (k - 1) / 2)
-            && ops::depthwise_applies(&x, &weight)
-        {
-            ops::depthwise_conv2d(x, weight, conv.stride[0], (k - 1) / 2)
-        } else {
-            conv.forward(x)
-        };
+        let y = conv_training_ops(&self.conv, x);
         match &self.norm {
             Norm::Batch(bn)
                 if bn.training.is_enabled() && y.dtype() == burn::tensor::DType::F32 =>
             {
-                ops::batch_norm_act(bn, y, self.act)
+                crate::training_ops::batch_norm_act(bn, y, self.act)
             }
             _ => {
                 let y = self.norm.forward(y);
@@ -361,6 +345,42 @@ impl ConvNormAct {
             }
         }
     }
+}
+
+/// `conv.forward(x)` on Flex with autodiff: depthwise and 1x1 layers through
+/// [`crate::training_ops`], whose backward passes are hand-written; any other layer (the
+/// stem) through burn.
+fn conv_training_ops(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    use crate::training_ops as ops;
+    let weight = conv.weight.val();
+    let [k, _] = conv.kernel_size;
+    let p = (k - 1) / 2;
+    let square = conv.kernel_size[0] == conv.kernel_size[1]
+        && conv.stride[0] == conv.stride[1]
+        && conv.dilation == [1, 1];
+    if square
+        && conv.groups > 1
+        && conv.groups == weight.dims()[0]
+        && conv.bias.is_none()
+        && conv.padding == PaddingConfig2d::Explicit(p, p, p, p)
+        && ops::depthwise_applies(&x, &weight)
+    {
+        return ops::depthwise_conv2d(x, weight, conv.stride[0], p);
+    }
+    let unpadded = matches!(
+        conv.padding,
+        PaddingConfig2d::Valid | PaddingConfig2d::Explicit(0, 0, 0, 0)
+    );
+    if square
+        && k == 1
+        && conv.groups == 1
+        && conv.stride == [1, 1]
+        && unpadded
+        && ops::pointwise_applies(&x, &weight)
+    {
+        return ops::pointwise_conv2d(x, weight, conv.bias.as_ref().map(|b| b.val()));
+    }
+    conv.forward(x)
 }
 
 /// Squeeze-excitation: global average -> 1x1 conv -> SiLU -> 1x1 conv -> sigmoid -> scale.
@@ -375,7 +395,12 @@ pub struct SqueezeExcitation {
 impl SqueezeExcitation {
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let s = x.clone().mean_dim(3).mean_dim(2);
-        let s = sigmoid(self.fc2.forward(silu(self.fc1.forward(s))));
+        let s = if crate::training_ops::applies(&s.device()) {
+            let h = silu(conv_training_ops(&self.fc1, s));
+            sigmoid(conv_training_ops(&self.fc2, h))
+        } else {
+            sigmoid(self.fc2.forward(silu(self.fc1.forward(s))))
+        };
         x * s
     }
 }

@@ -26,6 +26,12 @@
 //!
 //! ## Train and inference
 //!
+//! On Flex with autodiff, the backbones' depthwise and 1x1 convolutions and their training
+//! BatchNorm (+ SiLU) run through [`training_ops`]: a burn backend extension with
+//! hand-written backward passes that share their work between rayon's threads (1.9x a
+//! `small` Stage I step). [`training_ops::with_burn_ops`] runs burn's own ops instead, the
+//! reference path the tests compare against.
+//!
 //! On an autodiff device the backbones use BatchNorm batch statistics and stochastic depth;
 //! on a plain device (`module.valid()`) they use the running statistics, and on plain Flex
 //! the BatchNorm (+ SiLU) after each convolution runs as one fused, vectorised pass over

@@ -17,6 +17,7 @@
 
 mod batch_norm;
 mod depthwise;
+mod pointwise;
 
 use burn::backend::TensorMetadata;
 use burn::backend::autodiff::NodeId;
@@ -32,6 +33,7 @@ use burn::tensor::{DType, Device, Shape, Tensor, TensorData};
 
 use batch_norm::Planes;
 use depthwise::Depthwise;
+use pointwise::Pointwise;
 
 /// Custom backbone operations with their own backward passes.
 #[backend_extension(Flex, Autodiff)]
@@ -43,6 +45,14 @@ pub trait TrainingOps: Backend {
         weight: FloatTensor<Self>,
         stride: usize,
         padding: usize,
+    ) -> FloatTensor<Self>;
+
+    /// 1x1 convolution of `x` (`[b, c_in, h, w]`) with `weight` (`[c_out, c_in, 1, 1]`) and
+    /// `bias` (`[c_out]`; zeros for a layer without one), stride 1, no padding.
+    fn pointwise_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
     ) -> FloatTensor<Self>;
 
     /// BatchNorm of `x` (`[b, c, ...]`) with the batch's statistics, then SiLU when `act`:
@@ -116,6 +126,31 @@ fn depthwise_forward(x: &FlexTensor, weight: &FlexTensor, g: Depthwise) -> FlexT
     flex_tensor(out, [g.batch, g.channels, ho, wo])
 }
 
+fn pointwise_geometry(x: &FlexTensor, weight: &FlexTensor) -> Pointwise {
+    let xs = x.shape();
+    Pointwise {
+        batch: xs[0],
+        c_in: xs[1],
+        c_out: weight.shape()[0],
+        hw: xs[2] * xs[3],
+    }
+}
+
+fn pointwise_forward(
+    x: &FlexTensor,
+    weight: &FlexTensor,
+    bias: &FlexTensor,
+    g: Pointwise,
+    shape: &Shape,
+) -> FlexTensor {
+    let out = with_values(x, |xv| {
+        with_values(weight, |wv| {
+            with_values(bias, |bv| pointwise::forward(xv, wv, bv, g))
+        })
+    });
+    flex_tensor(out, [g.batch, g.c_out, shape[2], shape[3]])
+}
+
 fn planes(x: &FlexTensor) -> Planes {
     let s = x.shape();
     Planes {
@@ -156,6 +191,11 @@ impl TrainingOps for Flex {
     ) -> FlexTensor {
         let g = depthwise_geometry(&x, &weight, stride, padding);
         depthwise_forward(&x, &weight, g)
+    }
+
+    fn pointwise_conv2d(x: FlexTensor, weight: FlexTensor, bias: FlexTensor) -> FlexTensor {
+        let g = pointwise_geometry(&x, &weight);
+        pointwise_forward(&x, &weight, &bias, g, &x.shape())
     }
 
     fn batch_norm_act_train(
@@ -202,6 +242,52 @@ impl Backward<Flex, 2> for DepthwiseBackward {
                 node.id,
                 flex_tensor(dw, [g.channels, 1, g.kernel, g.kernel]),
             );
+        }
+    }
+}
+
+/// The 1x1 convolution's backward step: the input, weight and bias gradients.
+#[derive(Debug)]
+struct PointwiseBackward;
+
+impl Backward<Flex, 3> for PointwiseBackward {
+    /// The input and the weight (checkpointed), the geometry, the input's height and width.
+    type State = (NodeId, NodeId, Pointwise, [usize; 2]);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_weight, node_bias] = ops.parents;
+        let grad: FlexTensor = grads.consume::<Flex>(&ops.node);
+        let (x_state, weight_state, g, [h, w]) = ops.state;
+        let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
+        let weight: FlexTensor = checkpointer.retrieve_node_output(weight_state);
+        let (dx, dw, db) = with_values(&grad, |dy| {
+            with_values(&x, |xv| {
+                with_values(&weight, |wv| {
+                    pointwise::backward(
+                        xv,
+                        wv,
+                        dy,
+                        g,
+                        node_x.is_some(),
+                        node_weight.is_some(),
+                        node_bias.is_some(),
+                    )
+                })
+            })
+        });
+        if let (Some(node), Some(dx)) = (node_x, dx) {
+            grads.register::<Flex>(node.id, flex_tensor(dx, [g.batch, g.c_in, h, w]));
+        }
+        if let (Some(node), Some(dw)) = (node_weight, dw) {
+            grads.register::<Flex>(node.id, flex_tensor(dw, [g.c_out, g.c_in, 1, 1]));
+        }
+        if let (Some(node), Some(db)) = (node_bias, db) {
+            grads.register::<Flex>(node.id, flex_tensor(db, [g.c_out]));
         }
     }
 }
@@ -277,6 +363,34 @@ impl<C: CheckpointStrategy> TrainingOps for Autodiff<Flex, C> {
         }
     }
 
+    fn pointwise_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let shape = x.primitive().shape();
+        let g = pointwise_geometry(x.primitive(), weight.primitive());
+        let out = pointwise_forward(
+            x.primitive(),
+            weight.primitive(),
+            bias.primitive(),
+            g,
+            &shape,
+        );
+        match PointwiseBackward
+            .prepare::<C>([x.node(), weight.node(), bias.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let x_state = prep.checkpoint(&x);
+                let weight_state = prep.checkpoint(&weight);
+                prep.finish((x_state, weight_state, g, [shape[2], shape[3]]), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        }
+    }
+
     fn batch_norm_act_train(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
@@ -344,6 +458,36 @@ pub(crate) fn depthwise_conv2d(
         weight.into_dispatch(),
         stride,
         padding,
+    ))
+}
+
+/// Whether `x` and `weight` can take [`TrainingOps::pointwise_conv2d`]: an autodiff Flex
+/// device, `f32` values, a `[c_out, c_in, 1, 1]` weight for `c_in` input channels.
+pub(crate) fn pointwise_applies(x: &Tensor<4>, weight: &Tensor<4>) -> bool {
+    let [_, c, _, _] = x.dims();
+    let [_, ci, kh, kw] = weight.dims();
+    applies(&x.device())
+        && x.dtype() == DType::F32
+        && weight.dtype() == DType::F32
+        && ci == c
+        && kh == 1
+        && kw == 1
+}
+
+/// 1x1 convolution through [`TrainingOps`]; the caller checks [`pointwise_applies`] and that
+/// the layer has stride 1, no padding and one group.
+pub(crate) fn pointwise_conv2d(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+) -> Tensor<4> {
+    // The extension takes no optional tensors: a layer without a bias gets constant zeros,
+    // which carry no gradient.
+    let bias = bias.unwrap_or_else(|| Tensor::zeros([weight.dims()[0]], &x.device()));
+    Tensor::from_dispatch(<Dispatch as TrainingOps>::pointwise_conv2d(
+        x.into_dispatch(),
+        weight.into_dispatch(),
+        bias.into_dispatch(),
     ))
 }
 
@@ -462,6 +606,61 @@ mod tests {
                 assert!(
                     e < 1e-4,
                     "{name} b{b} c{c} {h}x{w:?} k{k} s{s}: relative error {e}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn pointwise_forward_and_gradients_match_burn() {
+        let d = device();
+        for &(b, ci, co, h, w, with_bias) in &[
+            (1, 3, 5, 7, 5, false),
+            (3, 16, 24, 4, 4, true),
+            (2, 40, 8, 1, 1, true),
+            (4, 7, 9, 3, 11, false),
+        ] {
+            d.seed(13);
+            let x0 = Tensor::<4>::random([b, ci, h, w], Distribution::Normal(0.0, 1.0), &d);
+            let w0 = Tensor::<4>::random([co, ci, 1, 1], Distribution::Normal(0.0, 0.5), &d);
+            let b0 = Tensor::<1>::random([co], Distribution::Normal(0.0, 0.5), &d);
+            let dy = Tensor::<4>::random([b, co, h, w], Distribution::Normal(0.0, 1.0), &d);
+            let run = |custom: bool| {
+                let x = Tensor::<4>::from_data(x0.to_data(), &d).require_grad();
+                let wt = Tensor::<4>::from_data(w0.to_data(), &d).require_grad();
+                let bias =
+                    with_bias.then(|| Tensor::<1>::from_data(b0.to_data(), &d).require_grad());
+                assert!(pointwise_applies(&x, &wt));
+                let y = if custom {
+                    pointwise_conv2d(x.clone(), wt.clone(), bias.clone())
+                } else {
+                    conv2d(
+                        x.clone(),
+                        wt.clone(),
+                        bias.clone(),
+                        ConvOptions::new([1, 1], [0, 0], [1, 1], 1),
+                    )
+                };
+                let grads = (y.clone() * Tensor::from_data(dy.to_data(), &d))
+                    .sum()
+                    .backward();
+                let mut out = vec![
+                    values(y.detach()),
+                    values(x.grad(&grads).unwrap()),
+                    values(wt.grad(&grads).unwrap()),
+                ];
+                if let Some(bias) = bias {
+                    out.push(values(bias.grad(&grads).unwrap()));
+                }
+                out
+            };
+            let (want, got) = (run(false), run(true));
+            assert_eq!(want.len(), got.len());
+            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                let e = rel_err(g, w);
+                assert!(
+                    e < 1e-4,
+                    "part {i} b{b} {ci}->{co} {h}x{w:?} bias {with_bias}: relative error {e}"
                 );
             }
         }
