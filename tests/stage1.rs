@@ -487,3 +487,80 @@ fn global_gradient_clipping_is_an_option_that_changes_the_steps() {
     let old: Stage1Config = serde_json::from_str("{}").unwrap();
     assert!(!old.grad_clip_global);
 }
+
+/// The encoder's training kernels (`roamflow_encoder::training_ops`) are a faster path to
+/// the same numbers: a few tiny Stage I steps give burn's losses within float tolerance.
+#[test]
+fn training_kernels_give_the_losses_of_burns_ops() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new("kernels");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let device = Device::flex().autodiff();
+    let run = |burn_ops: bool| {
+        let config = Stage1Config {
+            max_steps: Some(4),
+            ..Stage1Config::tiny()
+        };
+        let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
+        let mut step = || {
+            let r = trainer.step().unwrap();
+            [r.loss, r.meanflow_loss, r.distance_loss, r.evaluator_loss]
+        };
+        (0..4)
+            .map(|_| {
+                if burn_ops {
+                    roamflow_encoder::training_ops::with_burn_ops(&mut step)
+                } else {
+                    step()
+                }
+            })
+            .collect::<Vec<_>>()
+    };
+    let (kernels, reference) = (run(false), run(true));
+    for (i, (k, r)) in kernels.iter().zip(&reference).enumerate() {
+        for (a, b) in k.iter().zip(r) {
+            assert!(
+                (a - b).abs() <= 2e-3 * (1.0 + b.abs()),
+                "step {i}: {k:?} against burn's {r:?}"
+            );
+        }
+    }
+}
+
+/// The goal image reaches the imitation target through the goal backbone: one step of the
+/// MeanFlow loss alone (every other loss weighted 0) moves that backbone's weights.
+#[test]
+fn meanflow_loss_alone_trains_the_goal_backbone() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new("goal-grad");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let device = Device::flex().autodiff();
+    let config = Stage1Config {
+        max_steps: Some(1),
+        distance_weight: 0.0,
+        evaluator_weight: 0.0,
+        evaluator_ranking_weight: 0.0,
+        goal_pose_weight: 0.0,
+        // Weight decay would move every weight with or without a gradient.
+        weight_decay: 0.0,
+        ..Stage1Config::tiny()
+    };
+    let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
+    let weights = |t: &Stage1Trainer| -> Vec<f32> {
+        let goal = &t.policy().encoder.goal;
+        [goal.stem.conv.weight.val(), goal.head.conv.weight.val()]
+            .into_iter()
+            .flat_map(|w| w.into_data().convert::<f32>().try_to_vec::<f32>().unwrap())
+            .collect()
+    };
+    let before = weights(&trainer);
+    let step = trainer.step().unwrap();
+    assert!(step.meanflow_loss > 0.0 && step.meanflow_loss.is_finite());
+    let after = weights(&trainer);
+    let moved = before.iter().zip(&after).filter(|(a, b)| a != b).count();
+    assert!(
+        moved * 2 > before.len(),
+        "{moved} of {} goal-backbone weights moved",
+        before.len()
+    );
+}

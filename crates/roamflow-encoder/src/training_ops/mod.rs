@@ -832,4 +832,49 @@ mod tests {
             }
         }
     }
+
+    /// Each op's output and gradients, bit for bit the same with one thread and with two:
+    /// every value is summed by one thread in a fixed order.
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let d = device();
+        d.seed(21);
+        let x0 = Tensor::<4>::random([5, 24, 9, 9], Distribution::Normal(0.0, 1.0), &d);
+        let dw0 = Tensor::<4>::random([24, 1, 5, 5], Distribution::Normal(0.0, 1.0), &d);
+        let pw0 = Tensor::<4>::random([40, 24, 1, 1], Distribution::Normal(0.0, 1.0), &d);
+        // Large enough for the weight gradient's GEMM to share its rows between threads.
+        let big0 = Tensor::<4>::random([2, 64, 32, 32], Distribution::Normal(0.0, 1.0), &d);
+        let bigw0 = Tensor::<4>::random([64, 64, 1, 1], Distribution::Normal(0.0, 1.0), &d);
+        let run = || {
+            let x = Tensor::<4>::from_data(x0.to_data(), &d).require_grad();
+            let dw = Tensor::<4>::from_data(dw0.to_data(), &d).require_grad();
+            let pw = Tensor::<4>::from_data(pw0.to_data(), &d).require_grad();
+            let bn = BatchNormConfig::new(24).init(&d);
+            let y = depthwise_conv2d(x.clone(), dw.clone(), 2, 2);
+            let y = batch_norm_act(&bn, y, true);
+            let y = pointwise_conv2d(y, pw.clone(), None);
+            let bigw = Tensor::<4>::from_data(bigw0.to_data(), &d).require_grad();
+            let big = pointwise_conv2d(Tensor::from_data(big0.to_data(), &d), bigw.clone(), None);
+            let grads = ((y.clone() * y.clone()).sum() + (big.clone() * big).sum()).backward();
+            [
+                values(y.detach()),
+                values(x.grad(&grads).unwrap()),
+                values(dw.grad(&grads).unwrap()),
+                values(pw.grad(&grads).unwrap()),
+                values(bn.gamma.val().grad(&grads).unwrap()),
+                values(bigw.grad(&grads).unwrap()),
+            ]
+        };
+        let pool = |n| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+        };
+        let one = pool(1).install(run);
+        let two = pool(2).install(run);
+        let again = pool(2).install(run);
+        assert_eq!(one, two);
+        assert_eq!(two, again);
+    }
 }

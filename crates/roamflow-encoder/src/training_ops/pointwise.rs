@@ -32,6 +32,7 @@ struct Operand {
 ///
 /// `lhs` and `rhs` address `m x k` and `k x n` readable values through their strides;
 /// `dst` holds `m * n` values and aliases neither.
+#[allow(clippy::too_many_arguments)]
 unsafe fn gemm(
     m: usize,
     n: usize,
