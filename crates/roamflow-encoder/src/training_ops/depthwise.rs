@@ -39,6 +39,12 @@ impl Depthwise {
         let (ho, wo) = self.out_hw();
         ho * wo
     }
+
+    /// Images a rayon task takes at least: about 64k multiply-adds, so that the late layers'
+    /// small images do not pay a task each.
+    fn min_images(&self) -> usize {
+        (65_536 / (self.channels * self.plane_out() * self.kernel * self.kernel).max(1)).max(1)
+    }
 }
 
 /// `src` (`[rows, cols]`) transposed into `dst` (`[cols, rows]`), in tiles of 8 x 8 so that
@@ -62,11 +68,16 @@ fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
             }
         }
     }
-    // The ragged edges.
-    for r in 0..rows {
-        let c_start = if r < rows8 { cols8 } else { 0 };
-        for c in c_start..cols {
-            dst[c * rows + r] = src[r * cols + c];
+    // The ragged edges, walking `dst` in order: the columns right of the whole tiles, then
+    // the rows below them (for the late layers' 2x2 and 4x4 planes, all of it).
+    for c in cols8..cols {
+        for (r, d) in dst[c * rows..(c + 1) * rows].iter_mut().enumerate() {
+            *d = src[r * cols + c];
+        }
+    }
+    for c in 0..cols8 {
+        for (r, d) in dst[c * rows + rows8..(c + 1) * rows].iter_mut().enumerate() {
+            *d = src[(rows8 + r) * cols + c];
         }
     }
 }
@@ -150,6 +161,7 @@ pub(crate) fn forward(x: &[f32], weight: &[f32], g: Depthwise) -> Vec<f32> {
     };
     let mut out = vec![0.0f32; g.batch * c * pout];
     out.par_chunks_mut(c * pout)
+        .with_min_len(g.min_images())
         .enumerate()
         .for_each(|(b, image_out)| {
             let mut xt = vec![0.0; pin * c];
@@ -199,14 +211,17 @@ pub(crate) fn backward(
         (true, true) => dx
             .par_chunks_mut(c * pin)
             .zip(parts.par_chunks_mut(kk * c))
+            .with_min_len(g.min_images())
             .enumerate()
             .for_each(|(b, (d, p))| image(b, Some(d), Some(p))),
         (true, false) => dx
             .par_chunks_mut(c * pin)
+            .with_min_len(g.min_images())
             .enumerate()
             .for_each(|(b, d)| image(b, Some(d), None)),
         (false, true) => parts
             .par_chunks_mut(kk * c)
+            .with_min_len(g.min_images())
             .enumerate()
             .for_each(|(b, p)| image(b, None, Some(p))),
         (false, false) => {}

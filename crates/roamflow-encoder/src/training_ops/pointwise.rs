@@ -8,6 +8,11 @@
 
 use rayon::prelude::*;
 
+/// Images a rayon task takes at least: about 64k multiply-adds each.
+fn min_images(g: Pointwise) -> usize {
+    (65_536 / (g.c_in * g.c_out * g.hw).max(1)).max(1)
+}
+
 /// The extents of one 1x1 convolution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct Pointwise {
@@ -99,6 +104,7 @@ pub(crate) fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: Pointwise) -> 
     assert!(x.len() >= g.batch * g.c_in * g.hw && weight.len() >= g.c_out * g.c_in);
     let mut y = vec![0.0f32; g.batch * g.c_out * g.hw];
     y.par_chunks_mut(g.c_out * g.hw)
+        .with_min_len(min_images(g))
         .enumerate()
         .for_each(|(b, yb)| {
             let xb = &x[b * g.c_in * g.hw..(b + 1) * g.c_in * g.hw];
@@ -146,22 +152,25 @@ pub(crate) fn backward(
     let (xin, yout) = (g.c_in * g.hw, g.c_out * g.hw);
     let dx = input.then(|| {
         let mut dx = vec![0.0f32; g.batch * xin];
-        dx.par_chunks_mut(xin).enumerate().for_each(|(b, dxb)| {
-            let dyb = &dy[b * yout..(b + 1) * yout];
-            // SAFETY: `weight^T` is `[c_in, c_out]`, `dyb` `[c_out, hw]`, `dxb` `[c_in, hw]`.
-            unsafe {
-                gemm(
-                    g.c_in,
-                    g.hw,
-                    g.c_out,
-                    dxb,
-                    false,
-                    transposed(weight, g.c_in),
-                    row_major(dyb, g.hw),
-                    false,
-                )
-            };
-        });
+        dx.par_chunks_mut(xin)
+            .with_min_len(min_images(g))
+            .enumerate()
+            .for_each(|(b, dxb)| {
+                let dyb = &dy[b * yout..(b + 1) * yout];
+                // SAFETY: `weight^T` is `[c_in, c_out]`, `dyb` `[c_out, hw]`, `dxb` `[c_in, hw]`.
+                unsafe {
+                    gemm(
+                        g.c_in,
+                        g.hw,
+                        g.c_out,
+                        dxb,
+                        false,
+                        transposed(weight, g.c_in),
+                        row_major(dyb, g.hw),
+                        false,
+                    )
+                };
+            });
         dx
     });
     let dw = weight_grad.then(|| {
