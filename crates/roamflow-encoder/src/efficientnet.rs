@@ -394,13 +394,14 @@ pub struct SqueezeExcitation {
 
 impl SqueezeExcitation {
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        if crate::training_ops::applies(&x.device()) && x.dtype() == burn::tensor::DType::F32 {
+            return crate::training_ops::squeeze_excite(x, |s| {
+                let h = silu(conv_training_ops(&self.fc1, s));
+                sigmoid(conv_training_ops(&self.fc2, h))
+            });
+        }
         let s = x.clone().mean_dim(3).mean_dim(2);
-        let s = if crate::training_ops::applies(&s.device()) {
-            let h = silu(conv_training_ops(&self.fc1, s));
-            sigmoid(conv_training_ops(&self.fc2, h))
-        } else {
-            sigmoid(self.fc2.forward(silu(self.fc1.forward(s))))
-        };
+        let s = sigmoid(self.fc2.forward(silu(self.fc1.forward(s))));
         x * s
     }
 }

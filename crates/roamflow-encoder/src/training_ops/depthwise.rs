@@ -147,6 +147,27 @@ fn taps_by_channel(weight: &[f32], g: Depthwise) -> Vec<f32> {
     t
 }
 
+thread_local! {
+    /// Per-thread channels-last buffers, reused across images and calls: every use
+    /// overwrites what it reads (or clears it), so there is no fresh allocation and page
+    /// clearing per image.
+    static SCRATCH: std::cell::RefCell<[Vec<f32>; 3]> = const { std::cell::RefCell::new([Vec::new(), Vec::new(), Vec::new()]) };
+}
+
+/// Runs `f` on three scratch buffers of the given lengths (contents unspecified).
+fn with_scratch<R>(lens: [usize; 3], f: impl FnOnce(&mut [f32], &mut [f32], &mut [f32]) -> R) -> R {
+    SCRATCH.with(|s| {
+        let mut s = s.borrow_mut();
+        for (buf, &len) in s.iter_mut().zip(&lens) {
+            if buf.len() < len {
+                buf.resize(len, 0.0);
+            }
+        }
+        let [a, b, c] = &mut *s;
+        f(&mut a[..lens[0]], &mut b[..lens[1]], &mut c[..lens[2]])
+    })
+}
+
 /// Forward pass: `x` is `[b, c, h, w]`, `weight` `[c, 1, k, k]`; returns `[b, c, ho, wo]`.
 /// Each image is turned channels-last, convolved by the inference kernel (channels in the
 /// SIMD lanes) and turned back.
@@ -164,14 +185,12 @@ pub(crate) fn forward(x: &[f32], weight: &[f32], g: Depthwise) -> Vec<f32> {
         .with_min_len(g.min_images())
         .enumerate()
         .for_each(|(b, image_out)| {
-            let mut xt = vec![0.0; pin * c];
-            transpose(&x[b * c * pin..(b + 1) * c * pin], c, pin, &mut xt);
-            let mut yt = vec![0.0; pout * c];
-            let mut sums = vec![0.0; c];
-            kernels::depthwise(
-                &xt, g.h, g.w, window, &taps, &zeros, 0, false, &mut yt, &mut sums,
-            );
-            transpose(&yt, pout, c, image_out);
+            with_scratch([pin * c, pout * c, c], |xt, yt, sums| {
+                transpose(&x[b * c * pin..(b + 1) * c * pin], c, pin, xt);
+                sums.fill(0.0);
+                kernels::depthwise(xt, g.h, g.w, window, &taps, &zeros, 0, false, yt, sums);
+                transpose(yt, pout, c, image_out);
+            })
         });
     out
 }
@@ -194,18 +213,18 @@ pub(crate) fn backward(
     let mut dx = vec![0.0f32; if input { g.batch * c * pin } else { 0 }];
     let mut parts = vec![0.0f32; if weight_grad { g.batch * kk * c } else { 0 }];
     let image = |b: usize, image_dx: Option<&mut [f32]>, part: Option<&mut [f32]>| {
-        let mut dyt = vec![0.0; pout * c];
-        transpose(&dy[b * c * pout..(b + 1) * c * pout], c, pout, &mut dyt);
-        if let Some(image_dx) = image_dx {
-            let mut dxt = vec![0.0; pin * c];
-            input_grad_image(&dyt, &taps, g, &mut dxt);
-            transpose(&dxt, pin, c, image_dx);
-        }
-        if let Some(part) = part {
-            let mut xt = vec![0.0; pin * c];
-            transpose(&x[b * c * pin..(b + 1) * c * pin], c, pin, &mut xt);
-            weight_grad_image(&xt, &dyt, g, part);
-        }
+        with_scratch([pout * c, pin * c, pin * c], |dyt, dxt, xt| {
+            transpose(&dy[b * c * pout..(b + 1) * c * pout], c, pout, dyt);
+            if let Some(image_dx) = image_dx {
+                dxt.fill(0.0);
+                input_grad_image(dyt, &taps, g, dxt);
+                transpose(dxt, pin, c, image_dx);
+            }
+            if let Some(part) = part {
+                transpose(&x[b * c * pin..(b + 1) * c * pin], c, pin, xt);
+                weight_grad_image(xt, dyt, g, part);
+            }
+        })
     };
     match (input, weight_grad) {
         (true, true) => dx

@@ -16,6 +16,7 @@
 //! path in [`crate::folded`] and the fused pass in `fast` cover it).
 
 mod batch_norm;
+mod channels;
 mod depthwise;
 mod pointwise;
 
@@ -54,6 +55,13 @@ pub trait TrainingOps: Backend {
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
     ) -> FloatTensor<Self>;
+
+    /// The mean of each `[h, w]` plane of `x` (`[b, c, h, w]`): `[b, c, 1, 1]`.
+    fn plane_mean(x: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// `x` (`[b, c, h, w]`) with each plane scaled by `gate` (`[b, c, 1, 1]`):
+    /// squeeze-excitation's excite step.
+    fn scale_planes(x: FloatTensor<Self>, gate: FloatTensor<Self>) -> FloatTensor<Self>;
 
     /// BatchNorm of `x` (`[b, c, ...]`) with the batch's statistics, then SiLU when `act`:
     /// `(output, mean, biased variance)`. Only the output carries gradients.
@@ -198,6 +206,20 @@ impl TrainingOps for Flex {
         pointwise_forward(&x, &weight, &bias, g, &x.shape())
     }
 
+    fn plane_mean(x: FlexTensor) -> FlexTensor {
+        let s = x.shape();
+        let means = with_values(&x, |v| channels::plane_means(v, s[2] * s[3]));
+        flex_tensor(means, [s[0], s[1], 1, 1])
+    }
+
+    fn scale_planes(x: FlexTensor, gate: FlexTensor) -> FlexTensor {
+        let s = x.shape();
+        let y = with_values(&x, |v| {
+            with_values(&gate, |g| channels::scale_planes(v, g, s[2] * s[3]))
+        });
+        flex_tensor(y, s)
+    }
+
     fn batch_norm_act_train(
         x: FlexTensor,
         gamma: FlexTensor,
@@ -288,6 +310,75 @@ impl Backward<Flex, 3> for PointwiseBackward {
         }
         if let (Some(node), Some(db)) = (node_bias, db) {
             grads.register::<Flex>(node.id, flex_tensor(db, [g.c_out]));
+        }
+    }
+}
+
+/// The plane mean's backward step.
+#[derive(Debug)]
+struct PlaneMeanBackward;
+
+impl Backward<Flex, 1> for PlaneMeanBackward {
+    /// The input's shape.
+    type State = Shape;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x] = ops.parents;
+        let grad: FlexTensor = grads.consume::<Flex>(&ops.node);
+        if let Some(node) = node_x {
+            let shape = ops.state;
+            let dx = with_values(&grad, |d| {
+                channels::plane_means_grad(d, shape[2] * shape[3])
+            });
+            grads.register::<Flex>(node.id, flex_tensor(dx, shape));
+        }
+    }
+}
+
+/// The plane scaling's backward step: the input and gate gradients.
+#[derive(Debug)]
+struct ScalePlanesBackward;
+
+impl Backward<Flex, 2> for ScalePlanesBackward {
+    /// The input and the gate (checkpointed).
+    type State = (NodeId, NodeId);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_gate] = ops.parents;
+        let grad: FlexTensor = grads.consume::<Flex>(&ops.node);
+        let (x_state, gate_state) = ops.state;
+        let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
+        let gate: FlexTensor = checkpointer.retrieve_node_output(gate_state);
+        let s = x.shape();
+        let (dx, dgate) = with_values(&grad, |d| {
+            with_values(&x, |xv| {
+                with_values(&gate, |g| {
+                    channels::scale_planes_grad(
+                        xv,
+                        g,
+                        d,
+                        s[2] * s[3],
+                        node_x.is_some(),
+                        node_gate.is_some(),
+                    )
+                })
+            })
+        });
+        if let (Some(node), Some(dx)) = (node_x, dx) {
+            grads.register::<Flex>(node.id, flex_tensor(dx, s.clone()));
+        }
+        if let (Some(node), Some(dgate)) = (node_gate, dgate) {
+            grads.register::<Flex>(node.id, flex_tensor(dgate, [s[0], s[1], 1, 1]));
         }
     }
 }
@@ -391,6 +482,35 @@ impl<C: CheckpointStrategy> TrainingOps for Autodiff<Flex, C> {
         }
     }
 
+    fn plane_mean(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        let shape = x.primitive().shape();
+        let out = Flex::plane_mean(x.primitive().clone());
+        match PlaneMeanBackward
+            .prepare::<C>([x.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish(shape, out),
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        }
+    }
+
+    fn scale_planes(x: FloatTensor<Self>, gate: FloatTensor<Self>) -> FloatTensor<Self> {
+        let out = Flex::scale_planes(x.primitive().clone(), gate.primitive().clone());
+        match ScalePlanesBackward
+            .prepare::<C>([x.node(), gate.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let x_state = prep.checkpoint(&x);
+                let gate_state = prep.checkpoint(&gate);
+                prep.finish((x_state, gate_state), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        }
+    }
+
     fn batch_norm_act_train(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
@@ -488,6 +608,23 @@ pub(crate) fn pointwise_conv2d(
         x.into_dispatch(),
         weight.into_dispatch(),
         bias.into_dispatch(),
+    ))
+}
+
+/// Squeeze-excitation around `excite` (the two 1x1 layers with their activations, from
+/// the plane means to the gate) through [`TrainingOps`]: `x * excite(mean_hw(x))`. The
+/// caller checks [`applies`] and that values are `f32`.
+pub(crate) fn squeeze_excite(
+    x: Tensor<4>,
+    excite: impl FnOnce(Tensor<4>) -> Tensor<4>,
+) -> Tensor<4> {
+    let means = Tensor::<4>::from_dispatch(<Dispatch as TrainingOps>::plane_mean(
+        x.clone().into_dispatch(),
+    ));
+    let gate = excite(means);
+    Tensor::from_dispatch(<Dispatch as TrainingOps>::scale_planes(
+        x.into_dispatch(),
+        gate.into_dispatch(),
     ))
 }
 
@@ -662,6 +799,42 @@ mod tests {
                     e < 1e-4,
                     "part {i} b{b} {ci}->{co} {h}x{w:?} bias {with_bias}: relative error {e}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn squeeze_excite_matches_burn() {
+        let d = device();
+        for &(b, c, h, w) in &[(1, 3, 5, 7), (4, 16, 4, 4), (2, 40, 1, 1), (3, 9, 11, 3)] {
+            d.seed(17);
+            let x0 = Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.0, 1.0), &d);
+            let v0 = Tensor::<4>::random([1, c, 1, 1], Distribution::Normal(0.0, 1.0), &d);
+            let dy = Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.0, 1.0), &d);
+            let run = |custom: bool| {
+                let x = Tensor::<4>::from_data(x0.to_data(), &d).require_grad();
+                let v = Tensor::<4>::from_data(v0.to_data(), &d).require_grad();
+                // A gate that depends on the means through a parameter, as the excite layers do.
+                let excite = |s: Tensor<4>| burn::tensor::activation::sigmoid(s * v.clone());
+                let y = if custom {
+                    squeeze_excite(x.clone(), excite)
+                } else {
+                    let s = x.clone().mean_dim(3).mean_dim(2);
+                    x.clone() * excite(s)
+                };
+                let grads = (y.clone() * Tensor::from_data(dy.to_data(), &d))
+                    .sum()
+                    .backward();
+                [
+                    values(y.detach()),
+                    values(x.grad(&grads).unwrap()),
+                    values(v.grad(&grads).unwrap()),
+                ]
+            };
+            let (want, got) = (run(false), run(true));
+            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                let e = rel_err(g, w);
+                assert!(e < 1e-4, "part {i} b{b} c{c} {h}x{w:?}: relative error {e}");
             }
         }
     }
