@@ -329,8 +329,8 @@ impl ConvNormAct {
 
 impl ConvNormAct {
     /// [`Self::forward`] on Flex with autodiff: the depthwise and 1x1 convolutions and a
-    /// training BatchNorm (+ SiLU) through [`crate::training_ops`], whose backward passes
-    /// are hand-written; the stem convolution and GroupNorm stay burn's.
+    /// training BatchNorm or a GroupNorm (+ SiLU) through [`crate::training_ops`], whose
+    /// backward passes are hand-written; the stem convolution stays burn's.
     fn forward_training_ops(&self, x: Tensor<4>) -> Tensor<4> {
         let y = conv_training_ops(&self.conv, x);
         match &self.norm {
@@ -338,6 +338,15 @@ impl ConvNormAct {
                 if bn.training.is_enabled() && y.dtype() == burn::tensor::DType::F32 =>
             {
                 crate::training_ops::batch_norm_act(bn, y, self.act)
+            }
+            Norm::Group(gn) if y.dtype() == burn::tensor::DType::F32 => {
+                match crate::training_ops::group_norm_act(gn, y.clone(), self.act) {
+                    Some(out) => out,
+                    None => {
+                        let y = gn.forward(y);
+                        if self.act { silu(y) } else { y }
+                    }
+                }
             }
             _ => {
                 let y = self.norm.forward(y);

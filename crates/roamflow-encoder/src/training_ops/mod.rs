@@ -18,6 +18,7 @@
 mod batch_norm;
 mod channels;
 mod depthwise;
+mod group_norm;
 mod pointwise;
 
 use burn::backend::TensorMetadata;
@@ -29,11 +30,12 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
-use burn::nn::BatchNorm;
+use burn::nn::{BatchNorm, GroupNorm};
 use burn::tensor::{DType, Device, Shape, Tensor, TensorData};
 
 use batch_norm::Planes;
 use depthwise::Depthwise;
+use group_norm::Groups;
 use pointwise::Pointwise;
 
 /// Custom backbone operations with their own backward passes.
@@ -62,6 +64,17 @@ pub trait TrainingOps: Backend {
     /// `x` (`[b, c, h, w]`) with each plane scaled by `gate` (`[b, c, 1, 1]`):
     /// squeeze-excitation's excite step.
     fn scale_planes(x: FloatTensor<Self>, gate: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// GroupNorm of `x` (`[b, c, ...]`) in `groups` groups with per-channel `gamma` and
+    /// `beta`, then SiLU when `act`.
+    fn group_norm_act(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        groups: usize,
+        epsilon: f64,
+        act: bool,
+    ) -> FloatTensor<Self>;
 
     /// BatchNorm of `x` (`[b, c, ...]`) with the batch's statistics, then SiLU when `act`:
     /// `(output, mean, biased variance)`. Only the output carries gradients.
@@ -159,6 +172,34 @@ fn pointwise_forward(
     flex_tensor(out, [g.batch, g.c_out, shape[2], shape[3]])
 }
 
+fn groups_of(x: &FlexTensor, groups: usize) -> Groups {
+    let p = planes(x);
+    Groups {
+        batch: p.batch,
+        channels: p.channels,
+        hw: p.hw,
+        groups,
+    }
+}
+
+fn group_norm_forward(
+    x: &FlexTensor,
+    gamma: &FlexTensor,
+    beta: &FlexTensor,
+    g: Groups,
+    epsilon: f64,
+    act: bool,
+) -> (FlexTensor, Vec<f32>, Vec<f32>) {
+    let f = with_values(x, |xv| {
+        with_values(gamma, |gv| {
+            with_values(beta, |bv| {
+                group_norm::forward(xv, gv, bv, epsilon as f32, act, g)
+            })
+        })
+    });
+    (flex_tensor(f.output, x.shape()), f.mean, f.inv_std)
+}
+
 fn planes(x: &FlexTensor) -> Planes {
     let s = x.shape();
     Planes {
@@ -218,6 +259,18 @@ impl TrainingOps for Flex {
             with_values(&gate, |g| channels::scale_planes(v, g, s[2] * s[3]))
         });
         flex_tensor(y, s)
+    }
+
+    fn group_norm_act(
+        x: FlexTensor,
+        gamma: FlexTensor,
+        beta: FlexTensor,
+        groups: usize,
+        epsilon: f64,
+        act: bool,
+    ) -> FlexTensor {
+        let g = groups_of(&x, groups);
+        group_norm_forward(&x, &gamma, &beta, g, epsilon, act).0
     }
 
     fn batch_norm_act_train(
@@ -383,6 +436,48 @@ impl Backward<Flex, 2> for ScalePlanesBackward {
     }
 }
 
+/// The fused GroupNorm (+ SiLU) backward step: the input, `gamma` and `beta` gradients.
+#[derive(Debug)]
+struct GroupNormActBackward;
+
+impl Backward<Flex, 3> for GroupNormActBackward {
+    /// The input, gamma and beta (checkpointed), the geometry, the per-segment means and
+    /// inverse deviations, act.
+    type State = (NodeId, NodeId, NodeId, Groups, Vec<f32>, Vec<f32>, bool);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_gamma, node_beta] = ops.parents;
+        let grad: FlexTensor = grads.consume::<Flex>(&ops.node);
+        let (x_state, gamma_state, beta_state, g, mean, inv_std, act) = ops.state;
+        let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
+        let gamma: FlexTensor = checkpointer.retrieve_node_output(gamma_state);
+        let beta: FlexTensor = checkpointer.retrieve_node_output(beta_state);
+        let b = with_values(&x, |xv| {
+            with_values(&gamma, |gv| {
+                with_values(&beta, |bv| {
+                    with_values(&grad, |d| {
+                        group_norm::backward(xv, gv, bv, &mean, &inv_std, act, d, g)
+                    })
+                })
+            })
+        });
+        if let Some(node) = node_x {
+            grads.register::<Flex>(node.id, flex_tensor(b.x, x.shape()));
+        }
+        if let Some(node) = node_gamma {
+            grads.register::<Flex>(node.id, flex_tensor(b.gamma, [g.channels]));
+        }
+        if let Some(node) = node_beta {
+            grads.register::<Flex>(node.id, flex_tensor(b.beta, [g.channels]));
+        }
+    }
+}
+
 /// The fused BatchNorm (+ SiLU) backward step: the input, `gamma` and `beta` gradients.
 #[derive(Debug)]
 struct BatchNormActBackward;
@@ -511,6 +606,41 @@ impl<C: CheckpointStrategy> TrainingOps for Autodiff<Flex, C> {
         }
     }
 
+    fn group_norm_act(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        groups: usize,
+        epsilon: f64,
+        act: bool,
+    ) -> FloatTensor<Self> {
+        let g = groups_of(x.primitive(), groups);
+        let (out, mean, inv_std) = group_norm_forward(
+            x.primitive(),
+            gamma.primitive(),
+            beta.primitive(),
+            g,
+            epsilon,
+            act,
+        );
+        match GroupNormActBackward
+            .prepare::<C>([x.node(), gamma.node(), beta.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let x_state = prep.checkpoint(&x);
+                let gamma_state = prep.checkpoint(&gamma);
+                let beta_state = prep.checkpoint(&beta);
+                prep.finish(
+                    (x_state, gamma_state, beta_state, g, mean, inv_std, act),
+                    out,
+                )
+            }
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        }
+    }
+
     fn batch_norm_act_train(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
@@ -625,6 +755,29 @@ pub(crate) fn squeeze_excite(
     Tensor::from_dispatch(<Dispatch as TrainingOps>::scale_planes(
         x.into_dispatch(),
         gate.into_dispatch(),
+    ))
+}
+
+/// `act(gn(x))` through [`TrainingOps`] for an affine GroupNorm whose group count divides
+/// the channels; `None` (the caller uses burn's) otherwise. The caller checks [`applies`] and
+/// that values are `f32`.
+pub(crate) fn group_norm_act(gn: &GroupNorm, x: Tensor<4>, act: bool) -> Option<Tensor<4>> {
+    let (Some(gamma), Some(beta)) = (&gn.gamma, &gn.beta) else {
+        return None;
+    };
+    let c = x.dims()[1];
+    if !gn.affine || gn.num_groups == 0 || c != gn.num_channels || c % gn.num_groups != 0 {
+        return None;
+    }
+    Some(Tensor::from_dispatch(
+        <Dispatch as TrainingOps>::group_norm_act(
+            x.into_dispatch(),
+            gamma.val().into_dispatch(),
+            beta.val().into_dispatch(),
+            gn.num_groups,
+            gn.epsilon,
+            act,
+        ),
     ))
 }
 
@@ -835,6 +988,61 @@ mod tests {
             for (i, (g, w)) in got.iter().zip(&want).enumerate() {
                 let e = rel_err(g, w);
                 assert!(e < 1e-4, "part {i} b{b} c{c} {h}x{w:?}: relative error {e}");
+            }
+        }
+    }
+
+    #[test]
+    fn group_norm_act_matches_burn() {
+        use burn::nn::GroupNormConfig;
+        let d = device();
+        for &(b, c, groups, h, w, act) in &[
+            (2, 6, 3, 5, 7, true),
+            (1, 16, 1, 3, 3, false),
+            (3, 32, 2, 1, 1, true),
+            (2, 12, 12, 4, 9, true),
+        ] {
+            d.seed(19);
+            let gamma = Tensor::<1>::random([c], Distribution::Normal(1.0, 0.5), &d).to_data();
+            let beta = Tensor::<1>::random([c], Distribution::Normal(0.0, 0.5), &d).to_data();
+            let x0 = Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.5, 2.0), &d);
+            let dy = Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.0, 1.0), &d);
+            let run = |custom: bool| {
+                let gn = GroupNorm {
+                    gamma: Some(burn::module::Param::from_tensor(Tensor::from_data(
+                        gamma.clone(),
+                        &d,
+                    ))),
+                    beta: Some(burn::module::Param::from_tensor(Tensor::from_data(
+                        beta.clone(),
+                        &d,
+                    ))),
+                    ..GroupNormConfig::new(groups, c).init(&d)
+                };
+                let x = Tensor::<4>::from_data(x0.to_data(), &d).require_grad();
+                let y = if custom {
+                    group_norm_act(&gn, x.clone(), act).unwrap()
+                } else {
+                    let y = gn.forward(x.clone());
+                    if act { silu(y) } else { y }
+                };
+                let grads = (y.clone() * Tensor::from_data(dy.to_data(), &d))
+                    .sum()
+                    .backward();
+                [
+                    values(y.detach()),
+                    values(x.grad(&grads).unwrap()),
+                    values(gn.gamma.as_ref().unwrap().val().grad(&grads).unwrap()),
+                    values(gn.beta.as_ref().unwrap().val().grad(&grads).unwrap()),
+                ]
+            };
+            let (want, got) = (run(false), run(true));
+            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                let e = rel_err(g, w);
+                assert!(
+                    e < 1e-4,
+                    "part {i} b{b} c{c} g{groups} {h}x{w:?} act {act}: relative error {e}"
+                );
             }
         }
     }
