@@ -26,10 +26,10 @@
 //!
 //! ## Train and inference
 //!
-//! On Flex with autodiff, the backbones' depthwise and 1x1 convolutions and their training
-//! BatchNorm (+ SiLU) run through [`training_ops`]: a burn backend extension with
-//! hand-written backward passes that share their work between rayon's threads (1.9x a
-//! `small` Stage I step). [`training_ops::with_burn_ops`] runs burn's own ops instead, the
+//! On Flex with autodiff, the backbones' depthwise and 1x1 convolutions, squeeze-excitation
+//! and their training BatchNorm or GroupNorm (+ SiLU) run through [`training_ops`]: a burn
+//! backend extension with hand-written backward passes that share their work between
+//! rayon's threads (a `small` Stage I step 2.4x faster, a B0 step 3x). [`training_ops::with_burn_ops`] runs burn's own ops instead, the
 //! reference path the tests compare against.
 //!
 //! On an autodiff device the backbones use BatchNorm batch statistics and stochastic depth;

@@ -1,6 +1,7 @@
-//! Training-time kernels for the backbones on Flex with autodiff: the depthwise convolution
-//! and BatchNorm (+ SiLU) with hand-written backward passes, both sharing their work
-//! between rayon's threads.
+//! Training-time kernels for the backbones on Flex with autodiff, with hand-written
+//! backward passes that share their work between rayon's threads: the depthwise and 1x1
+//! convolutions, squeeze-excitation's plane means and scaling, and BatchNorm (batch
+//! statistics) or GroupNorm followed by SiLU.
 //!
 //! burn-flex has a fast depthwise *forward*, but its backward goes through burn's generic
 //! grouped-convolution code: the weight gradient is one full convolution plus a slice
@@ -11,9 +12,26 @@
 //!
 //! The operations are a burn backend extension ([`TrainingOps`], `#[backend_extension]`)
 //! implemented for Flex and for `Autodiff<Flex>`, where each registers its own `Backward`
-//! step. [`applies`] says when they are used: on a Flex device with autodiff and `f32`
-//! values. Every other device keeps burn's own ops, and so does inference (the folded
-//! path in [`crate::folded`] and the fused pass in `fast` cover it).
+//! step. [`crate::EfficientNet`] uses them on a Flex device with autodiff and `f32` values.
+//! Every other device keeps burn's own ops, and so does inference (the folded path in
+//! [`crate::folded`] and the fused pass in `fast` cover it). [`with_burn_ops`] runs burn's
+//! ops on Flex too: the reference path.
+//!
+//! ```
+//! use burn::tensor::{Device, Distribution, Tensor};
+//! use roamflow_encoder::{EfficientNetConfig, training_ops};
+//!
+//! let device = Device::flex().autodiff();
+//! let net = EfficientNetConfig { width_mult: 0.25, depth_mult: 0.25, ..EfficientNetConfig::b0(3) }
+//!     .init(&device)?;
+//! device.seed(0);
+//! let x = Tensor::<4>::random([4, 3, 64, 64], Distribution::Normal(0.0, 1.0), &device);
+//! let fast = net.forward(x.clone())?; // the training kernels
+//! let reference = training_ops::with_burn_ops(|| net.forward(x))?; // burn's ops
+//! let largest = |t: Tensor<2>| -> f32 { t.abs().max().into_data().convert::<f32>().try_to_vec().unwrap()[0] };
+//! assert!(largest(fast - reference.clone()) <= 1e-3 * largest(reference));
+//! # Ok::<(), roamflow_encoder::EncoderError>(())
+//! ```
 
 mod batch_norm;
 mod channels;
