@@ -784,7 +784,8 @@ pub(crate) fn group_norm_act(gn: &GroupNorm, x: Tensor<4>, act: bool) -> Option<
         return None;
     };
     let c = x.dims()[1];
-    if !gn.affine || gn.num_groups == 0 || c != gn.num_channels || c % gn.num_groups != 0 {
+    if !gn.affine || gn.num_groups == 0 || c != gn.num_channels || !c.is_multiple_of(gn.num_groups)
+    {
         return None;
     }
     Some(Tensor::from_dispatch(
