@@ -335,7 +335,7 @@ impl ConvNormAct {
         let y = conv_training_ops(&self.conv, x);
         match &self.norm {
             Norm::Batch(bn)
-                if bn.training.is_enabled() && y.dtype() == burn::tensor::DType::F32 =>
+                if bn.training.is_enabled() && crate::training_ops::batch_norm_applies(bn, &y) =>
             {
                 crate::training_ops::batch_norm_act(bn, y, self.act)
             }
@@ -385,6 +385,10 @@ fn conv_training_ops(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         && conv.groups == 1
         && conv.stride == [1, 1]
         && unpadded
+        && conv
+            .bias
+            .as_ref()
+            .is_none_or(|b| b.val().dtype() == burn::tensor::DType::F32)
         && ops::pointwise_applies(&x, &weight)
     {
         return ops::pointwise_conv2d(x, weight, conv.bias.as_ref().map(|b| b.val()));

@@ -3,7 +3,8 @@
 //!
 //! burn's `batch_norm_train` and its backward are built from a dozen element-wise Flex ops,
 //! each allocating a tensor, and SiLU adds a scalar `exp` per value and three more ops
-//! backward. Here the statistics are one pass per channel, the output one pass per plane,
+//! backward. Here the statistics are two passes per channel (the sum, then the centred
+//! squares), the output one pass per plane,
 //! and the backward recomputes the pre-activation from the input and the statistics
 //! instead of storing it. The statistics follow burn's convention: the mean and the
 //! *biased* variance, both returned for the running averages.

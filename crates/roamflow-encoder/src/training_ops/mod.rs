@@ -57,6 +57,10 @@ use group_norm::Groups;
 use pointwise::Pointwise;
 
 /// Custom backbone operations with their own backward passes.
+///
+/// Like burn's own ops, these check their inputs with assertions (shapes, `f32` values)
+/// and panic on a mismatch; [`crate::EfficientNet`] only calls them with inputs it has
+/// checked, and falls back to burn's ops otherwise.
 #[backend_extension(Flex, Autodiff)]
 pub trait TrainingOps: Backend {
     /// Depthwise convolution of `x` (`[b, c, h, w]`) with `weight` (`[c, 1, k, k]`), no
@@ -110,12 +114,18 @@ thread_local! {
 }
 
 /// Runs `f` with burn's own ops in place of these on the calling thread: the reference
-/// path, for tests and for checking a suspected kernel bug.
+/// path, for tests and for checking a suspected kernel bug. The setting is the calling
+/// thread's: work `f` hands to another thread (a `rayon::ThreadPool::install`) does not
+/// see it. It is restored when `f` returns or panics.
 pub fn with_burn_ops<R>(f: impl FnOnce() -> R) -> R {
-    let before = BURN_OPS_ONLY.with(|b| b.replace(true));
-    let out = f();
-    BURN_OPS_ONLY.with(|b| b.set(before));
-    out
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            BURN_OPS_ONLY.with(|b| b.set(self.0));
+        }
+    }
+    let _restore = Restore(BURN_OPS_ONLY.with(|b| b.replace(true)));
+    f()
 }
 
 /// Whether the custom training ops are used for tensors on `device`: Flex with autodiff,
@@ -127,10 +137,18 @@ pub(crate) fn applies(device: &Device) -> bool {
 }
 
 /// `x`'s values as a contiguous `f32` slice, copied only when `x` is strided.
+///
+/// # Panics
+///
+/// If `x` does not hold `f32` values (the wrappers below check every input first).
 fn with_values<R>(x: &FlexTensor, f: impl FnOnce(&[f32]) -> R) -> R {
+    assert_eq!(x.dtype(), DType::F32, "training_ops take f32 tensors");
     match x.as_slice::<f32>() {
         Some(v) => f(v),
-        None => f(x.to_contiguous().as_slice::<f32>().unwrap_or_default()),
+        None => f(x
+            .to_contiguous()
+            .as_slice::<f32>()
+            .expect("a contiguous f32 tensor has an f32 slice")),
     }
 }
 
@@ -146,6 +164,15 @@ fn depthwise_geometry(
 ) -> Depthwise {
     let xs = x.shape();
     let ws = weight.shape();
+    assert!(
+        xs.num_dims() == 4
+            && ws.num_dims() == 4
+            && ws[0] == xs[1]
+            && ws[1] == 1
+            && ws[2] == ws[3]
+            && stride > 0,
+        "depthwise_conv2d: x {xs:?} and weight {ws:?} (want [c, 1, k, k]), stride {stride}"
+    );
     Depthwise {
         batch: xs[0],
         channels: xs[1],
@@ -167,6 +194,11 @@ fn depthwise_forward(x: &FlexTensor, weight: &FlexTensor, g: Depthwise) -> FlexT
 
 fn pointwise_geometry(x: &FlexTensor, weight: &FlexTensor) -> Pointwise {
     let xs = x.shape();
+    let ws = weight.shape();
+    assert!(
+        xs.num_dims() == 4 && ws.num_dims() == 4 && ws[1] == xs[1] && ws[2] == 1 && ws[3] == 1,
+        "pointwise_conv2d: x {xs:?} and weight {ws:?} (want [c_out, c_in, 1, 1])"
+    );
     Pointwise {
         batch: xs[0],
         c_in: xs[1],
@@ -192,6 +224,11 @@ fn pointwise_forward(
 
 fn groups_of(x: &FlexTensor, groups: usize) -> Groups {
     let p = planes(x);
+    assert!(
+        groups > 0 && p.channels.is_multiple_of(groups),
+        "group_norm_act: {groups} groups for {} channels",
+        p.channels
+    );
     Groups {
         batch: p.batch,
         channels: p.channels,
@@ -208,6 +245,7 @@ fn group_norm_forward(
     epsilon: f64,
     act: bool,
 ) -> (FlexTensor, Vec<f32>, Vec<f32>) {
+    assert_affine(gamma, beta, g.channels, "group_norm_act");
     let f = with_values(x, |xv| {
         with_values(gamma, |gv| {
             with_values(beta, |bv| {
@@ -216,6 +254,16 @@ fn group_norm_forward(
         })
     });
     (flex_tensor(f.output, x.shape()), f.mean, f.inv_std)
+}
+
+/// `gamma` and `beta` hold one value per channel.
+fn assert_affine(gamma: &FlexTensor, beta: &FlexTensor, channels: usize, op: &str) {
+    assert!(
+        gamma.shape().num_elements() == channels && beta.shape().num_elements() == channels,
+        "{op}: gamma {:?} and beta {:?} for {channels} channels",
+        gamma.shape(),
+        beta.shape()
+    );
 }
 
 fn planes(x: &FlexTensor) -> Planes {
@@ -235,6 +283,7 @@ fn batch_norm_forward(
     act: bool,
 ) -> (FlexTensor, FlexTensor, FlexTensor) {
     let p = planes(x);
+    assert_affine(gamma, beta, p.channels, "batch_norm_act_train");
     let f = with_values(x, |xv| {
         with_values(gamma, |g| {
             with_values(beta, |b| {
@@ -273,6 +322,11 @@ impl TrainingOps for Flex {
 
     fn scale_planes(x: FlexTensor, gate: FlexTensor) -> FlexTensor {
         let s = x.shape();
+        assert_eq!(
+            gate.shape(),
+            Shape::new([s[0], s[1], 1, 1]),
+            "scale_planes: gate shape for x {s:?}"
+        );
         let y = with_values(&x, |v| {
             with_values(&gate, |g| channels::scale_planes(v, g, s[2] * s[3]))
         });
@@ -784,7 +838,12 @@ pub(crate) fn group_norm_act(gn: &GroupNorm, x: Tensor<4>, act: bool) -> Option<
         return None;
     };
     let c = x.dims()[1];
-    if !gn.affine || gn.num_groups == 0 || c != gn.num_channels || !c.is_multiple_of(gn.num_groups)
+    let f32s = gamma.val().dtype() == DType::F32 && beta.val().dtype() == DType::F32;
+    if !f32s
+        || !gn.affine
+        || gn.num_groups == 0
+        || c != gn.num_channels
+        || !c.is_multiple_of(gn.num_groups)
     {
         return None;
     }
@@ -798,6 +857,16 @@ pub(crate) fn group_norm_act(gn: &GroupNorm, x: Tensor<4>, act: bool) -> Option<
             act,
         ),
     ))
+}
+
+/// Whether a training `bn` can take [`batch_norm_act`] for `x`: `f32` values and parameters,
+/// one `gamma` per channel of `x`.
+pub(crate) fn batch_norm_applies(bn: &BatchNorm, x: &Tensor<4>) -> bool {
+    let gamma = bn.gamma.val();
+    x.dtype() == DType::F32
+        && gamma.dtype() == DType::F32
+        && bn.beta.val().dtype() == DType::F32
+        && gamma.dims()[0] == x.dims()[1]
 }
 
 /// `act(bn(x))` with the batch's statistics through [`TrainingOps`], updating `bn`'s running
@@ -1254,7 +1323,14 @@ mod tests {
             let y = batch_norm_act(&bn, y, true);
             let y = pointwise_conv2d(y, pw.clone(), None);
             let bigw = Tensor::<4>::from_data(bigw0.to_data(), &d).require_grad();
-            let big = pointwise_conv2d(Tensor::from_data(big0.to_data(), &d), bigw.clone(), None);
+            // Large enough for the norms and squeeze-excitation to split into many tasks.
+            let big_in = Tensor::<4>::from_data(big0.to_data(), &d).require_grad();
+            let big_bn = BatchNormConfig::new(64).init(&d);
+            let big_gn = burn::nn::GroupNormConfig::new(4, 64).init(&d);
+            let big = batch_norm_act(&big_bn, big_in.clone(), true);
+            let big = group_norm_act(&big_gn, big, true).unwrap();
+            let big = squeeze_excite(big, burn::tensor::activation::sigmoid);
+            let big = pointwise_conv2d(big, bigw.clone(), None);
             let grads = ((y.clone() * y.clone()).sum() + (big.clone() * big).sum()).backward();
             [
                 values(y.detach()),
@@ -1263,6 +1339,9 @@ mod tests {
                 values(pw.grad(&grads).unwrap()),
                 values(bn.gamma.val().grad(&grads).unwrap()),
                 values(bigw.grad(&grads).unwrap()),
+                values(big_in.grad(&grads).unwrap()),
+                values(big_bn.gamma.val().grad(&grads).unwrap()),
+                values(big_gn.gamma.as_ref().unwrap().val().grad(&grads).unwrap()),
             ]
         };
         let pool = |n| {
@@ -1273,8 +1352,10 @@ mod tests {
         };
         let one = pool(1).install(run);
         let two = pool(2).install(run);
+        let three = pool(3).install(run);
         let again = pool(2).install(run);
         assert_eq!(one, two);
+        assert_eq!(one, three);
         assert_eq!(two, again);
     }
 }

@@ -48,7 +48,7 @@ unsafe fn gemm(
     rhs: Operand,
     parallel: bool,
 ) {
-    debug_assert!(dst.len() >= m * n);
+    assert!(dst.len() >= m * n);
     let parallelism = if parallel && m * n * k >= 1 << 18 {
         gemm::Parallelism::Rayon(0)
     } else {
@@ -132,7 +132,8 @@ pub(crate) fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: Pointwise) -> 
 /// The gradients given `dy` (`[b, c_out, hw]`): with respect to the input (`[b, c_in,
 /// hw]`) when `input`, the weight (`[c_out, c_in]`) when `weight_grad`, the bias
 /// (`[c_out]`) when `bias_grad`. The weight gradient adds the images up in batch order
-/// (each GEMM shares its output rows between threads), so results do not depend on the
+/// (each GEMM shares its output tiles between threads; the order of the sum over `hw`
+/// does not depend on how many), so results do not depend on the
 /// thread count.
 #[allow(clippy::type_complexity)]
 pub(crate) fn backward(
