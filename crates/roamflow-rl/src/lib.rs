@@ -1,0 +1,46 @@
+//! # roamflow-rl
+//!
+//! Reinforcement-learning pieces for RoamFlow's Stage II (the paper's Section III-C), with
+//! no dependency on the other RoamFlow crates, so that any policy whose action is a sampled
+//! chain can use them:
+//!
+//! - [`RewardConfig`] and [`RewardTerms`]: the paper's Eq. 12, a success reward on a
+//!   successful Stop, a slack penalty per decision, the decrease of the geodesic distance
+//!   to the goal as progress, and a penalty per control step in contact, each term kept
+//!   apart so that curves can show it.
+//! - [`gae`]: generalized advantage estimation over a rollout of several episodes, with
+//!   truncated episodes (the step limit) bootstrapped from the value of their last state
+//!   and terminated ones not.
+//!
+//! The clipped PPO objective over whole chains comes next (Stage II issue).
+//!
+//! ## Quick start
+//!
+//! ```
+//! use roamflow_rl::{Decision, EpisodeEnd, GaeConfig, RewardConfig, gae};
+//!
+//! let reward = RewardConfig::default(); // the paper's: +5, -0.01, progress, -0.1
+//! let terms = reward.decision(&Decision {
+//!     geodesic_before_m: 3.0,
+//!     geodesic_after_m: 2.6,
+//!     contact_steps: 1,
+//!     stopped_at_goal: false,
+//! })?;
+//! assert!((terms.total() - (0.4 - 0.01 - 0.1)).abs() < 1e-6);
+//!
+//! // Two decisions of one episode that ends at the goal.
+//! let rewards = [terms.total(), 5.0];
+//! let values = [1.0, 2.0];
+//! let ends = [EpisodeEnd::Continues, EpisodeEnd::Terminated];
+//! let out = gae(&rewards, &values, &ends, 0.0, &GaeConfig::default())?;
+//! assert_eq!(out.advantages.len(), 2);
+//! # Ok::<(), roamflow_rl::RlError>(())
+//! ```
+
+pub mod advantage;
+pub mod error;
+pub mod reward;
+
+pub use advantage::{Advantages, EpisodeEnd, GaeConfig, gae};
+pub use error::{Result, RlError};
+pub use reward::{Decision, RewardConfig, RewardTerms};
