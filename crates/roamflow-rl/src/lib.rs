@@ -12,7 +12,11 @@
 //!   truncated episodes (the step limit) bootstrapped from the value of their last state
 //!   and terminated ones not.
 //!
-//! The clipped PPO objective over whole chains comes next (Stage II issue).
+//! - [`clipped_objective`]: the clipped PPO loss with one ratio per whole sampled chain,
+//!   its log-probability normalized per dimension and step and the log-ratio clamped
+//!   (ReinFlow), with the clip fraction and an approximate KL for early stopping.
+//!
+//! The rollout buffer, the value head and the update loop come next (Stage II issue).
 //!
 //! ## Quick start
 //!
@@ -39,8 +43,10 @@
 
 pub mod advantage;
 pub mod error;
+pub mod ppo;
 pub mod reward;
 
 pub use advantage::{Advantages, EpisodeEnd, GaeConfig, gae};
 pub use error::{Result, RlError};
+pub use ppo::{PpoConfig, PpoLoss, clipped_objective, normalize_advantages, normalized_log_prob};
 pub use reward::{Decision, RewardConfig, RewardTerms};
