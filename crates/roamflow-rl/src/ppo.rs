@@ -146,10 +146,10 @@ pub fn clipped_objective(
     let unclipped = ratio.clone() * advantages.clone();
     let clipped = ratio.clone().clamp(1.0 - config.clip, 1.0 + config.clip) * advantages;
     let mut loss = unclipped.min_pair(clipped).mean().neg();
-    if let Some(h) = entropy {
-        if config.entropy_coef != 0.0 {
-            loss = loss - h.mean().mul_scalar(config.entropy_coef);
-        }
+    if let Some(h) = entropy
+        && config.entropy_coef != 0.0
+    {
+        loss = loss - h.mean().mul_scalar(config.entropy_coef);
     }
     let r: Vec<f32> = ratio
         .detach()
