@@ -254,6 +254,33 @@ mod tests {
     }
 
     #[test]
+    fn the_entropy_bonus_lowers_the_loss_by_its_weight() {
+        let d = device();
+        let t = |v: &[f32]| Tensor::<1>::from_floats(v, &d);
+        let config = PpoConfig {
+            entropy_coef: 0.5,
+            ..PpoConfig::default()
+        };
+        let without = clipped_objective(
+            t(&[0.0, 0.0]),
+            t(&[0.0, 0.0]),
+            t(&[1.0, 3.0]),
+            None,
+            &config,
+        )
+        .unwrap();
+        let with = clipped_objective(
+            t(&[0.0, 0.0]),
+            t(&[0.0, 0.0]),
+            t(&[1.0, 3.0]),
+            Some(t(&[2.0, 4.0])),
+            &config,
+        )
+        .unwrap();
+        assert!((scalar(without.loss) - scalar(with.loss) - 0.5 * 3.0).abs() < 1e-6);
+    }
+
+    #[test]
     fn the_log_ratio_is_clamped_before_the_exponent() {
         let d = device();
         let out = clipped_objective(
