@@ -16,7 +16,9 @@
 //!   its log-probability normalized per dimension and step and the log-ratio clamped
 //!   (ReinFlow), with the clip fraction and an approximate KL for early stopping.
 //!
-//! The rollout buffer, the value head and the update loop come next (Stage II issue).
+//! `tests/bandit.rs` runs them as a PPO loop on a one-dimensional Gaussian bandit, which
+//! it solves (the return goes from -4.2 to -0.25, the optimum). The rollout buffer, the
+//! value head and the closed-loop update come next (Stage II issue).
 //!
 //! ## Quick start
 //!
