@@ -16,9 +16,14 @@
 //!   its log-probability normalized per dimension and step and the log-ratio clamped
 //!   (ReinFlow), with the clip fraction and an approximate KL for early stopping.
 //!
+//! - [`RolloutBuffer`]: one [`Transition`] per decision with the policy's own payload (for
+//!   RoamFlow, the cached `C_t` and the sampled chain), finished with GAE into a
+//!   [`Rollout`] with seeded minibatches; [`RunningRewardScale`] scales rewards by the
+//!   running deviation of the discounted return.
+//!
 //! `tests/bandit.rs` runs them as a PPO loop on a one-dimensional Gaussian bandit, which
-//! it solves (the return goes from -4.2 to -0.25, the optimum). The rollout buffer, the
-//! value head and the closed-loop update come next (Stage II issue).
+//! it solves (the return goes from -4.2 to -0.25, the optimum). The value head and the
+//! closed-loop update come next (Stage II issue).
 //!
 //! ## Quick start
 //!
@@ -47,8 +52,10 @@ pub mod advantage;
 pub mod error;
 pub mod ppo;
 pub mod reward;
+pub mod rollout;
 
 pub use advantage::{Advantages, EpisodeEnd, GaeConfig, gae};
 pub use error::{Result, RlError};
 pub use ppo::{PpoConfig, PpoLoss, clipped_objective, normalize_advantages, normalized_log_prob};
 pub use reward::{Decision, RewardConfig, RewardTerms};
+pub use rollout::{Rollout, RolloutBuffer, RunningRewardScale, Transition};
