@@ -21,9 +21,12 @@
 //!   [`Rollout`] with seeded minibatches; [`RunningRewardScale`] scales rewards by the
 //!   running deviation of the discounted return.
 //!
+//! - [`ValueHead`] ([`ValueConfig`]): the critic, a seeded MLP on the frozen condition,
+//!   trained with [`value_loss`] and an optimizer of its own.
+//!
 //! `tests/bandit.rs` runs them as a PPO loop on a one-dimensional Gaussian bandit, which
-//! it solves (the return goes from -4.2 to -0.25, the optimum). The value head and the
-//! closed-loop update come next (Stage II issue).
+//! it solves (the return goes from -4.2 to -0.25, the optimum). The closed-loop update in
+//! the root package comes next (Stage II issue).
 //!
 //! ## Quick start
 //!
@@ -53,9 +56,11 @@ pub mod error;
 pub mod ppo;
 pub mod reward;
 pub mod rollout;
+pub mod value;
 
 pub use advantage::{Advantages, EpisodeEnd, GaeConfig, gae};
 pub use error::{Result, RlError};
 pub use ppo::{PpoConfig, PpoLoss, clipped_objective, normalize_advantages, normalized_log_prob};
 pub use reward::{Decision, RewardConfig, RewardTerms};
 pub use rollout::{Rollout, RolloutBuffer, RunningRewardScale, Transition};
+pub use value::{ValueConfig, ValueHead, value_loss};
