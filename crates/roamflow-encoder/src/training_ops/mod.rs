@@ -932,18 +932,19 @@ mod tests {
     }
 
     /// Output, input gradient and weight gradient of `f` under the loss `sum(out * dy)`.
+    /// `dy` is drawn once by the caller: the device's generator is one per process, and a
+    /// test on another thread may draw from it between a `seed` and a draw here.
     fn conv_grads(
         f: impl Fn(Tensor<4>, Tensor<4>) -> Tensor<4>,
         x: &Tensor<4>,
         w: &Tensor<4>,
-        seed: u64,
+        dy: &Tensor<4>,
     ) -> [Vec<f32>; 3] {
         let d = device();
         let x = Tensor::<4>::from_data(x.to_data(), &d).require_grad();
         let w = Tensor::<4>::from_data(w.to_data(), &d).require_grad();
         let y = f(x.clone(), w.clone());
-        d.seed(seed);
-        let dy = Tensor::<4>::random(y.dims(), Distribution::Normal(0.0, 1.0), &d);
+        let dy = Tensor::<4>::from_data(dy.to_data(), &d);
         let grads = (y.clone() * dy).sum().backward();
         [
             values(y.detach()),
@@ -967,23 +968,26 @@ mod tests {
             let x = Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.0, 1.0), &d);
             let wt = Tensor::<4>::random([c, 1, k, k], Distribution::Normal(0.0, 0.5), &d);
             let p = (k - 1) / 2;
+            let o = (h + 2 * p - k) / s + 1;
+            let ow = (w + 2 * p - k) / s + 1;
+            let dy = Tensor::<4>::random([b, c, o, ow], Distribution::Normal(0.0, 1.0), &d);
             let want = conv_grads(
                 |x, w| conv2d(x, w, None, ConvOptions::new([s, s], [p, p], [1, 1], c)),
                 &x,
                 &wt,
-                11,
+                &dy,
             );
             assert!(depthwise_applies(&x, &wt));
-            let got = conv_grads(|x, w| depthwise_conv2d(x, w, s, p), &x, &wt, 11);
-            for (name, g, w) in [
+            let got = conv_grads(|x, w| depthwise_conv2d(x, w, s, p), &x, &wt, &dy);
+            for (name, g, want) in [
                 ("output", &got[0], &want[0]),
                 ("dx", &got[1], &want[1]),
                 ("dw", &got[2], &want[2]),
             ] {
-                let e = rel_err(g, w);
+                let e = rel_err(g, want);
                 assert!(
                     e < 1e-4,
-                    "{name} b{b} c{c} {h}x{w:?} k{k} s{s}: relative error {e}"
+                    "{name} b{b} c{c} {h}x{w} k{k} s{s}: relative error {e}"
                 );
             }
         }
