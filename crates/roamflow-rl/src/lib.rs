@@ -24,6 +24,10 @@
 //! - [`ValueHead`] ([`ValueConfig`]): the critic, a seeded MLP on the frozen condition,
 //!   trained with [`value_loss`] and an optimizer of its own.
 //!
+//! - [`run_update`] ([`UpdateConfig`]): the epochs of one update, seeded minibatches,
+//!   advantages normalized over the rollout, early stopping on the approximate KL and
+//!   critic-only warm-up iterations; the policy's work is a closure.
+//!
 //! `tests/bandit.rs` runs them as a PPO loop on a one-dimensional Gaussian bandit, which
 //! it solves (the return goes from -4.2 to -0.25, the optimum). The closed-loop update in
 //! the root package comes next (Stage II issue).
@@ -56,6 +60,7 @@ pub mod error;
 pub mod ppo;
 pub mod reward;
 pub mod rollout;
+pub mod update;
 pub mod value;
 
 pub use advantage::{Advantages, EpisodeEnd, GaeConfig, gae};
@@ -63,4 +68,5 @@ pub use error::{Result, RlError};
 pub use ppo::{PpoConfig, PpoLoss, clipped_objective, normalize_advantages, normalized_log_prob};
 pub use reward::{Decision, RewardConfig, RewardTerms};
 pub use rollout::{Rollout, RolloutBuffer, RunningRewardScale, Transition};
+pub use update::{Minibatch, MinibatchReport, UpdateConfig, UpdateReport, run_update};
 pub use value::{ValueConfig, ValueHead, value_loss};

@@ -1,7 +1,7 @@
 //! The PPO pieces on a task small enough to know the answer: a one-dimensional Gaussian
 //! policy `a ~ N(μ, 0.5²)` with reward `-(a - 2)²`, starting at `μ = 0`. Rounds of 64
-//! samples, per-batch normalized advantages, four epochs of the clipped objective per
-//! round with Adam on `μ`: the return must rise and `μ` reach the optimum.
+//! samples into a rollout buffer, GAE, then an update of four epochs of the clipped
+//! objective with Adam on `μ`: the return must rise and `μ` reach the optimum.
 
 use burn::module::{Module, Param};
 use burn::optim::{AdamConfig, GradientsParams};
@@ -9,7 +9,10 @@ use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use roamflow_rl::{PpoConfig, clipped_objective, normalize_advantages};
+use roamflow_rl::{
+    EpisodeEnd, GaeConfig, MinibatchReport, PpoConfig, RolloutBuffer, Transition, UpdateConfig,
+    clipped_objective, run_update,
+};
 
 #[derive(Module, Debug)]
 struct Gaussian {
@@ -53,25 +56,54 @@ fn ppo_raises_the_return_of_a_gaussian_bandit() {
     };
     let mut returns = Vec::new();
     let mut clip_fractions = Vec::new();
-    for _round in 0..60 {
+    let update = UpdateConfig {
+        epochs: 4,
+        minibatch_size: 64,
+        target_kl: None,
+        normalize_advantages: true,
+    };
+    for round in 0..60 {
         let mu = current_mean(&policy);
-        let actions: Vec<f32> = (0..64)
-            .map(|_| mu + SIGMA * noise.sample(&mut rng))
-            .collect();
-        let rewards: Vec<f32> = actions.iter().map(|&a| reward(a)).collect();
-        returns.push(rewards.iter().sum::<f32>() / rewards.len() as f32);
-        let advantages =
-            Tensor::<1>::from_floats(normalize_advantages(&rewards).unwrap().as_slice(), &device);
-        let actions = Tensor::<1>::from_floats(actions.as_slice(), &device);
-        let old = log_prob(Tensor::from_floats([mu], &device), &actions);
-        for _epoch in 0..4 {
+        // One-step episodes: every transition terminates, and with a zero critic GAE's
+        // advantage is the reward, normalized over the rollout by the update.
+        let mut buffer = RolloutBuffer::new();
+        let mut total = 0.0;
+        for _ in 0..64 {
+            let a = mu + SIGMA * noise.sample(&mut rng);
+            let old_log_prob = -0.5 * ((a - mu) / SIGMA).powi(2);
+            total += reward(a);
+            buffer
+                .push(Transition {
+                    payload: a,
+                    old_log_prob,
+                    reward: reward(a),
+                    value: 0.0,
+                    end: EpisodeEnd::Terminated,
+                })
+                .unwrap();
+        }
+        returns.push(total / 64.0);
+        let rollout = buffer.finish(0.0, &GaeConfig::default()).unwrap();
+        run_update(&rollout, &update, round, true, |mb| {
+            let pick = |f: fn(&Transition<f32>) -> f32| -> Vec<f32> {
+                mb.indices
+                    .iter()
+                    .map(|&i| f(&rollout.transitions[i]))
+                    .collect()
+            };
+            let actions = Tensor::<1>::from_floats(pick(|t| t.payload).as_slice(), &device);
+            let old = Tensor::<1>::from_floats(pick(|t| t.old_log_prob).as_slice(), &device);
+            let advantages = Tensor::<1>::from_floats(mb.advantages.as_slice(), &device);
             let new = log_prob(policy.mean.val(), &actions);
-            let out =
-                clipped_objective(new, old.clone(), advantages.clone(), None, &config).unwrap();
+            let out = clipped_objective(new, old, advantages, None, &config)?;
             clip_fractions.push(out.clip_fraction);
             let grads = GradientsParams::from_grads(out.loss.backward(), &policy);
-            policy = optim.step(0.05, policy, grads);
-        }
+            policy = optim.step(0.05, policy.clone(), grads);
+            Ok(MinibatchReport {
+                approx_kl: out.approx_kl,
+            })
+        })
+        .unwrap();
     }
     let mu = current_mean(&policy);
     let first = returns[0];
