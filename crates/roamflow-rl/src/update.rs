@@ -163,7 +163,7 @@ mod tests {
             target_kl: None,
             ..UpdateConfig::default()
         };
-        let mut seen = vec![0usize; 23];
+        let mut seen = [0usize; 23];
         let report = run_update(&r, &config, 1, true, |mb| {
             assert_eq!(mb.indices.len(), mb.advantages.len());
             for &i in mb.indices {
