@@ -6,8 +6,9 @@
 //! cargo bench --bench stage1_step
 //! ```
 //!
-//! Two functions: the step as training runs it, and the same step on burn's own ops for the
-//! layers `roamflow_encoder::training_ops` replaces (the reference path).
+//! Three functions: the step as training runs it, the same step on burn's own ops for the
+//! layers `roamflow_encoder::training_ops` replaces (the reference path), and the
+//! observation encoder's forward and backward alone (its share of the step).
 //!
 //! The data are a small collection made in a temporary folder at start-up (24 episodes).
 
@@ -57,6 +58,24 @@ fn stage1_step(c: &mut Criterion) {
     // the encoder's training kernels (`roamflow_encoder::training_ops`), side by side.
     group.bench_function("small_step_batch32_64px_burn_ops", |b| {
         b.iter(|| roamflow_encoder::training_ops::with_burn_ops(|| trainer.step().expect("a step")))
+    });
+    // The observation encoder alone (three backbones and the Transformer, forward and
+    // backward at the same batch and size, no optimizer): its share of the step.
+    let encoder = trainer.policy().encoder.clone();
+    let [h, w] = encoder.config.image_size;
+    let image = |c: usize| {
+        burn::tensor::Tensor::<4>::random(
+            [32, c, h, w],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &device,
+        )
+    };
+    let input = roamflow_encoder::EncoderInput::new(image(3), image(1), image(3));
+    group.bench_function("encoder_forward_backward_batch32_64px", |b| {
+        b.iter(|| {
+            let out = encoder.forward(&input).expect("an encoding");
+            out.context.sum().backward()
+        })
     });
     group.finish();
     let _ = std::fs::remove_dir_all(&dir);
