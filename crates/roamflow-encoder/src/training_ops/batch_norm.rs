@@ -14,6 +14,7 @@
 
 use rayon::prelude::*;
 
+use super::lanes::{affine_act, centered_squares, sum};
 use crate::kernels::{madd, sigmoid};
 
 /// The extents of one `[b, c, hw]` activation.
@@ -43,56 +44,6 @@ impl Planes {
     fn plane(&self, b: usize, c: usize) -> std::ops::Range<usize> {
         let start = (b * self.channels + c) * self.hw;
         start..start + self.hw
-    }
-}
-
-simd_kernel! {
-    /// Sum of `v`, with eight partial sums so that it vectorises.
-    fn sum<FMA>(v: &[f32]) -> f32 {
-        let mut acc = [0.0f32; 8];
-        let body = v.len() - v.len() % 8;
-        for c in v[..body].chunks_exact(8) {
-            for l in 0..8 {
-                acc[l] += c[l];
-            }
-        }
-        acc.iter().sum::<f32>() + v[body..].iter().sum::<f32>()
-    }
-}
-
-simd_kernel! {
-    /// Sum of `(v - mean)^2`.
-    fn centered_squares<FMA>(v: &[f32], mean: f32) -> f32 {
-        let mut acc = [0.0f32; 8];
-        let body = v.len() - v.len() % 8;
-        for c in v[..body].chunks_exact(8) {
-            for l in 0..8 {
-                let d = c[l] - mean;
-                acc[l] = madd::<FMA>(d, d, acc[l]);
-            }
-        }
-        let mut t = 0.0;
-        for &x in &v[body..] {
-            let d = x - mean;
-            t = madd::<FMA>(d, d, t);
-        }
-        acc.iter().sum::<f32>() + t
-    }
-}
-
-simd_kernel! {
-    /// `out = act(x * scale + shift)` over one plane.
-    fn affine_act_plane<FMA>(x: &[f32], scale: f32, shift: f32, act: bool, out: &mut [f32]) {
-        if act {
-            for (o, &v) in out.iter_mut().zip(x) {
-                let y = madd::<FMA>(v, scale, shift);
-                *o = y * sigmoid::<FMA>(y);
-            }
-        } else {
-            for (o, &v) in out.iter_mut().zip(x) {
-                *o = madd::<FMA>(v, scale, shift);
-            }
-        }
     }
 }
 
@@ -198,7 +149,7 @@ pub(crate) fn forward(
         .enumerate()
         .for_each(|(i, plane)| {
             let c = i % p.channels;
-            affine_act_plane(&x[i * p.hw..(i + 1) * p.hw], scale[c], shift[c], act, plane);
+            affine_act(&x[i * p.hw..(i + 1) * p.hw], scale[c], shift[c], act, plane);
         });
     Forward {
         output,

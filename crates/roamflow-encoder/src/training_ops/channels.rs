@@ -4,41 +4,11 @@
 
 use rayon::prelude::*;
 
+use super::lanes::{dot, sum};
+
 /// Planes a rayon task takes at least (about 16k values).
 fn min_planes(hw: usize) -> usize {
     (16_384 / hw.max(1)).max(1)
-}
-
-simd_kernel! {
-    /// Sum of `v` in eight lanes, so that it vectorises.
-    fn sum<FMA>(v: &[f32]) -> f32 {
-        let mut acc = [0.0f32; 8];
-        let body = v.len() - v.len() % 8;
-        for c in v[..body].chunks_exact(8) {
-            for l in 0..8 {
-                acc[l] += c[l];
-            }
-        }
-        acc.iter().sum::<f32>() + v[body..].iter().sum::<f32>()
-    }
-}
-
-simd_kernel! {
-    /// `sum(a * b)` in eight lanes.
-    fn dot<FMA>(a: &[f32], b: &[f32]) -> f32 {
-        let mut acc = [0.0f32; 8];
-        let body = a.len() - a.len() % 8;
-        for (x, y) in a[..body].chunks_exact(8).zip(b[..body].chunks_exact(8)) {
-            for l in 0..8 {
-                acc[l] = crate::kernels::madd::<FMA>(x[l], y[l], acc[l]);
-            }
-        }
-        let mut t = 0.0;
-        for (x, y) in a[body..].iter().zip(&b[body..]) {
-            t = crate::kernels::madd::<FMA>(*x, *y, t);
-        }
-        acc.iter().sum::<f32>() + t
-    }
 }
 
 /// The mean of each `hw`-value plane of `x`.

@@ -9,6 +9,7 @@
 
 use rayon::prelude::*;
 
+use super::lanes::{affine_act, centered_squares, dot, sum};
 use crate::kernels::{madd, sigmoid};
 
 /// The extents of one `[b, c, hw]` activation in `groups` groups.
@@ -27,50 +28,6 @@ impl Groups {
 
     fn segment(&self) -> usize {
         self.per_group() * self.hw
-    }
-}
-
-simd_kernel! {
-    /// Sum of `v` in eight lanes.
-    fn sum<FMA>(v: &[f32]) -> f32 {
-        let mut acc = [0.0f32; 8];
-        let body = v.len() - v.len() % 8;
-        for c in v[..body].chunks_exact(8) {
-            for l in 0..8 {
-                acc[l] += c[l];
-            }
-        }
-        acc.iter().sum::<f32>() + v[body..].iter().sum::<f32>()
-    }
-}
-
-simd_kernel! {
-    /// Sum of `(v - mean)^2` in eight lanes.
-    fn centered_squares<FMA>(v: &[f32], mean: f32) -> f32 {
-        let mut acc = [0.0f32; 8];
-        let body = v.len() - v.len() % 8;
-        for c in v[..body].chunks_exact(8) {
-            for l in 0..8 {
-                let d = c[l] - mean;
-                acc[l] = madd::<FMA>(d, d, acc[l]);
-            }
-        }
-        let mut t = 0.0;
-        for &x in &v[body..] {
-            let d = x - mean;
-            t = madd::<FMA>(d, d, t);
-        }
-        acc.iter().sum::<f32>() + t
-    }
-}
-
-simd_kernel! {
-    /// `out = act(x * scale + shift)` over one plane.
-    fn affine_act<FMA>(x: &[f32], scale: f32, shift: f32, act: bool, out: &mut [f32]) {
-        for (o, &v) in out.iter_mut().zip(x) {
-            let y = madd::<FMA>(v, scale, shift);
-            *o = if act { y * sigmoid::<FMA>(y) } else { y };
-        }
     }
 }
 
@@ -209,12 +166,10 @@ pub(crate) fn backward(
                 );
             }
             // d holds gxh = gamma * g; the segment's means of gxh and gxh * xhat.
-            let mean_gxh = sum(d) / n;
-            let mut acc = 0.0f32;
-            for (&gv, &v) in d.iter().zip(xs) {
-                acc += gv * (v - m) * inv;
-            }
-            let mean_gxh_xhat = acc / n;
+            let sum_gxh = sum(d);
+            let mean_gxh = sum_gxh / n;
+            // sum(gxh * xhat) = inv * (sum(gxh * x) - mean * sum(gxh)).
+            let mean_gxh_xhat = inv * (dot(d, xs) - m * sum_gxh) / n;
             for (o, &v) in d.iter_mut().zip(xs) {
                 let xhat = (v - m) * inv;
                 *o = inv * (*o - mean_gxh - xhat * mean_gxh_xhat);

@@ -37,6 +37,7 @@ mod batch_norm;
 mod channels;
 mod depthwise;
 mod group_norm;
+mod lanes;
 mod pointwise;
 
 use burn::backend::TensorMetadata;
