@@ -25,10 +25,19 @@ pub(crate) struct Depthwise {
 }
 
 impl Depthwise {
+    /// The square window of one axis.
+    fn window(&self) -> Window {
+        Window {
+            kernel: self.kernel,
+            stride: self.stride,
+            pad: self.pad,
+        }
+    }
+
     /// Output height and width.
     pub(crate) fn out_hw(&self) -> (usize, usize) {
-        let out = |n: usize| (n + 2 * self.pad).saturating_sub(self.kernel) / self.stride + 1;
-        (out(self.h), out(self.w))
+        let window = self.window();
+        (window.out(self.h), window.out(self.w))
     }
 
     fn plane_in(&self) -> usize {
@@ -82,29 +91,21 @@ fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     }
 }
 
-simd_kernel! {
-    /// One image's input gradient, channels-last: each output pixel's gradient (`dy`,
-    /// `[ho, wo, c]`) scattered onto the inputs its taps read (`dx`, `[h, w, c]`, zeroed by
-    /// the caller), with `weight` as `[k * k, c]`.
-    fn input_grad_image<FMA>(dy: &[f32], weight: &[f32], g: Depthwise, dx: &mut [f32]) {
-        let (c, k) = (g.channels, g.kernel);
-        let window = Window { kernel: k, stride: g.stride, pad: g.pad };
-        let (ho, wo) = g.out_hw();
-        for oy in 0..ho {
-            let (ky0, ky1, y0) = window.taps(oy, g.h);
-            for ox in 0..wo {
-                let (kx0, kx1, x0) = window.taps(ox, g.w);
-                let src = &dy[(oy * wo + ox) * c..][..c];
-                for ky in ky0..ky1 {
-                    let iy = (y0 + ky as isize) as usize;
-                    for kx in kx0..kx1 {
-                        let ix = (x0 + kx as isize) as usize;
-                        let dst = &mut dx[(iy * g.w + ix) * c..][..c];
-                        let t = &weight[(ky * k + kx) * c..][..c];
-                        for ((d, &v), &tv) in dst.iter_mut().zip(src).zip(t) {
-                            *d = madd::<FMA>(v, tv, *d);
-                        }
-                    }
+/// Calls `f(output_pixel, input_pixel, tap)` for every tap of every output pixel that reads
+/// inside the image (pixels are row-major indices, taps `ky * k + kx`).
+#[inline(always)]
+fn each_tap(g: Depthwise, mut f: impl FnMut(usize, usize, usize)) {
+    let window = g.window();
+    let (ho, wo) = g.out_hw();
+    for oy in 0..ho {
+        let (ky0, ky1, y0) = window.taps(oy, g.h);
+        for ox in 0..wo {
+            let (kx0, kx1, x0) = window.taps(ox, g.w);
+            for ky in ky0..ky1 {
+                let iy = (y0 + ky as isize) as usize;
+                for kx in kx0..kx1 {
+                    let ix = (x0 + kx as isize) as usize;
+                    f(oy * wo + ox, iy * g.w + ix, ky * g.kernel + kx);
                 }
             }
         }
@@ -112,30 +113,33 @@ simd_kernel! {
 }
 
 simd_kernel! {
+    /// One image's input gradient, channels-last: each output pixel's gradient (`dy`,
+    /// `[ho, wo, c]`) scattered onto the inputs its taps read (`dx`, `[h, w, c]`, zeroed by
+    /// the caller), with `weight` as `[k * k, c]`.
+    fn input_grad_image<FMA>(dy: &[f32], weight: &[f32], g: Depthwise, dx: &mut [f32]) {
+        let c = g.channels;
+        each_tap(g, |out, inp, tap| {
+            let src = &dy[out * c..][..c];
+            let t = &weight[tap * c..][..c];
+            for ((d, &v), &tv) in dx[inp * c..][..c].iter_mut().zip(src).zip(t) {
+                *d = madd::<FMA>(v, tv, *d);
+            }
+        });
+    }
+}
+
+simd_kernel! {
     /// One image's weight gradient, channels-last, added to `dw` (`[k * k, c]`):
     /// `dw[tap, :] += sum_pixels dy[oy, ox, :] * x[iy, ix, :]`.
     fn weight_grad_image<FMA>(x: &[f32], dy: &[f32], g: Depthwise, dw: &mut [f32]) {
-        let (c, k) = (g.channels, g.kernel);
-        let window = Window { kernel: k, stride: g.stride, pad: g.pad };
-        let (ho, wo) = g.out_hw();
-        for oy in 0..ho {
-            let (ky0, ky1, y0) = window.taps(oy, g.h);
-            for ox in 0..wo {
-                let (kx0, kx1, x0) = window.taps(ox, g.w);
-                let d = &dy[(oy * wo + ox) * c..][..c];
-                for ky in ky0..ky1 {
-                    let iy = (y0 + ky as isize) as usize;
-                    for kx in kx0..kx1 {
-                        let ix = (x0 + kx as isize) as usize;
-                        let src = &x[(iy * g.w + ix) * c..][..c];
-                        let acc = &mut dw[(ky * k + kx) * c..][..c];
-                        for ((a, &dv), &xv) in acc.iter_mut().zip(d).zip(src) {
-                            *a = madd::<FMA>(dv, xv, *a);
-                        }
-                    }
-                }
+        let c = g.channels;
+        each_tap(g, |out, inp, tap| {
+            let d = &dy[out * c..][..c];
+            let src = &x[inp * c..][..c];
+            for ((a, &dv), &xv) in dw[tap * c..][..c].iter_mut().zip(d).zip(src) {
+                *a = madd::<FMA>(dv, xv, *a);
             }
-        }
+        });
     }
 }
 
@@ -175,11 +179,7 @@ pub(crate) fn forward(x: &[f32], weight: &[f32], g: Depthwise) -> Vec<f32> {
     let (pin, pout, c) = (g.plane_in(), g.plane_out(), g.channels);
     let taps = taps_by_channel(weight, g);
     let zeros = vec![0.0; c];
-    let window = Window {
-        kernel: g.kernel,
-        stride: g.stride,
-        pad: g.pad,
-    };
+    let window = g.window();
     let mut out = vec![0.0f32; g.batch * c * pout];
     out.par_chunks_mut(c * pout)
         .with_min_len(g.min_images())
