@@ -40,6 +40,8 @@ mod group_norm;
 mod lanes;
 mod pointwise;
 
+use std::borrow::Cow;
+
 use burn::backend::TensorMetadata;
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -142,14 +144,16 @@ pub(crate) fn applies(device: &Device) -> bool {
 /// # Panics
 ///
 /// If `x` does not hold `f32` values (the wrappers below check every input first).
-fn with_values<R>(x: &FlexTensor, f: impl FnOnce(&[f32]) -> R) -> R {
+fn values(x: &FlexTensor) -> Cow<'_, [f32]> {
     assert_eq!(x.dtype(), DType::F32, "training_ops take f32 tensors");
     match x.as_slice::<f32>() {
-        Some(v) => f(v),
-        None => f(x
-            .to_contiguous()
-            .as_slice::<f32>()
-            .expect("a contiguous f32 tensor has an f32 slice")),
+        Some(v) => Cow::Borrowed(v),
+        None => Cow::Owned(
+            x.to_contiguous()
+                .as_slice::<f32>()
+                .expect("a contiguous f32 tensor has an f32 slice")
+                .to_vec(),
+        ),
     }
 }
 
@@ -186,9 +190,7 @@ fn depthwise_geometry(
 }
 
 fn depthwise_forward(x: &FlexTensor, weight: &FlexTensor, g: Depthwise) -> FlexTensor {
-    let out = with_values(x, |xv| {
-        with_values(weight, |wv| depthwise::forward(xv, wv, g))
-    });
+    let out = depthwise::forward(&values(x), &values(weight), g);
     let (ho, wo) = g.out_hw();
     flex_tensor(out, [g.batch, g.channels, ho, wo])
 }
@@ -215,11 +217,7 @@ fn pointwise_forward(
     g: Pointwise,
     shape: &Shape,
 ) -> FlexTensor {
-    let out = with_values(x, |xv| {
-        with_values(weight, |wv| {
-            with_values(bias, |bv| pointwise::forward(xv, wv, bv, g))
-        })
-    });
+    let out = pointwise::forward(&values(x), &values(weight), &values(bias), g);
     flex_tensor(out, [g.batch, g.c_out, shape[2], shape[3]])
 }
 
@@ -247,13 +245,14 @@ fn group_norm_forward(
     act: bool,
 ) -> (FlexTensor, Vec<f32>, Vec<f32>) {
     assert_affine(gamma, beta, g.channels, "group_norm_act");
-    let f = with_values(x, |xv| {
-        with_values(gamma, |gv| {
-            with_values(beta, |bv| {
-                group_norm::forward(xv, gv, bv, epsilon as f32, act, g)
-            })
-        })
-    });
+    let f = group_norm::forward(
+        &values(x),
+        &values(gamma),
+        &values(beta),
+        epsilon as f32,
+        act,
+        g,
+    );
     (flex_tensor(f.output, x.shape()), f.mean, f.inv_std)
 }
 
@@ -285,13 +284,14 @@ fn batch_norm_forward(
 ) -> (FlexTensor, FlexTensor, FlexTensor) {
     let p = planes(x);
     assert_affine(gamma, beta, p.channels, "batch_norm_act_train");
-    let f = with_values(x, |xv| {
-        with_values(gamma, |g| {
-            with_values(beta, |b| {
-                batch_norm::forward(xv, g, b, epsilon as f32, act, p)
-            })
-        })
-    });
+    let f = batch_norm::forward(
+        &values(x),
+        &values(gamma),
+        &values(beta),
+        epsilon as f32,
+        act,
+        p,
+    );
     (
         flex_tensor(f.output, x.shape()),
         flex_tensor(f.mean, [p.channels]),
@@ -317,7 +317,7 @@ impl TrainingOps for Flex {
 
     fn plane_mean(x: FlexTensor) -> FlexTensor {
         let s = x.shape();
-        let means = with_values(&x, |v| channels::plane_means(v, s[2] * s[3]));
+        let means = channels::plane_means(&values(&x), s[2] * s[3]);
         flex_tensor(means, [s[0], s[1], 1, 1])
     }
 
@@ -328,9 +328,7 @@ impl TrainingOps for Flex {
             Shape::new([s[0], s[1], 1, 1]),
             "scale_planes: gate shape for x {s:?}"
         );
-        let y = with_values(&x, |v| {
-            with_values(&gate, |g| channels::scale_planes(v, g, s[2] * s[3]))
-        });
+        let y = channels::scale_planes(&values(&x), &values(&gate), s[2] * s[3]);
         flex_tensor(y, s)
     }
 
@@ -375,13 +373,14 @@ impl Backward<Flex, 2> for DepthwiseBackward {
         let (x_state, weight_state, g) = ops.state;
         let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
         let weight: FlexTensor = checkpointer.retrieve_node_output(weight_state);
-        let (dx, dw) = with_values(&grad, |dy| {
-            with_values(&x, |xv| {
-                with_values(&weight, |w| {
-                    depthwise::backward(xv, w, dy, g, node_x.is_some(), node_weight.is_some())
-                })
-            })
-        });
+        let (dx, dw) = depthwise::backward(
+            &values(&x),
+            &values(&weight),
+            &values(&grad),
+            g,
+            node_x.is_some(),
+            node_weight.is_some(),
+        );
         if let (Some(node), Some(dx)) = (node_x, dx) {
             grads.register::<Flex>(node.id, flex_tensor(dx, [g.batch, g.channels, g.h, g.w]));
         }
@@ -413,21 +412,15 @@ impl Backward<Flex, 3> for PointwiseBackward {
         let (x_state, weight_state, g, [h, w]) = ops.state;
         let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
         let weight: FlexTensor = checkpointer.retrieve_node_output(weight_state);
-        let (dx, dw, db) = with_values(&grad, |dy| {
-            with_values(&x, |xv| {
-                with_values(&weight, |wv| {
-                    pointwise::backward(
-                        xv,
-                        wv,
-                        dy,
-                        g,
-                        node_x.is_some(),
-                        node_weight.is_some(),
-                        node_bias.is_some(),
-                    )
-                })
-            })
-        });
+        let (dx, dw, db) = pointwise::backward(
+            &values(&x),
+            &values(&weight),
+            &values(&grad),
+            g,
+            node_x.is_some(),
+            node_weight.is_some(),
+            node_bias.is_some(),
+        );
         if let (Some(node), Some(dx)) = (node_x, dx) {
             grads.register::<Flex>(node.id, flex_tensor(dx, [g.batch, g.c_in, h, w]));
         }
@@ -458,9 +451,7 @@ impl Backward<Flex, 1> for PlaneMeanBackward {
         let grad: FlexTensor = grads.consume::<Flex>(&ops.node);
         if let Some(node) = node_x {
             let shape = ops.state;
-            let dx = with_values(&grad, |d| {
-                channels::plane_means_grad(d, shape[2] * shape[3])
-            });
+            let dx = channels::plane_means_grad(&values(&grad), shape[2] * shape[3]);
             grads.register::<Flex>(node.id, flex_tensor(dx, shape));
         }
     }
@@ -486,20 +477,14 @@ impl Backward<Flex, 2> for ScalePlanesBackward {
         let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
         let gate: FlexTensor = checkpointer.retrieve_node_output(gate_state);
         let s = x.shape();
-        let (dx, dgate) = with_values(&grad, |d| {
-            with_values(&x, |xv| {
-                with_values(&gate, |g| {
-                    channels::scale_planes_grad(
-                        xv,
-                        g,
-                        d,
-                        s[2] * s[3],
-                        node_x.is_some(),
-                        node_gate.is_some(),
-                    )
-                })
-            })
-        });
+        let (dx, dgate) = channels::scale_planes_grad(
+            &values(&x),
+            &values(&gate),
+            &values(&grad),
+            s[2] * s[3],
+            node_x.is_some(),
+            node_gate.is_some(),
+        );
         if let (Some(node), Some(dx)) = (node_x, dx) {
             grads.register::<Flex>(node.id, flex_tensor(dx, s.clone()));
         }
@@ -530,15 +515,16 @@ impl Backward<Flex, 3> for GroupNormActBackward {
         let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
         let gamma: FlexTensor = checkpointer.retrieve_node_output(gamma_state);
         let beta: FlexTensor = checkpointer.retrieve_node_output(beta_state);
-        let b = with_values(&x, |xv| {
-            with_values(&gamma, |gv| {
-                with_values(&beta, |bv| {
-                    with_values(&grad, |d| {
-                        group_norm::backward(xv, gv, bv, &mean, &inv_std, act, d, g)
-                    })
-                })
-            })
-        });
+        let b = group_norm::backward(
+            &values(&x),
+            &values(&gamma),
+            &values(&beta),
+            &mean,
+            &inv_std,
+            act,
+            &values(&grad),
+            g,
+        );
         if let Some(node) = node_x {
             grads.register::<Flex>(node.id, flex_tensor(b.x, x.shape()));
         }
@@ -572,19 +558,17 @@ impl Backward<Flex, 3> for BatchNormActBackward {
         let gamma: FlexTensor = checkpointer.retrieve_node_output(gamma_state);
         let beta: FlexTensor = checkpointer.retrieve_node_output(beta_state);
         let p = planes(&x);
-        let b = with_values(&x, |xv| {
-            with_values(&gamma, |gv| {
-                with_values(&beta, |bv| {
-                    with_values(&mean, |m| {
-                        with_values(&variance, |v| {
-                            with_values(&grad, |d| {
-                                batch_norm::backward(xv, gv, bv, m, v, epsilon as f32, act, d, p)
-                            })
-                        })
-                    })
-                })
-            })
-        });
+        let b = batch_norm::backward(
+            &values(&x),
+            &values(&gamma),
+            &values(&beta),
+            &values(&mean),
+            &values(&variance),
+            epsilon as f32,
+            act,
+            &values(&grad),
+            p,
+        );
         if let Some(node) = node_x {
             grads.register::<Flex>(node.id, flex_tensor(b.x, x.shape()));
         }
