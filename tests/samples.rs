@@ -13,6 +13,20 @@ use roamflow::stage1::{
 };
 use roamflow_world::{CameraConfig, Pose2, Split};
 
+/// `config`'s collection with 16x16 frames into `tmp`, loaded.
+fn collect_16px(tmp: &TempDir, config: CollectConfig) -> Dataset {
+    let config = CollectConfig {
+        camera: CameraConfig {
+            width: 16,
+            height: 16,
+            ..CameraConfig::default()
+        },
+        ..config
+    };
+    collect(&config, tmp.path()).unwrap();
+    Dataset::load(tmp.path()).unwrap()
+}
+
 #[test]
 fn pose_distance_label_by_hand() {
     let c = SampleConfig::default();
@@ -83,20 +97,16 @@ fn goal_probabilities_are_checked() {
 #[test]
 fn every_goal_kind_has_its_label() {
     let tmp = TempDir::new("samples");
-    let config = CollectConfig {
-        split: Split::Train,
-        episodes: 6,
-        episodes_per_scene: 3,
-        seed: 5,
-        camera: CameraConfig {
-            width: 16,
-            height: 16,
-            ..CameraConfig::default()
+    let data = collect_16px(
+        &tmp,
+        CollectConfig {
+            split: Split::Train,
+            episodes: 6,
+            episodes_per_scene: 3,
+            seed: 5,
+            ..CollectConfig::default()
         },
-        ..CollectConfig::default()
-    };
-    collect(&config, tmp.path()).unwrap();
-    let data = Dataset::load(tmp.path()).unwrap();
+    );
     assert!(data.scenes.len() >= 2, "negatives need a second scene");
     let worlds = scene_worlds(&data).unwrap();
     let actions = ActionSpace::default();
@@ -177,18 +187,14 @@ fn the_observation_and_its_goal_share_one_photometric_jitter() {
     use roamflow::stage1::Augmentation;
     use roamflow::stage1::samples::batch_images;
     let tmp = TempDir::new("jitter");
-    let config = CollectConfig {
-        episodes: 1,
-        seed: 2,
-        camera: CameraConfig {
-            width: 16,
-            height: 16,
-            ..CameraConfig::default()
+    let data = collect_16px(
+        &tmp,
+        CollectConfig {
+            episodes: 1,
+            seed: 2,
+            ..CollectConfig::default()
         },
-        ..CollectConfig::default()
-    };
-    collect(&config, tmp.path()).unwrap();
-    let data = Dataset::load(tmp.path()).unwrap();
+    );
     let worlds = scene_worlds(&data).unwrap();
     let index = sample_indices(&data)[3];
     let mut rng = ChaCha8Rng::seed_from_u64(1);
