@@ -18,7 +18,36 @@
 use std::io::Write;
 use std::path::Path;
 
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::Bytes;
+
 use crate::error::{Error, Result};
+
+/// A module's weights as burnpack bytes (one checkpoint section).
+pub fn module_bytes<M: Module>(module: &M) -> Result<Vec<u8>> {
+    let bytes = module
+        .clone()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| Error::checkpoint("<memory>", e.to_string()))?;
+    Ok(bytes.to_vec())
+}
+
+/// Loads burnpack `bytes` ([`module_bytes`]) into `module`; `path` and `what` name the
+/// source in errors.
+pub fn with_module_bytes<M: Module>(
+    module: M,
+    bytes: Vec<u8>,
+    path: &Path,
+    what: &str,
+) -> Result<M> {
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
+        .map_err(|e| Error::checkpoint(path, format!("{what}: {e}")))?;
+    module
+        .try_load_record(record)
+        .map_err(|e| Error::checkpoint(path, format!("{what} do not fit the model: {e}")))
+}
 
 /// Version of the container and of the headers written into it.
 pub const CHECKPOINT_VERSION: u32 = 1;

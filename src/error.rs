@@ -18,6 +18,9 @@ pub enum Error {
     /// From the trajectory evaluator.
     #[error(transparent)]
     Evaluator(#[from] roamflow_evaluator::EvaluatorError),
+    /// From the PPO pieces of Stage II.
+    #[error(transparent)]
+    Rl(#[from] roamflow_rl::RlError),
     /// From reading or writing an expert dataset.
     #[error(transparent)]
     Dataset(#[from] crate::dataset::DatasetError),

@@ -53,6 +53,7 @@ pub mod plot;
 pub mod policy;
 pub mod scan;
 pub mod stage1;
+pub mod stage2;
 
 pub use device::{DeviceError, DeviceSpec};
 pub use error::{Error, Result};

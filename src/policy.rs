@@ -28,8 +28,7 @@
 use std::path::Path;
 
 use burn::module::Module;
-use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use roamflow_encoder::preprocess::{depth_to_tensor, rgb_to_tensor};
 use roamflow_encoder::{EncoderConfig, EncoderInput, InferenceEncoder, ObservationEncoder};
@@ -258,6 +257,14 @@ pub struct PolicyHeader {
     /// Training state for a resumable checkpoint.
     #[serde(default)]
     pub training: Option<serde_json::Value>,
+    /// The training stage the weights come from: 1 (imitation; files written before the
+    /// field existed read as 1) or 2 (PPO fine-tuning).
+    #[serde(default = "first_stage")]
+    pub stage: u8,
+}
+
+fn first_stage() -> u8 {
+    1
 }
 
 impl RoamFlowPolicy {
@@ -405,6 +412,25 @@ impl RoamFlowPolicy {
         Ok(Tensor::cat(vec![context, scans], 1))
     }
 
+    /// The distance head's estimate (strides) for each row of `context` (`[B, d_model]`,
+    /// from [`InferencePolicy::context`]).
+    pub fn context_distances(&self, context: Tensor<2>) -> Result<Vec<f32>> {
+        to_vec(self.encoder.distance(context)?)
+    }
+
+    /// The evaluator's score of each candidate: `trajectories` `[B, N, T, 2]` in metres,
+    /// `N` for each row of `context` (`[B, d_model]`) and its observation. Returns the
+    /// `B * N` scores, row by row.
+    pub fn score_candidates(
+        &self,
+        context: Tensor<2>,
+        observations: &[Observation<'_>],
+        trajectories: Tensor<4>,
+    ) -> Result<Vec<f32>> {
+        let condition = self.evaluator_condition(context, observations)?;
+        to_vec(self.evaluator.forward(condition, trajectories)?)
+    }
+
     /// A copy with the encoder and generator of `self` and a freshly initialised
     /// evaluator for `config`, which may differ from `self.config` only in the evaluator
     /// and the depth scan (to fit an evaluator of another input on a trained policy).
@@ -535,30 +561,36 @@ impl RoamFlowPolicy {
 
     /// The weights as burnpack bytes.
     pub fn weight_bytes(&self) -> Result<Vec<u8>> {
-        let bytes = self
-            .clone()
-            .into_record()
-            .into_bytes()
-            .map_err(|e| Error::checkpoint("<memory>", e.to_string()))?;
-        Ok(bytes.to_vec())
+        checkpoint::module_bytes(self)
     }
 
     /// Loads burnpack `bytes` (from [`weight_bytes`](Self::weight_bytes)) into this
     /// policy; `path` names the source in errors.
     pub fn with_weight_bytes(self, bytes: Vec<u8>, path: &Path) -> Result<Self> {
-        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
-            .map_err(|e| Error::checkpoint(path, format!("weights: {e}")))?;
-        self.try_load_record(record)
-            .map_err(|e| Error::checkpoint(path, format!("weights do not fit the model: {e}")))
+        checkpoint::with_module_bytes(self, bytes, path, "weights")
     }
 
-    /// Writes a weights-only checkpoint (weights and configuration) to `path`.
+    /// Writes a weights-only checkpoint (weights and configuration) to `path`, marked as
+    /// Stage I in its header.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        self.save_stage(path, 1)
+    }
+
+    /// [`save`](Self::save) with the training stage (1 or 2) the weights come from written
+    /// into the header ([`PolicyHeader::stage`]; [`policy_stage`] reads it back).
+    pub fn save_stage(&self, path: impl AsRef<Path>, stage: u8) -> Result<()> {
+        if !(1..=2).contains(&stage) {
+            return Err(Error::config(
+                "stage",
+                format!("must be 1 or 2, got {stage}"),
+            ));
+        }
         let header = PolicyHeader {
             format_version: CHECKPOINT_VERSION,
             kind: "policy".into(),
             config: self.config.clone(),
             training: None,
+            stage,
         };
         let header = serde_json::to_string_pretty(&header)
             .map_err(|e| Error::checkpoint(path.as_ref(), e.to_string()))?;
@@ -666,6 +698,12 @@ impl InferencePolicy<'_> {
         self.policy
             .distances_to_many_with(&self.encoder, observation, goals)
     }
+
+    /// `C_t` of each observation with its goal image: `[B, d_model]`, the condition every
+    /// head reads (Stage II caches it per decision, so PPO never runs the backbones).
+    pub fn context(&self, observations: &[Observation<'_>], goals: &[&[u8]]) -> Result<Tensor<2>> {
+        self.policy.context(&self.encoder, observations, goals)
+    }
 }
 
 /// The named scales of every configuration: `tiny` (tests, CI: seconds), `small` (this
@@ -741,6 +779,11 @@ pub fn read_policy_checkpoint(path: &Path) -> Result<(PolicyHeader, Vec<Vec<u8>>
         .validate()
         .map_err(|e| Error::checkpoint(path, format!("its configuration is invalid: {e}")))?;
     Ok((header, container.sections))
+}
+
+/// The training stage (1 or 2) of the weights in the policy checkpoint at `path`.
+pub fn policy_stage(path: &Path) -> Result<u8> {
+    Ok(read_policy_checkpoint(path)?.0.stage)
 }
 
 /// The top-level parts in which two configurations differ.

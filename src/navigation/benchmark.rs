@@ -461,6 +461,18 @@ impl Benchmark {
         agent: &mut dyn PrivilegedAgent,
         figures: Option<&Path>,
     ) -> Result<EpisodeResult> {
+        Ok(self.run_episode_traced(scene, e, agent, figures)?.0)
+    }
+
+    /// [`run_episode`](Self::run_episode), also returning the path step by step (what
+    /// Stage II computes its rewards from).
+    pub fn run_episode_traced(
+        &self,
+        scene: &PreparedScene,
+        e: &PreparedEpisode,
+        agent: &mut dyn PrivilegedAgent,
+        figures: Option<&Path>,
+    ) -> Result<(EpisodeResult, EpisodeTrace)> {
         let c = &self.config;
         let world = &scene.world;
         let task = Task {
@@ -496,7 +508,12 @@ impl Benchmark {
             let path = dir.join(format!("episode_{:03}_{}.png", e.index, result.method));
             draw_episode(scene, e, &trace.poses, &log, &path)?;
         }
-        Ok(result)
+        let trace = EpisodeTrace {
+            poses: trace.poses,
+            contacts: trace.contacts,
+            stopped,
+        };
+        Ok((result, trace))
     }
 
     fn score(
@@ -573,10 +590,22 @@ impl Benchmark {
     }
 }
 
+/// An episode's path, control step by control step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeTrace {
+    /// The pose before each step and after the last: `steps + 1` poses.
+    pub poses: Vec<Pose2>,
+    /// Whether the robot was in contact during each step: `steps` flags.
+    pub contacts: Vec<bool>,
+    /// Whether the episode ended by the agent's Stop (otherwise by the step limit).
+    pub stopped: bool,
+}
+
 /// The robot's path through an episode.
 struct Trace {
     pose: Pose2,
     poses: Vec<Pose2>,
+    contacts: Vec<bool>,
     steps: usize,
     collisions: usize,
     path_m: f32,
@@ -587,6 +616,7 @@ impl Trace {
         Self {
             pose: start,
             poses: vec![start],
+            contacts: Vec::new(),
             steps: 0,
             collisions: 0,
             path_m: 0.0,
@@ -597,6 +627,7 @@ impl Trace {
         let out = world.step(self.pose, v, omega)?;
         self.path_m += self.pose.position().distance(out.pose.position());
         self.collisions += usize::from(out.collided);
+        self.contacts.push(out.collided);
         self.pose = out.pose;
         self.poses.push(out.pose);
         self.steps += 1;

@@ -44,11 +44,12 @@ pub mod sensors;
 
 pub use agent::{
     Agent, AgentLog, Command, ExpertAgent, HeadLocalization, LOOK_AROUND_EVERY_STEPS, LOOK_DEG,
-    LearnedAgent, LearnedConfig, OracleLocalization, PrivilegedAgent, Selection, StopConfig,
-    StopRule, StraightAgent, Task,
+    LearnedAgent, LearnedConfig, OracleLocalization, PrivilegedAgent, ProposalRequest, Propose,
+    Selection, StopConfig, StopRule, StraightAgent, Task,
 };
 pub use benchmark::{
-    Benchmark, BenchmarkConfig, GraphKind, PreparedEpisode, PreparedScene, SceneStream,
+    Benchmark, BenchmarkConfig, EpisodeTrace, GraphKind, PreparedEpisode, PreparedScene,
+    SceneStream,
 };
 pub use episode::{
     EpisodeResult, GoalEstimate, LossBreakdown, StopReplay, SuccessCriterion, Summary,

@@ -862,6 +862,7 @@ impl<'a> Stage1Trainer<'a> {
             training: Some(
                 serde_json::to_value(&state).map_err(|e| Error::checkpoint(path, e.to_string()))?,
             ),
+            stage: 1,
         };
         let header =
             serde_json::to_string(&header).map_err(|e| Error::checkpoint(path, e.to_string()))?;

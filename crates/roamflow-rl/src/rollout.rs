@@ -104,8 +104,9 @@ impl<T> Rollout<T> {
 /// Running scale for rewards: divides each reward by the running standard deviation of the
 /// discounted return (`R ← γ R + r`, reset at each episode's end), as DPPO's and ReinFlow's
 /// `reward_scale_running` do. Rewards keep their sign and their relative sizes; the critic
-/// sees targets of about unit scale whatever the reward's units.
-#[derive(Clone, Debug, PartialEq)]
+/// sees targets of about unit scale whatever the reward's units. It serializes, so that a
+/// resumed run scales as the interrupted one would have.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunningRewardScale {
     gamma: f32,
     running_return: f64,

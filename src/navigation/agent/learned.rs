@@ -26,7 +26,7 @@ use super::{Agent, AgentLog, Command, PrivilegedAgent, Sensors, Snapshot, Task, 
 use crate::actions::{to_robot_frame, to_world_frame};
 use crate::error::{Error, Result};
 use crate::navigation::graph::{NavGraph, NodeViews};
-use crate::policy::{InferencePolicy, Observation};
+use crate::policy::{Action, InferencePolicy, Observation};
 
 /// How a candidate is chosen.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -116,6 +116,34 @@ impl LearnedConfig {
     }
 }
 
+/// What a decision asks its [`Propose`]r for.
+#[derive(Clone, Copy, Debug)]
+pub struct ProposalRequest<'a> {
+    /// The current frame.
+    pub observation: Observation<'a>,
+    /// The image the policy is steered to (the subgoal node's, or the goal itself).
+    pub goal: &'a [u8],
+    /// Candidates wanted ([`LearnedConfig::candidates`]).
+    pub candidates: usize,
+    /// The control step of the decision.
+    pub step: usize,
+}
+
+/// Where a decision's candidate trajectories come from. Without one the agent calls the
+/// policy's `act` (the paper's deployment: `N` deterministic one-step samples scored by
+/// the evaluator); Stage II's rollouts sample the stochastic transport instead and record
+/// what PPO needs ([`crate::stage2`]). The agent follows [`Action::chosen`] (unless its
+/// selection is [`Selection::Random`]) and reads [`Action::distance`] for its Stop rule.
+pub trait Propose {
+    /// The candidates for one decision; `rng` is the agent's per-episode stream.
+    fn propose(
+        &mut self,
+        policy: &InferencePolicy<'_>,
+        request: ProposalRequest<'_>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Action>;
+}
+
 /// Localization by the policy's distance head (the paper's; what a robot can do).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct HeadLocalization;
@@ -131,6 +159,8 @@ pub struct LearnedAgent<'p, L = HeadLocalization> {
     config: LearnedConfig,
     tracker: WaypointTracker,
     localization: L,
+    proposer: Option<Box<dyn Propose + 'p>>,
+    label: Option<String>,
     state: Option<EpisodeState>,
 }
 
@@ -348,8 +378,24 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
             tracker: WaypointTracker::new(config.tracker)?,
             config,
             localization,
+            proposer: None,
+            label: None,
             state: None,
         })
+    }
+
+    /// The same agent with its candidates drawn by `proposer` instead of the policy's
+    /// `act`.
+    pub fn with_proposer(mut self, proposer: Box<dyn Propose + 'p>) -> Self {
+        self.proposer = Some(proposer);
+        self
+    }
+
+    /// The same agent under another name in the results (the selection and localization
+    /// suffixes are still added): `roamflow_rl` for a Stage II checkpoint, for example.
+    pub fn with_label(mut self, base: impl Into<String>) -> Self {
+        self.label = Some(base.into());
+        self
     }
 
     /// The settings.
@@ -358,11 +404,12 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
     }
 
     fn label_of(&self) -> String {
-        let base = match self.config.selection {
-            Selection::Evaluator => "roamflow_il",
-            Selection::Random => "roamflow_il_random_selection",
+        let base = self.label.as_deref().unwrap_or("roamflow_il");
+        let selection = match self.config.selection {
+            Selection::Evaluator => "",
+            Selection::Random => "_random_selection",
         };
-        format!("{base}{}", L::SUFFIX)
+        format!("{base}{selection}{}", L::SUFFIX)
     }
 
     fn begin_with(&mut self, task: &Task<'_>) -> Result<()> {
@@ -582,7 +629,19 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
             }
             _ => task.goal_rgb,
         };
-        let action = policy.act(&observation, image, c.candidates, &mut state.rng)?;
+        let action = match &mut self.proposer {
+            Some(proposer) => proposer.propose(
+                policy,
+                ProposalRequest {
+                    observation,
+                    goal: image,
+                    candidates: c.candidates,
+                    step,
+                },
+                &mut state.rng,
+            )?,
+            None => policy.act(&observation, image, c.candidates, &mut state.rng)?,
+        };
         let goal_distance = if to_goal {
             action.distance
         } else {

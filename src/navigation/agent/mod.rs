@@ -20,7 +20,10 @@ pub mod learned;
 pub mod reference;
 pub mod stop;
 
-pub use learned::{HeadLocalization, LearnedAgent, LearnedConfig, OracleLocalization, Selection};
+pub use learned::{
+    HeadLocalization, LearnedAgent, LearnedConfig, OracleLocalization, ProposalRequest, Propose,
+    Selection,
+};
 pub use reference::{ExpertAgent, StraightAgent};
 pub use stop::{LOOK_AROUND_EVERY_STEPS, LOOK_DEG, StopConfig, StopRule};
 

@@ -1,0 +1,162 @@
+//! Stage II: PPO fine-tuning of the MeanFlow generator in closed loop on train scenes,
+//! from a Stage I policy (the encoder and evaluator stay frozen).
+//!
+//! ```sh
+//! cargo run --release --example train_rl -- --init checkpoints/roamflow-small-il.rfp \
+//!     --out out/runs/rl
+//! # interrupted? the same command with --resume continues from out/runs/rl/checkpoint.rfp
+//!
+//! # the paper's "w/o IL Stage" row: the generator from random weights, on the Stage I
+//! # encoder and evaluator
+//! cargo run --release --example train_rl -- --from-scratch --out out/runs/rl-scratch
+//!
+//! # then, on val episodes:
+//! cargo run --release --example navigate -- --checkpoint out/runs/rl/policy.rfp --split val
+//! ```
+//!
+//! Writes `config.toml` (the effective `Stage2Config`: `--config config.toml` runs it again),
+//! `checkpoint.rfp` (resumable), `policy.rfp` (weights, marked Stage II), `rl.csv` (one row
+//! per iteration: return and each reward term, SR, CR, losses, KL, clip fraction, σ,
+//! decisions per second) and `rewards.png` into `--out`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use roamflow::RoamFlowPolicy;
+use roamflow::cli::choice;
+use roamflow::config_file;
+use roamflow::device::DeviceSpec;
+use roamflow::stage2::{Execute, Stage2Config, Stage2Trainer};
+use roamflow_world::SceneFamily;
+
+#[derive(Parser, Debug)]
+#[command(about = "Fine-tune the RoamFlow policy with PPO in closed loop (Stage II)")]
+struct Args {
+    /// The Stage I policy to start from.
+    #[arg(long, default_value = "checkpoints/roamflow-small-il.rfp")]
+    init: PathBuf,
+    /// A settings file (TOML or JSON of `Stage2Config`, as the `config.toml` a run writes);
+    /// the flags below override it. Default: the paper's settings.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, default_value = "out/runs/rl")]
+    out: PathBuf,
+    /// Continue from `<out>/checkpoint.rfp` with its own configuration (`--iterations`
+    /// may extend it).
+    #[arg(long)]
+    resume: bool,
+    /// Compute device of the update: flex, ndarray, cuda[:N], wgpu.
+    #[arg(long, default_value = "flex")]
+    device: String,
+    /// PPO iterations in total.
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Decisions per rollout.
+    #[arg(long)]
+    decisions: Option<usize>,
+    /// What a decision executes: `sampled` (Algorithm 1) or `evaluator_choice`.
+    #[arg(long, value_parser = choice::<Execute>(Execute::NAMES))]
+    execute: Option<Execute>,
+    /// Reinitialise the generator (the paper's "w/o IL Stage").
+    #[arg(long)]
+    from_scratch: bool,
+    /// Families to train on, in turn (apartment, office).
+    #[arg(long, value_delimiter = ',', value_parser = choice::<SceneFamily>(SceneFamily::NAMES))]
+    families: Option<Vec<SceneFamily>>,
+    /// Step limit of an episode.
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// Learning rate of the generator and noise head.
+    #[arg(long)]
+    actor_lr: Option<f64>,
+    /// Seed of the run.
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let device = DeviceSpec::parse(&args.device)?.device(true)?;
+    let checkpoint = args.out.join("checkpoint.rfp");
+    let mut trainer = if args.resume {
+        let saved: Stage2Config = config_file::load(&args.out.join("config.toml"))?;
+        let expected = Stage2Config {
+            iterations: args.iterations.unwrap_or(saved.iterations),
+            ..saved
+        };
+        let t = Stage2Trainer::resume(&checkpoint, Some(&expected), &device)?;
+        println!(
+            "resumed from {} at iteration {}",
+            checkpoint.display(),
+            t.iteration()
+        );
+        t
+    } else {
+        let mut config = match &args.config {
+            Some(path) => config_file::load(path)?,
+            None => Stage2Config::default(),
+        };
+        if let Some(n) = args.iterations {
+            config.iterations = n;
+        }
+        if let Some(n) = args.decisions {
+            config.decisions_per_iteration = n;
+        }
+        if let Some(e) = args.execute {
+            config.execute = e;
+        }
+        if let Some(f) = args.families.clone() {
+            config.families = f;
+        }
+        if let Some(n) = args.max_steps {
+            config.episodes.max_steps = n;
+        }
+        if let Some(lr) = args.actor_lr {
+            config.actor_lr = lr;
+        }
+        if let Some(s) = args.seed {
+            config.seed = s;
+        }
+        config.from_scratch |= args.from_scratch;
+        let stage1 = RoamFlowPolicy::load(&args.init, &device.clone().inner())?;
+        println!(
+            "from {} ({}), {} iterations of {} decisions, executing {:?}",
+            args.init.display(),
+            if config.from_scratch {
+                "its encoder and evaluator; the generator from random weights"
+            } else {
+                "all of it"
+            },
+            config.iterations,
+            config.decisions_per_iteration,
+            config.execute
+        );
+        std::fs::create_dir_all(&args.out)?;
+        config_file::save(&config, &args.out.join("config.toml"))?;
+        Stage2Trainer::new(config, stage1, &device)?
+    };
+    trainer.run(&args.out, true)?;
+    if let Some(last) = trainer.history().last() {
+        println!(
+            "iteration {}: return {:.3}, SR {:.1}%, CR {:.1}%, {:.0} decisions/s; wrote {}",
+            last.iteration,
+            last.mean_return,
+            100.0 * last.sr,
+            100.0 * last.cr,
+            last.decisions_per_s,
+            args.out.join("policy.rfp").display()
+        );
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

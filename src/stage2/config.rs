@@ -1,0 +1,229 @@
+//! The settings of a Stage II run.
+
+use roamflow_meanflow::{NoiseHeadConfig, TransportConfig};
+use roamflow_rl::{GaeConfig, PpoConfig, RewardConfig, UpdateConfig};
+use roamflow_world::{SceneFamily, Split};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::navigation::{BenchmarkConfig, LearnedConfig, Selection};
+
+/// What a decision executes during training.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Execute {
+    /// One stochastic chain is sampled and its trajectory τ executed: Algorithm 1, and the
+    /// PPO ratio is exact.
+    #[default]
+    Sampled,
+    /// `LearnedConfig::candidates` stochastic chains are sampled and the evaluator's choice
+    /// is executed, as at deployment. The stored log-probability is the chosen chain's own
+    /// density, not the probability of the selection (that has no closed form), so the PPO
+    /// ratio is an approximation.
+    EvaluatorChoice,
+}
+
+impl Execute {
+    /// The names [`FromStr`](std::str::FromStr) takes.
+    pub const NAMES: &'static [&'static str] = &["sampled", "evaluator_choice"];
+}
+
+impl std::str::FromStr for Execute {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "sampled" => Ok(Self::Sampled),
+            "evaluator_choice" | "evaluator" => Ok(Self::EvaluatorChoice),
+            other => Err(Error::config(
+                "execute",
+                format!("unknown `{other}`: expected sampled or evaluator_choice"),
+            )),
+        }
+    }
+}
+
+/// Everything a Stage II run depends on (the paper's Section III-C and Algorithm 1, Stage
+/// II). The defaults are the paper's where it gives a value (σ in 0.08–0.14, γ 0.99, λ
+/// 0.95, a batch of 1,000 decisions, rewards +5 / −0.01 / −0.1) and ReinFlow's or DPPO's
+/// where it does not (`../shared/reference/ppo-for-flow-policies.md`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Stage2Config {
+    /// PPO iterations (one rollout and one update each). Default 100.
+    pub iterations: usize,
+    /// Decisions per rollout: whole episodes are run until the rollout holds at least this
+    /// many. Default 1,000 (the paper's batch size).
+    pub decisions_per_iteration: usize,
+    /// At most this many episodes per rollout. Default 64.
+    pub max_episodes_per_iteration: usize,
+    /// The families trained on, one per iteration in turn. Default apartment and office.
+    pub families: Vec<SceneFamily>,
+    /// Episodes, graphs and the step limit (the split is always train; the seed is
+    /// replaced per iteration; the family by [`families`](Self::families)). Default: the
+    /// evaluation's (route graphs, 500 steps), one episode per scene.
+    pub episodes: BenchmarkConfig,
+    /// The closed loop (the same agent as evaluation). Its selection must be the
+    /// evaluator's.
+    pub agent: LearnedConfig,
+    /// What a decision executes. Default [`Execute::Sampled`] (Algorithm 1).
+    pub execute: Execute,
+    /// The chain: K transport steps. Default 1 (one-step, as deployed).
+    pub transport: TransportConfig,
+    /// The noise head θ'. Default σ in [0.08, 0.14] (the paper's), on `C_t` and the times.
+    pub noise: NoiseHeadConfig,
+    /// Hidden widths of the value head on `C_t`. Default `[256, 256]`.
+    pub value_hidden: Vec<usize>,
+    /// The reward (the paper's Eq. 12).
+    pub reward: RewardConfig,
+    /// GAE. Default γ 0.99, λ 0.95 (the paper's).
+    pub gae: GaeConfig,
+    /// The clipped objective. Default clip 0.01, log-ratio clamp 1, no entropy bonus
+    /// (ReinFlow for visual tasks).
+    pub ppo: PpoConfig,
+    /// Epochs, minibatches and the KL early stop. Default 10 epochs of minibatches of 250,
+    /// stop when an epoch's approximate KL exceeds 0.01 (ReinFlow).
+    pub update: UpdateConfig,
+    /// Learning rate of θ and θ' (Adam). Default 5e-5 (DPPO's; ReinFlow's is 2e-5).
+    pub actor_lr: f64,
+    /// Learning rate of the value head (Adam). Default 6.5e-4 (ReinFlow's).
+    pub critic_lr: f64,
+    /// Iterations that train only the critic before the actor moves. Default 2.
+    pub critic_warmup_iterations: usize,
+    /// Clip each update's gradients to this global norm. Default 1.
+    pub grad_clip_norm: Option<f32>,
+    /// Scale rewards by the running deviation of the discounted return. Default true.
+    pub reward_scale: bool,
+    /// Reinitialise the generator (and start from a fresh noise head) on the Stage I
+    /// encoder and evaluator: the paper's "w/o IL Stage" row. Default false.
+    pub from_scratch: bool,
+    /// Write the resumable checkpoint every this many iterations. Default 1.
+    pub checkpoint_every: usize,
+    /// Seed of episodes, sampling noise, minibatches and fresh weights.
+    pub seed: u64,
+}
+
+impl Default for Stage2Config {
+    fn default() -> Self {
+        Self {
+            iterations: 100,
+            decisions_per_iteration: 1000,
+            max_episodes_per_iteration: 64,
+            families: vec![SceneFamily::Apartment, SceneFamily::Office],
+            episodes: BenchmarkConfig {
+                split: Split::Train,
+                episodes_per_scene: 1,
+                figures: 0,
+                ..BenchmarkConfig::default()
+            },
+            agent: LearnedConfig::default(),
+            execute: Execute::Sampled,
+            transport: TransportConfig::default(),
+            noise: NoiseHeadConfig::default(),
+            value_hidden: vec![256, 256],
+            reward: RewardConfig::default(),
+            gae: GaeConfig::default(),
+            ppo: PpoConfig::default(),
+            update: UpdateConfig {
+                epochs: 10,
+                minibatch_size: 250,
+                target_kl: Some(0.01),
+                normalize_advantages: true,
+            },
+            actor_lr: 5e-5,
+            critic_lr: 6.5e-4,
+            critic_warmup_iterations: 2,
+            grad_clip_norm: Some(1.0),
+            reward_scale: true,
+            from_scratch: false,
+            checkpoint_every: 1,
+            seed: 0,
+        }
+    }
+}
+
+impl Stage2Config {
+    /// A configuration small enough for tests: 2 iterations of about 40 decisions on
+    /// 60-step episodes.
+    pub fn tiny() -> Self {
+        Self {
+            iterations: 2,
+            decisions_per_iteration: 40,
+            max_episodes_per_iteration: 8,
+            families: vec![SceneFamily::Apartment],
+            episodes: BenchmarkConfig {
+                max_steps: 60,
+                ..Self::default().episodes
+            },
+            agent: LearnedConfig {
+                candidates: 2,
+                ..LearnedConfig::default()
+            },
+            value_hidden: vec![32],
+            update: UpdateConfig {
+                epochs: 2,
+                minibatch_size: 16,
+                ..Self::default().update
+            },
+            critic_warmup_iterations: 1,
+            ..Self::default()
+        }
+    }
+
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("iterations", self.iterations),
+            ("decisions_per_iteration", self.decisions_per_iteration),
+            (
+                "max_episodes_per_iteration",
+                self.max_episodes_per_iteration,
+            ),
+            ("checkpoint_every", self.checkpoint_every),
+        ];
+        for (field, v) in positive {
+            if v == 0 {
+                return Err(Error::config(field, "must be >= 1"));
+            }
+        }
+        if self.families.is_empty() {
+            return Err(Error::config("families", "name at least one"));
+        }
+        if self.episodes.split != Split::Train {
+            return Err(Error::config(
+                "episodes.split",
+                "Stage II rolls out on train scenes only, never val or test",
+            ));
+        }
+        if self.agent.selection != Selection::Evaluator {
+            return Err(Error::config(
+                "agent.selection",
+                "must be `evaluator`: the rollout's proposer decides what is executed",
+            ));
+        }
+        for (field, lr) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)] {
+            if !(lr.is_finite() && lr > 0.0) {
+                return Err(Error::config(field, format!("must be positive, got {lr}")));
+            }
+        }
+        if let Some(c) = self.grad_clip_norm
+            && !(c.is_finite() && c > 0.0)
+        {
+            return Err(Error::config(
+                "grad_clip_norm",
+                format!("must be positive, got {c}"),
+            ));
+        }
+        if self.value_hidden.contains(&0) {
+            return Err(Error::config("value_hidden", "widths must be >= 1"));
+        }
+        self.episodes.validate()?;
+        self.agent.validate()?;
+        self.transport.validate()?;
+        self.noise.validate()?;
+        self.reward.validate()?;
+        self.gae.validate()?;
+        self.ppo.validate()?;
+        Ok(())
+    }
+}

@@ -1,0 +1,390 @@
+//! Rollouts: the evaluation's closed loop with a stochastic proposer, and the PPO
+//! transitions of an episode.
+//!
+//! The learned agent runs unchanged (graph, localization by the distance head, the 10 Hz
+//! tracker, a decision every 5 steps, the Stop rule, the step limit); only where its
+//! candidates come from changes: [`StochasticProposer`] samples the stochastic transport
+//! (Eqs. 9–11) on `C_t` and records, per decision, what PPO needs later (`C_t`, the chain,
+//! its log-probability). [`episode_transitions`] then cuts the episode's path at the
+//! decisions: one transition per executed decision, its reward summed over the control
+//! steps it covers (the paper's Eq. 12).
+
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use rand_chacha::ChaCha8Rng;
+use roamflow_evaluator::select_best;
+use roamflow_meanflow::{ConditionalUnet1D, Exploration, StochasticPolicy};
+use roamflow_rl::{Decision, RewardConfig, RewardTerms};
+use roamflow_world::{Pose2, World};
+
+use super::config::Execute;
+use crate::error::{Error, Result};
+use crate::navigation::{EpisodeTrace, ProposalRequest, Propose};
+use crate::policy::{Action, InferencePolicy, to_vec};
+
+/// What a decision left for PPO.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DecisionRecord {
+    /// Control step of the decision.
+    pub step: usize,
+    /// `C_t`: `d_model` values.
+    pub context: Vec<f32>,
+    /// The executed chain `x_0 .. x_K`: `(K + 1) T D` values.
+    pub states: Vec<f32>,
+    /// Its log-probability at sampling time (normalized as the transport says).
+    pub log_prob: f32,
+    /// The image the policy was steered to (the truncation bootstrap encodes the final
+    /// frame with it).
+    pub goal: Vec<u8>,
+}
+
+/// The proposer of Stage II rollouts (see the [module](self) docs).
+pub struct StochasticProposer {
+    actor: StochasticPolicy<ConditionalUnet1D>,
+    execute: Execute,
+    records: Rc<RefCell<Vec<DecisionRecord>>>,
+}
+
+impl StochasticProposer {
+    /// A proposer sampling `actor` (on a plain device) that appends its decisions to
+    /// `records`.
+    pub fn new(
+        actor: StochasticPolicy<ConditionalUnet1D>,
+        execute: Execute,
+        records: Rc<RefCell<Vec<DecisionRecord>>>,
+    ) -> Self {
+        Self {
+            actor,
+            execute,
+            records,
+        }
+    }
+}
+
+impl Propose for StochasticProposer {
+    fn propose(
+        &mut self,
+        policy: &InferencePolicy<'_>,
+        request: ProposalRequest<'_>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Action> {
+        let p = policy.policy();
+        let context = policy.context(&[request.observation], &[request.goal])?;
+        let n = match self.execute {
+            Execute::Sampled => 1,
+            Execute::EvaluatorChoice => request.candidates,
+        };
+        let [_, d] = context.dims();
+        let repeated = context.clone().expand([n, d]);
+        let chain = self.actor.sample(repeated, Exploration::Stochastic, rng)?;
+        let log_probs = to_vec(
+            chain
+                .log_prob
+                .clone()
+                .ok_or_else(|| Error::config("transport", "a stochastic chain has a density"))?,
+        )?;
+        let [_, k1, t, dim] = chain.states.dims();
+        let metres = p.config.actions.decode_tensor(chain.action());
+        let candidates_flat = to_vec(metres.clone())?;
+        let candidates: Vec<Vec<[f32; 2]>> = candidates_flat
+            .chunks_exact(t * dim)
+            .map(|c| c.chunks_exact(2).map(|w| [w[0], w[1]]).collect())
+            .collect();
+        let (scores, chosen) = match self.execute {
+            Execute::Sampled => (vec![0.0; n], 0),
+            Execute::EvaluatorChoice => {
+                let scores = p.score_candidates(
+                    context.clone(),
+                    &[request.observation],
+                    metres.reshape([1, n, t, dim]),
+                )?;
+                let chosen = select_best(&scores)?.index;
+                (scores, chosen)
+            }
+        };
+        let log_prob = log_probs[chosen];
+        if !log_prob.is_finite() {
+            return Err(Error::Input {
+                what: "rollout log-probability",
+                reason: format!("{log_prob} at step {}", request.step),
+            });
+        }
+        let states = to_vec(chain.states)?;
+        let per_chain = k1 * t * dim;
+        let distance = p.context_distances(context.clone())?[0];
+        self.records.borrow_mut().push(DecisionRecord {
+            step: request.step,
+            context: to_vec(context)?,
+            states: states[chosen * per_chain..(chosen + 1) * per_chain].to_vec(),
+            log_prob,
+            goal: request.goal.to_vec(),
+        });
+        Ok(Action {
+            candidates,
+            scores,
+            chosen,
+            distance,
+        })
+    }
+}
+
+/// How one transition ends.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TransitionEnd {
+    /// The episode goes on after it.
+    Continues,
+    /// The agent stopped after it (successfully or not).
+    Terminated,
+    /// The step limit cut the episode: the value of this condition (`C_T` of the final
+    /// frame with the last goal image) bootstraps it.
+    Truncated(Vec<f32>),
+}
+
+/// One PPO transition before values are known.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PendingTransition {
+    /// `C_t`.
+    pub context: Vec<f32>,
+    /// The chain.
+    pub states: Vec<f32>,
+    /// Its log-probability at sampling time.
+    pub old_log_prob: f32,
+    /// The reward terms (unscaled).
+    pub terms: RewardTerms,
+    /// How it ends.
+    pub end: TransitionEnd,
+}
+
+/// The transitions of one finished episode. `records` are its decisions in order; a
+/// decision the agent did not execute (it stopped at that very step) is dropped, and its
+/// predecessor ends the episode. `bootstrap` encodes the final frame when the step limit
+/// cut the episode. Returns no transition when not one decision was executed.
+pub fn episode_transitions(
+    records: Vec<DecisionRecord>,
+    trace: &EpisodeTrace,
+    success: bool,
+    world: &World,
+    goal: Pose2,
+    reward: &RewardConfig,
+    bootstrap: impl FnOnce(&DecisionRecord) -> Result<Vec<f32>>,
+) -> Result<Vec<PendingTransition>> {
+    let steps = trace.contacts.len();
+    // A decision at the step the episode ended on was never driven.
+    let executed: Vec<DecisionRecord> = records.into_iter().filter(|r| r.step < steps).collect();
+    let Some(last) = executed.last() else {
+        return Ok(Vec::new());
+    };
+    let last_end = if trace.stopped {
+        TransitionEnd::Terminated
+    } else {
+        TransitionEnd::Truncated(bootstrap(last)?)
+    };
+    // Geodesic distance to the goal at a step; off the navmesh (pressed into an obstacle)
+    // the last known one stands in.
+    let mut known = world
+        .geodesic_distance(trace.poses[0].position(), goal.position())
+        .unwrap_or_else(|| trace.poses[0].distance(&goal));
+    let mut geodesic_at = |step: usize| -> f32 {
+        if let Some(d) = world.geodesic_distance(trace.poses[step].position(), goal.position()) {
+            known = d;
+        }
+        known
+    };
+    // Each decision covers the steps up to the next one (the last: to the episode's end).
+    let bounds: Vec<usize> = executed
+        .iter()
+        .skip(1)
+        .map(|r| r.step)
+        .chain(std::iter::once(steps))
+        .collect();
+    let m = executed.len();
+    let mut ends = vec![TransitionEnd::Continues; m - 1];
+    ends.push(last_end);
+    let mut transitions = Vec::with_capacity(m);
+    let mut before = geodesic_at(executed[0].step);
+    for ((r, end), &until) in executed.into_iter().zip(ends).zip(&bounds) {
+        let after = geodesic_at(until);
+        let contact_steps = trace.contacts[r.step..until].iter().filter(|&&c| c).count();
+        let last = end != TransitionEnd::Continues;
+        let terms = reward.decision(&Decision {
+            geodesic_before_m: before,
+            geodesic_after_m: after,
+            contact_steps,
+            stopped_at_goal: last && success && trace.stopped,
+        })?;
+        before = after;
+        transitions.push(PendingTransition {
+            context: r.context,
+            states: r.states,
+            old_log_prob: r.log_prob,
+            terms,
+            end,
+        });
+    }
+    Ok(transitions)
+}
+
+/// A `[rows, width]` tensor from row-major values on `device`.
+pub(crate) fn rows_tensor(
+    values: Vec<f32>,
+    rows: usize,
+    width: usize,
+    device: &Device,
+) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(values, [rows, width]), device)
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+    use roamflow_world::{EpisodeConfig, SceneFamily, WorldConfig, generate};
+
+    use super::*;
+
+    fn record(step: usize) -> DecisionRecord {
+        DecisionRecord {
+            step,
+            context: vec![step as f32; 4],
+            states: vec![0.5; 8],
+            log_prob: -1.25,
+            goal: vec![7; 12],
+        }
+    }
+
+    /// A world, its episode's goal, and 20 steps driven from the episode's start (forward,
+    /// then turning), with their contacts.
+    fn driven(stopped: bool) -> (World, Pose2, EpisodeTrace) {
+        let world = World::new(
+            generate(SceneFamily::Apartment, 3).unwrap(),
+            WorldConfig::default(),
+        )
+        .unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let e = world
+            .sample_episode(&EpisodeConfig::default(), &mut rng)
+            .unwrap();
+        let mut poses = vec![e.start];
+        let mut contacts = Vec::new();
+        for k in 0..20 {
+            let out = world
+                .step(*poses.last().unwrap(), 0.5, if k < 10 { 0.0 } else { 0.8 })
+                .unwrap();
+            poses.push(out.pose);
+            contacts.push(out.collided);
+        }
+        let trace = EpisodeTrace {
+            poses,
+            contacts,
+            stopped,
+        };
+        (world, e.goal, trace)
+    }
+
+    #[test]
+    fn each_executed_decision_is_one_transition_with_its_steps_rewards() {
+        let (world, goal, trace) = driven(true);
+        let reward = RewardConfig::default();
+        // The decision at step 20 came with the Stop: never driven, so dropped.
+        let records = [0, 5, 10, 15, 20].map(record).to_vec();
+        let ts = episode_transitions(records, &trace, true, &world, goal, &reward, |_| {
+            panic!("a stopped episode needs no bootstrap")
+        })
+        .unwrap();
+        assert_eq!(ts.len(), 4);
+        let ends: Vec<_> = ts.iter().map(|t| t.end.clone()).collect();
+        assert_eq!(
+            ends,
+            [
+                TransitionEnd::Continues,
+                TransitionEnd::Continues,
+                TransitionEnd::Continues,
+                TransitionEnd::Terminated
+            ]
+        );
+        let success: Vec<f32> = ts.iter().map(|t| t.terms.success).collect();
+        assert_eq!(success, [0.0, 0.0, 0.0, 5.0]);
+        assert!(ts.iter().all(|t| t.terms.slack == -0.01));
+        // Progress telescopes to the decrease of the geodesic distance over the episode.
+        let geo = |p: Pose2| {
+            world
+                .geodesic_distance(p.position(), goal.position())
+                .unwrap()
+        };
+        let progress: f32 = ts.iter().map(|t| t.terms.progress).sum();
+        let expected = geo(trace.poses[0]) - geo(trace.poses[20]);
+        assert!(
+            (progress - expected).abs() < 1e-4,
+            "{progress} vs {expected}"
+        );
+        // Each contact step is charged once, to the decision that covers it.
+        let contacts = trace.contacts.iter().filter(|&&c| c).count() as f32;
+        let charged: f32 = ts.iter().map(|t| t.terms.collision).sum();
+        assert!((charged - (-0.1 * contacts)).abs() < 1e-5);
+        for (k, t) in ts.iter().enumerate() {
+            let own = trace.contacts[5 * k..5 * (k + 1)]
+                .iter()
+                .filter(|&&c| c)
+                .count();
+            assert!((t.terms.collision - (-0.1 * own as f32)).abs() < 1e-6);
+            assert_eq!(t.context, vec![(5 * k) as f32; 4]);
+            assert_eq!(t.old_log_prob, -1.25);
+        }
+        // A failed Stop ends the episode without the success reward.
+        let failed = episode_transitions(
+            [0, 5].map(record).to_vec(),
+            &trace,
+            false,
+            &world,
+            goal,
+            &reward,
+            |_| unreachable!(),
+        )
+        .unwrap();
+        assert_eq!(failed[1].end, TransitionEnd::Terminated);
+        assert_eq!(failed[1].terms.success, 0.0);
+    }
+
+    #[test]
+    fn a_truncated_episode_is_bootstrapped_from_its_last_decision_and_goal() {
+        let (world, goal, trace) = driven(false);
+        let mut asked = Vec::new();
+        let ts = episode_transitions(
+            [0, 5, 10, 15].map(record).to_vec(),
+            &trace,
+            true, // ignored: only a Stop can succeed
+            &world,
+            goal,
+            &RewardConfig::default(),
+            |last| {
+                asked.push(last.step);
+                Ok(vec![9.0; 4])
+            },
+        )
+        .unwrap();
+        assert_eq!(asked, [15]);
+        assert_eq!(
+            ts.last().unwrap().end,
+            TransitionEnd::Truncated(vec![9.0; 4])
+        );
+        assert!(ts.iter().all(|t| t.terms.success == 0.0));
+        // An episode that executed no decision has no transition.
+        let stopped = EpisodeTrace {
+            poses: vec![trace.poses[0]],
+            contacts: Vec::new(),
+            stopped: true,
+        };
+        let none = episode_transitions(
+            vec![record(0)],
+            &stopped,
+            true,
+            &world,
+            goal,
+            &RewardConfig::default(),
+            |_| unreachable!(),
+        )
+        .unwrap();
+        assert!(none.is_empty());
+    }
+}

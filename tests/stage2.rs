@@ -1,0 +1,153 @@
+//! Stage II on a tiny policy: the frozen parts stay frozen, the critic warms up before the
+//! actor moves, a resumed run continues exactly as the uninterrupted one, and bad input is
+//! refused with errors that name it.
+
+use burn::tensor::Device;
+use roamflow::policy::{PolicyConfig, RoamFlowPolicy, policy_stage};
+use roamflow::stage2::{IterationRecord, Stage2Config, Stage2Trainer};
+use roamflow_world::Split;
+
+fn tiny_policy() -> RoamFlowPolicy {
+    PolicyConfig::tiny().init(&Device::flex()).unwrap()
+}
+
+fn tiny_config() -> Stage2Config {
+    let mut config = Stage2Config {
+        iterations: 2,
+        critic_warmup_iterations: 1,
+        ..Stage2Config::tiny()
+    };
+    // An untrained distance head puts every image near: it would Stop at once. These
+    // episodes run to the step limit (the truncation path); the unit tests of
+    // `episode_transitions` cover the Stop.
+    config.agent.stop.stop_distance = -1.0;
+    config
+}
+
+fn bytes<M: burn::module::Module>(m: &M) -> Vec<u8> {
+    roamflow::checkpoint::module_bytes(m).unwrap()
+}
+
+/// The record without its wall-clock figures.
+fn deterministic(r: &IterationRecord) -> IterationRecord {
+    IterationRecord {
+        decisions_per_s: 0.0,
+        update_s: 0.0,
+        ..r.clone()
+    }
+}
+
+#[test]
+fn stage2_trains_only_the_generator_after_the_critic_warm_up_and_resumes_exactly() {
+    let dir = std::env::temp_dir().join(format!("roamflow-stage2-{}", std::process::id()));
+    let train = Device::flex().autodiff();
+    let start = tiny_policy();
+    let (encoder0, evaluator0, generator0) = (
+        bytes(&start.encoder),
+        bytes(&start.evaluator),
+        bytes(&start.generator),
+    );
+    let mut trainer = Stage2Trainer::new(tiny_config(), start, &train).unwrap();
+    let first = trainer.run_iteration().unwrap();
+    assert!(first.decisions >= 1 && first.episodes >= 1, "{first:?}");
+    assert!(!first.actor_updated);
+    assert!(
+        first.value_loss.is_finite() && first.value_loss > 0.0,
+        "{first:?}"
+    );
+    assert!((0.08..=0.14).contains(&first.sigma), "σ = {}", first.sigma);
+    // Warm-up: only the critic moved.
+    let after_warmup = trainer.policy();
+    assert_eq!(bytes(&after_warmup.generator), generator0);
+    trainer.save_checkpoint(dir.join("checkpoint.rfp")).unwrap();
+
+    let second = trainer.run_iteration().unwrap();
+    assert!(second.actor_updated && second.epochs >= 1, "{second:?}");
+    assert!(second.policy_loss.is_finite());
+    let trained = trainer.policy();
+    assert_ne!(
+        bytes(&trained.generator),
+        generator0,
+        "the actor did not move"
+    );
+    assert_eq!(
+        bytes(&trained.encoder),
+        encoder0,
+        "the encoder must stay frozen"
+    );
+    assert_eq!(
+        bytes(&trained.evaluator),
+        evaluator0,
+        "the evaluator must stay frozen"
+    );
+    assert_eq!(second.total_decisions, first.decisions + second.decisions);
+
+    // Resumed from after the first iteration, the second is the same.
+    let mut resumed =
+        Stage2Trainer::resume(dir.join("checkpoint.rfp"), Some(&tiny_config()), &train).unwrap();
+    assert_eq!(resumed.iteration(), 1);
+    let again = resumed.run_iteration().unwrap();
+    assert_eq!(deterministic(&again), deterministic(&second));
+    assert_eq!(
+        bytes(&resumed.policy().generator),
+        bytes(&trained.generator)
+    );
+
+    // The weights-only file is marked Stage II and loads as a policy.
+    let path = dir.join("policy.rfp");
+    trained.save_stage(&path, 2).unwrap();
+    assert_eq!(policy_stage(&path).unwrap(), 2);
+    let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
+    assert_eq!(bytes(&loaded.generator), bytes(&trained.generator));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn stage2_refuses_bad_input_with_errors_that_name_it() {
+    let dir = std::env::temp_dir().join(format!("roamflow-stage2-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let train = Device::flex().autodiff();
+    // Rollouts on val or test scenes.
+    let mut config = tiny_config();
+    config.episodes.split = Split::Val;
+    let err = Stage2Trainer::new(config, tiny_policy(), &train)
+        .err()
+        .expect("val episodes are refused")
+        .to_string();
+    assert!(err.contains("episodes.split"), "{err}");
+    // A plain device cannot train.
+    let err = Stage2Trainer::new(tiny_config(), tiny_policy(), &Device::flex())
+        .err()
+        .expect("a plain device is refused")
+        .to_string();
+    assert!(err.contains("autodiff"), "{err}");
+    // A Stage I policy file is not a resumable Stage II run.
+    let policy_path = dir.join("policy.rfp");
+    tiny_policy().save(&policy_path).unwrap();
+    assert_eq!(policy_stage(&policy_path).unwrap(), 1);
+    let err = Stage2Trainer::resume(&policy_path, None, &train)
+        .err()
+        .expect("not a Stage II checkpoint")
+        .to_string();
+    assert!(err.contains("not a resumable Stage II run"), "{err}");
+    // A resume folder from another configuration.
+    let trainer = Stage2Trainer::new(tiny_config(), tiny_policy(), &train).unwrap();
+    let ckpt = dir.join("checkpoint.rfp");
+    trainer.save_checkpoint(&ckpt).unwrap();
+    let other = Stage2Config {
+        actor_lr: 1e-3,
+        ..tiny_config()
+    };
+    let err = Stage2Trainer::resume(&ckpt, Some(&other), &train)
+        .err()
+        .expect("another configuration")
+        .to_string();
+    assert!(err.contains("actor_lr"), "{err}");
+    // A damaged checkpoint.
+    let mut raw = std::fs::read(&ckpt).unwrap();
+    let n = raw.len();
+    raw[n - 10] ^= 0xff;
+    std::fs::write(&ckpt, raw).unwrap();
+    assert!(Stage2Trainer::resume(&ckpt, None, &train).is_err());
+    std::fs::remove_dir_all(&dir).ok();
+}
