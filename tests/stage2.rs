@@ -4,7 +4,7 @@
 
 use burn::tensor::Device;
 use roamflow::policy::{PolicyConfig, RoamFlowPolicy, policy_stage};
-use roamflow::stage2::{IterationRecord, Stage2Config, Stage2Trainer};
+use roamflow::stage2::{IterationRecord, Stage2Config, Stage2Trainer, read_curves, write_curves};
 use roamflow_world::Split;
 
 fn tiny_policy() -> RoamFlowPolicy {
@@ -92,6 +92,34 @@ fn stage2_trains_only_the_generator_after_the_critic_warm_up_and_resumes_exactly
         bytes(&resumed.policy().generator),
         bytes(&trained.generator)
     );
+
+    // rl.csv reads back to the records (floats to the digits written).
+    write_curves(trainer.history(), &dir).unwrap();
+    assert!(dir.join("rewards.png").exists());
+    let read = read_curves(&dir.join("rl.csv")).unwrap();
+    assert_eq!(read.len(), 2);
+    for (a, b) in read.iter().zip(trainer.history()) {
+        assert_eq!(
+            (
+                a.iteration,
+                a.decisions,
+                a.episodes,
+                &a.family,
+                a.actor_updated,
+                a.epochs
+            ),
+            (
+                b.iteration,
+                b.decisions,
+                b.episodes,
+                &b.family,
+                b.actor_updated,
+                b.epochs
+            )
+        );
+        assert!((a.mean_return - b.mean_return).abs() < 1e-4);
+        assert!((a.sigma - b.sigma).abs() < 1e-4);
+    }
 
     // The weights-only file is marked Stage II and loads as a policy.
     let path = dir.join("policy.rfp");

@@ -15,7 +15,7 @@ use super::benchmark::{Benchmark, BenchmarkConfig};
 use super::episode::Summary;
 use crate::device::DeviceSpec;
 use crate::error::{Error, Result};
-use crate::policy::RoamFlowPolicy;
+use crate::policy::{RoamFlowPolicy, policy_stage};
 
 /// An agent `navigate` can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -124,10 +124,16 @@ pub fn evaluate(
         let device = DeviceSpec::parse(&config.device)?.device(false)?;
         let policy = RoamFlowPolicy::load(&path, &device)?;
         config.benchmark.image_size = policy.config.image_size()[0];
-        Some(policy)
+        Some((policy, policy_stage(&path)?))
     } else {
         None
     };
+    // A Stage II policy is named as such in the results (`roamflow_rl`).
+    let learned_label = match &policy {
+        Some((_, 2)) => "roamflow_rl",
+        _ => "roamflow_il",
+    };
+    let policy = policy.map(|(p, _)| p);
     let inference = match &policy {
         Some(p) if config.folded_backbones => Some(p.for_inference()?),
         Some(p) => Some(p.unfolded()),
@@ -139,14 +145,20 @@ pub fn evaluate(
     let mut agents: Vec<Box<dyn PrivilegedAgent + '_>> = Vec::new();
     for method in &config.methods {
         agents.push(match method {
-            Method::Roamflow => Box::new(LearnedAgent::new(
-                inference.as_ref().expect("loaded above"),
-                config.agent.clone(),
-            )?),
-            Method::RoamflowOracle => Box::new(LearnedAgent::oracle(
-                inference.as_ref().expect("loaded above"),
-                config.agent.clone(),
-            )?),
+            Method::Roamflow => Box::new(
+                LearnedAgent::new(
+                    inference.as_ref().expect("loaded above"),
+                    config.agent.clone(),
+                )?
+                .with_label(learned_label),
+            ),
+            Method::RoamflowOracle => Box::new(
+                LearnedAgent::oracle(
+                    inference.as_ref().expect("loaded above"),
+                    config.agent.clone(),
+                )?
+                .with_label(learned_label),
+            ),
             Method::Expert => Box::new(ExpertAgent::new(config.benchmark.route.expert.clone())),
             Method::Straight => Box::new(StraightAgent::new(
                 config.agent.navigator,

@@ -37,4 +37,4 @@ pub mod trainer;
 
 pub use config::{Execute, Stage2Config};
 pub use rollout::{DecisionRecord, StochasticProposer, episode_transitions};
-pub use trainer::{IterationRecord, Stage2Trainer, write_curves};
+pub use trainer::{IterationRecord, Stage2Trainer, comparison_figure, read_curves, write_curves};

@@ -815,3 +815,86 @@ fn curves_figure(history: &[IterationRecord]) -> Figure {
         ],
     }
 }
+
+/// Reads the `rl.csv` a run wrote ([`write_curves`]) back into its records.
+pub fn read_curves(path: &Path) -> Result<Vec<IterationRecord>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let bad = |line: usize, reason: String| Error::Input {
+        what: "rl.csv",
+        reason: format!("{} line {line}: {reason}", path.display()),
+    };
+    let mut out = Vec::new();
+    for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let cells: Vec<&str> = line.split(',').collect();
+        if cells.len() != header.len() {
+            return Err(bad(
+                k + 2,
+                format!("{} cells, the header has {}", cells.len(), header.len()),
+            ));
+        }
+        let mut map = serde_json::Map::new();
+        for (name, cell) in header.iter().zip(&cells) {
+            let value = match cell.parse::<f64>() {
+                Ok(x) if *name != "family" => serde_json::json!(x),
+                _ => match *cell {
+                    "true" => serde_json::Value::Bool(true),
+                    "false" => serde_json::Value::Bool(false),
+                    other => serde_json::Value::String(other.to_string()),
+                },
+            };
+            map.insert((*name).to_string(), value);
+        }
+        // Counts are written as integers; serde wants them without a fraction.
+        for name in [
+            "iteration",
+            "total_decisions",
+            "decisions",
+            "episodes",
+            "epochs",
+        ] {
+            if let Some(x) = map.get(name).and_then(serde_json::Value::as_f64) {
+                map.insert(name.to_string(), serde_json::json!(x as u64));
+            }
+        }
+        let record: IterationRecord = serde_json::from_value(serde_json::Value::Object(map))
+            .map_err(|e| bad(k + 2, e.to_string()))?;
+        out.push(record);
+    }
+    Ok(out)
+}
+
+/// The paper's Fig. 3 for several runs side by side: mean episode return, SR and CR per
+/// decision collected, one line per run (`(name, records)`), smoothed over `window`
+/// iterations.
+pub fn comparison_figure(runs: &[(String, Vec<IterationRecord>)], window: usize) -> Figure {
+    let line = |records: &[IterationRecord], f: fn(&IterationRecord) -> f64| -> Vec<(f64, f64)> {
+        let w = window.max(1);
+        (0..records.len())
+            .map(|i| {
+                let from = (i + 1).saturating_sub(w);
+                let slice = &records[from..=i];
+                let mean = slice.iter().map(f).sum::<f64>() / slice.len() as f64;
+                (records[i].total_decisions as f64, mean)
+            })
+            .collect()
+    };
+    let mut charts = vec![
+        Chart::new("Mean episode return", "decisions", "return"),
+        Chart::new("Success rate (train episodes)", "decisions", "SR"),
+        Chart::new("Collision rate (train episodes)", "decisions", "CR"),
+    ];
+    for (name, records) in runs {
+        charts[0] = charts[0]
+            .clone()
+            .series(name.clone(), line(records, |r| r.mean_return));
+        charts[1] = charts[1]
+            .clone()
+            .series(name.clone(), line(records, |r| r.sr));
+        charts[2] = charts[2]
+            .clone()
+            .series(name.clone(), line(records, |r| r.cr));
+    }
+    Figure { columns: 3, charts }
+}

@@ -29,8 +29,8 @@
 //!   critic-only warm-up iterations; the policy's work is a closure.
 //!
 //! `tests/bandit.rs` runs them as a PPO loop on a one-dimensional Gaussian bandit, which
-//! it solves (the return goes from -4.2 to -0.25, the optimum). The closed-loop update in
-//! the root package comes next (Stage II issue).
+//! it solves (the return goes from -4.2 to -0.25, the optimum). The root package's `stage2`
+//! module runs them in closed loop on the navigation simulator.
 //!
 //! ## Quick start
 //!
