@@ -56,7 +56,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         b[0].method
     );
     let reach = args.reach_m;
-    let rows: [(&str, Box<dyn Fn(&EpisodeResult) -> bool>); 3] = [
+    type Outcome = Box<dyn Fn(&EpisodeResult) -> bool>;
+    let rows: [(&str, Outcome); 3] = [
         ("SR", Box::new(|r: &EpisodeResult| r.success)),
         ("CR", Box::new(|r: &EpisodeResult| r.collisions > 0)),
         (
