@@ -4,7 +4,7 @@
 
 mod common;
 
-use std::rc::Rc;
+use std::sync::Arc;
 
 use burn::tensor::Device;
 use common::TempDir;
@@ -395,7 +395,7 @@ fn an_empty_or_disconnected_graph_is_an_error_not_a_panic() {
         (empty, vec![], false),
         (disconnected, vec![start, far], true),
     ] {
-        scenes[0].episodes[0].graph = Rc::new(RecordedGraph::new(graph, poses).unwrap());
+        scenes[0].episodes[0].graph = Arc::new(RecordedGraph::new(graph, poses).unwrap());
         let config = two_candidates(StopConfig::default());
         let err = if oracle {
             let mut learned = LearnedAgent::oracle(&inference, config).unwrap();

@@ -2,7 +2,7 @@
 //! actor moves, a resumed run continues exactly as the uninterrupted one, and bad input is
 //! refused with errors that name it.
 
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor, TensorData};
 use roamflow::policy::{PolicyConfig, RoamFlowPolicy, policy_stage};
 use roamflow::stage2::{IterationRecord, Stage2Config, Stage2Trainer, read_curves, write_curves};
 use roamflow_world::Split;
@@ -26,6 +26,39 @@ fn tiny_config() -> Stage2Config {
 
 fn bytes<M: burn::module::Module>(m: &M) -> Vec<u8> {
     roamflow::checkpoint::module_bytes(m).unwrap()
+}
+
+/// The generator's output on fixed inputs: its weights, compared by value (burnpack bytes
+/// also hold parameter ids, which differ between two policies built alike).
+fn generator_output(policy: &RoamFlowPolicy) -> Vec<f32> {
+    use roamflow_meanflow::VelocityModel;
+    let device = policy.device();
+    let shape = policy.generator.shape();
+    let n = 3;
+    let ramp = |len: usize, scale: f32| -> Vec<f32> {
+        (0..len)
+            .map(|i| ((i as f32) * 0.37).sin() * scale)
+            .collect()
+    };
+    let z = Tensor::<3>::from_data(
+        TensorData::new(
+            ramp(n * shape.horizon * shape.action_dim, 1.0),
+            [n, shape.horizon, shape.action_dim],
+        ),
+        &device,
+    );
+    let cond = Tensor::<2>::from_data(
+        TensorData::new(ramp(n * shape.cond_dim, 0.5), [n, shape.cond_dim]),
+        &device,
+    );
+    let r = Tensor::<1>::from_floats([0.0, 0.2, 0.5], &device);
+    let t = Tensor::<1>::from_floats([1.0, 0.7, 0.9], &device);
+    policy
+        .generator
+        .forward(z, r, t, cond)
+        .into_data()
+        .to_vec::<f32>()
+        .unwrap()
 }
 
 /// The record without its wall-clock figures.
@@ -178,4 +211,34 @@ fn stage2_refuses_bad_input_with_errors_that_name_it() {
     std::fs::write(&ckpt, raw).unwrap();
     assert!(Stage2Trainer::resume(&ckpt, None, &train).is_err());
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn parallel_rollouts_are_the_same_on_one_and_two_threads() {
+    let train = Device::flex().autodiff();
+    let config = Stage2Config {
+        iterations: 1,
+        critic_warmup_iterations: 0,
+        parallel_envs: 3,
+        ..tiny_config()
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut trainer = Stage2Trainer::new(config.clone(), tiny_policy(), &train).unwrap();
+            let record = trainer.run_iteration().unwrap();
+            (deterministic(&record), generator_output(&trainer.policy()))
+        })
+    };
+    let (one, weights_one) = run(1);
+    let (two, weights_two) = run(2);
+    assert!(one.episodes >= 3, "{one:?}");
+    assert_eq!(one, two);
+    assert!(
+        weights_one == weights_two,
+        "the updates differ with the thread count"
+    );
 }

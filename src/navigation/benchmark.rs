@@ -19,7 +19,7 @@
 //! [`Benchmark::run_scenes`] do the same on scenes prepared up front (tests change them).
 
 use std::path::Path;
-use std::rc::Rc;
+use std::sync::Arc;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -162,7 +162,7 @@ pub struct PreparedEpisode {
     pub goal_rgb: Vec<u8>,
     /// The graph the agent gets, with its recording poses (shared by a scene's episodes
     /// on coverage graphs).
-    pub graph: Rc<RecordedGraph>,
+    pub graph: Arc<RecordedGraph>,
 }
 
 /// A scene of the benchmark with its episodes.
@@ -257,7 +257,7 @@ impl SceneStream<'_> {
                         self.scenes_passed_over += 1;
                         continue;
                     };
-                    Some(Rc::new(graph))
+                    Some(Arc::new(graph))
                 }
                 GraphKind::Route => None,
             };
@@ -276,7 +276,7 @@ impl SceneStream<'_> {
         seed: u64,
         world: World,
         camera: Camera,
-        coverage: Option<Rc<RecordedGraph>>,
+        coverage: Option<Arc<RecordedGraph>>,
     ) -> Result<PreparedScene> {
         let config = self.config;
         // Episodes stay on the navmesh piece the coverage graph is recorded on (its first
@@ -306,7 +306,7 @@ impl SceneStream<'_> {
             self.drawn += 1;
             let goal_rgb = camera.render(e.goal)?.rgb().to_vec();
             let (start, graph) = match &coverage {
-                Some(graph) => (e.start, Rc::clone(graph)),
+                Some(graph) => (e.start, Arc::clone(graph)),
                 None => {
                     let Ok(graph) =
                         build_route_graph(&world, &camera, e.start, e.goal, &config.route)
@@ -320,7 +320,7 @@ impl SceneStream<'_> {
                         &config.route,
                         &mut stream(config.seed ^ START_SALT, index as u64),
                     );
-                    (start, Rc::new(graph))
+                    (start, Arc::new(graph))
                 }
             };
             let geodesic_m = if start == e.start {

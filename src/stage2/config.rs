@@ -57,6 +57,10 @@ pub struct Stage2Config {
     pub decisions_per_iteration: usize,
     /// At most this many episodes per rollout. Default 64.
     pub max_episodes_per_iteration: usize,
+    /// Scenes rolled out at once (rayon, over the machine's threads). The rollout does not
+    /// depend on the thread count: episodes are batched by this number. 1 runs them one
+    /// by one, stopping at the first episode that fills the rollout. Default 4.
+    pub parallel_envs: usize,
     /// The families trained on, one per iteration in turn. Default apartment and office.
     pub families: Vec<SceneFamily>,
     /// Episodes, graphs and the step limit (the split is always train; the seed is
@@ -109,6 +113,7 @@ impl Default for Stage2Config {
             iterations: 100,
             decisions_per_iteration: 1000,
             max_episodes_per_iteration: 64,
+            parallel_envs: 4,
             families: vec![SceneFamily::Apartment, SceneFamily::Office],
             episodes: BenchmarkConfig {
                 split: Split::Train,
@@ -180,6 +185,7 @@ impl Stage2Config {
                 self.max_episodes_per_iteration,
             ),
             ("checkpoint_every", self.checkpoint_every),
+            ("parallel_envs", self.parallel_envs),
         ];
         for (field, v) in positive {
             if v == 0 {

@@ -11,6 +11,7 @@ use burn::optim::record::OptimizerRecord;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 use roamflow_meanflow::{ConditionalUnet1D, StochasticPolicy, VelocityModel};
 use roamflow_rl::{
     EpisodeEnd, MinibatchReport, RewardTerms, RlError, RolloutBuffer, RunningRewardScale,
@@ -25,9 +26,11 @@ use super::rollout::{
 };
 use crate::checkpoint::{self, CHECKPOINT_VERSION, module_bytes, with_module_bytes};
 use crate::error::{Error, Result};
-use crate::navigation::{Benchmark, BenchmarkConfig, LearnedAgent, LearnedConfig};
+use crate::navigation::{Benchmark, BenchmarkConfig, LearnedAgent, LearnedConfig, PreparedScene};
 use crate::plot::{Chart, Figure};
-use crate::policy::{Observation, PolicyHeader, RoamFlowPolicy, read_policy_checkpoint, to_vec};
+use crate::policy::{
+    InferencePolicy, Observation, PolicyHeader, RoamFlowPolicy, read_policy_checkpoint, to_vec,
+};
 use crate::stage1::clip::clip_global_norm;
 
 const EPISODE_SALT: u64 = 0x57A6_E2E9;
@@ -313,57 +316,44 @@ impl Stage2Trainer {
         let started = Instant::now();
         let policy = self.policy();
         let inference = policy.for_inference()?;
-        let records: Rc<RefCell<Vec<DecisionRecord>>> = Rc::default();
-        let proposer =
-            StochasticProposer::new(self.actor().clone().valid(), c.execute, Rc::clone(&records));
-        let mut agent = LearnedAgent::new(
-            &inference,
-            LearnedConfig {
-                seed: mix(c.seed, AGENT_SALT, i),
-                ..c.agent.clone()
-            },
-        )?
-        .with_proposer(Box::new(proposer));
+        let actor = self.actor().clone().valid();
+        let agent = LearnedConfig {
+            seed: mix(c.seed, AGENT_SALT, i),
+            ..c.agent.clone()
+        };
+        let rollout = SceneRollout {
+            bench: &bench,
+            inference: &inference,
+            actor: &actor,
+            agent: &agent,
+            config: &c,
+        };
         let mut pending: Vec<PendingTransition> = Vec::new();
         let mut episodes: Vec<EpisodeOutcome> = Vec::new();
-        'scenes: for scene in bench.scenes() {
-            let scene = scene?;
-            for e in &scene.episodes {
-                let (result, trace) = bench.run_episode_traced(&scene, e, &mut agent, None)?;
-                let decided = std::mem::take(&mut *records.borrow_mut());
-                let transitions = episode_transitions(
-                    decided,
-                    &trace,
-                    result.success,
-                    &scene.world,
-                    e.goal,
-                    &c.reward,
-                    |last| {
-                        let pose = *trace.poses.last().expect("at least the start");
-                        let frame = scene.camera.render(pose)?;
-                        to_vec(inference.context(&[Observation::from(&frame)], &[&last.goal])?)
-                    },
-                )?;
-                let mut terms = RewardTerms::default();
-                for t in &transitions {
-                    terms.success += t.terms.success;
-                    terms.slack += t.terms.slack;
-                    terms.progress += t.terms.progress;
-                    terms.collision += t.terms.collision;
-                }
-                episodes.push(EpisodeOutcome {
-                    terms,
-                    success: result.success,
-                    collided: result.collisions > 0,
-                    steps: result.steps,
-                });
-                pending.extend(transitions);
-                if pending.len() >= c.decisions_per_iteration {
-                    break 'scenes;
-                }
+        let mut scenes = bench.scenes();
+        // Scenes in batches of `parallel_envs`, each batch's episodes at once; every
+        // episode's noise is keyed by its index and the batches by the setting, not by the
+        // threads, so the rollout is the same on any number of threads.
+        while pending.len() < c.decisions_per_iteration {
+            let batch = scenes
+                .by_ref()
+                .take(c.parallel_envs)
+                .collect::<Result<Vec<PreparedScene>>>()?;
+            if batch.is_empty() {
+                break;
+            }
+            let results: Vec<Result<Vec<EpisodeRollout>>> =
+                batch.par_iter().map(|scene| rollout.scene(scene)).collect();
+            for episode in results
+                .into_iter()
+                .collect::<Result<Vec<_>>>()?
+                .into_iter()
+                .flatten()
+            {
+                episodes.push(episode.outcome);
+                pending.extend(episode.transitions);
             }
         }
-        drop(agent);
         if pending.is_empty() {
             return Err(Error::Input {
                 what: "rollout",
@@ -696,6 +686,70 @@ impl Stage2Trainer {
         }
         bar.finish();
         Ok(())
+    }
+}
+
+/// Everything an episode of a rollout reads, shared by the threads.
+struct SceneRollout<'a> {
+    bench: &'a Benchmark,
+    inference: &'a InferencePolicy<'a>,
+    actor: &'a StochasticPolicy<ConditionalUnet1D>,
+    agent: &'a LearnedConfig,
+    config: &'a Stage2Config,
+}
+
+/// One episode's transitions and score.
+struct EpisodeRollout {
+    outcome: EpisodeOutcome,
+    transitions: Vec<PendingTransition>,
+}
+
+impl SceneRollout<'_> {
+    /// Runs the scene's episodes with an agent of its own.
+    fn scene(&self, scene: &PreparedScene) -> Result<Vec<EpisodeRollout>> {
+        let records: Rc<RefCell<Vec<DecisionRecord>>> = Rc::default();
+        let proposer =
+            StochasticProposer::new(self.actor.clone(), self.config.execute, Rc::clone(&records));
+        let mut agent = LearnedAgent::new(self.inference, self.agent.clone())?
+            .with_proposer(Box::new(proposer));
+        let mut out = Vec::with_capacity(scene.episodes.len());
+        for e in &scene.episodes {
+            let (result, trace) = self.bench.run_episode_traced(scene, e, &mut agent, None)?;
+            let decided = std::mem::take(&mut *records.borrow_mut());
+            let transitions = episode_transitions(
+                decided,
+                &trace,
+                result.success,
+                &scene.world,
+                e.goal,
+                &self.config.reward,
+                |last| {
+                    let pose = *trace.poses.last().expect("at least the start");
+                    let frame = scene.camera.render(pose)?;
+                    to_vec(
+                        self.inference
+                            .context(&[Observation::from(&frame)], &[&last.goal])?,
+                    )
+                },
+            )?;
+            let mut terms = RewardTerms::default();
+            for t in &transitions {
+                terms.success += t.terms.success;
+                terms.slack += t.terms.slack;
+                terms.progress += t.terms.progress;
+                terms.collision += t.terms.collision;
+            }
+            out.push(EpisodeRollout {
+                outcome: EpisodeOutcome {
+                    terms,
+                    success: result.success,
+                    collided: result.collisions > 0,
+                    steps: result.steps,
+                },
+                transitions,
+            });
+        }
+        Ok(out)
     }
 }
 
