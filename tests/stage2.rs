@@ -57,7 +57,7 @@ fn generator_output(policy: &RoamFlowPolicy) -> Vec<f32> {
         .generator
         .forward(z, r, t, cond)
         .into_data()
-        .to_vec::<f32>()
+        .try_to_vec::<f32>()
         .unwrap()
 }
 
