@@ -126,7 +126,7 @@ fn stage2_trains_only_the_generator_after_the_critic_warm_up_and_resumes_exactly
         bytes(&trained.generator)
     );
 
-    // rl.csv reads back to the records (floats to the digits written).
+    // rl.csv reads back to the records.
     write_curves(trainer.history(), &dir).unwrap();
     assert!(dir.join("rewards.png").exists());
     let read = read_curves(&dir.join("rl.csv")).unwrap();
@@ -150,9 +150,8 @@ fn stage2_trains_only_the_generator_after_the_critic_warm_up_and_resumes_exactly
                 b.epochs
             )
         );
-        assert!((a.mean_return - b.mean_return).abs() < 1e-4);
-        assert!((a.sigma - b.sigma).abs() < 1e-4);
     }
+    assert_eq!(read, trainer.history());
 
     // The weights-only file is marked Stage II and loads as a policy.
     let path = dir.join("policy.rfp");

@@ -798,44 +798,33 @@ fn stage2_differences(a: &Stage2Config, b: &Stage2Config) -> Vec<String> {
         .collect()
 }
 
-/// Writes `rl.csv` and `rewards.png` for `history` into `out`.
+/// Writes `rl.csv` (one row per iteration, the columns of [`IterationRecord`]) and
+/// `rewards.png` for `history` into `out`.
 pub fn write_curves(history: &[IterationRecord], out: &Path) -> Result<()> {
-    let mut csv = String::from(
-        "iteration,total_decisions,decisions,episodes,family,mean_return,success_reward,\
-         slack_reward,progress_reward,collision_reward,sr,cr,episode_steps,actor_updated,\
-         policy_loss,value_loss,approx_kl,clip_fraction,epochs,sigma,decisions_per_s,update_s\n",
-    );
-    for r in history {
-        csv.push_str(&format!(
-            "{},{},{},{},{},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.1},{},{:.6},{:.6},{:.6},{:.4},{},{:.5},{:.2},{:.2}\n",
-            r.iteration,
-            r.total_decisions,
-            r.decisions,
-            r.episodes,
-            r.family,
-            r.mean_return,
-            r.success_reward,
-            r.slack_reward,
-            r.progress_reward,
-            r.collision_reward,
-            r.sr,
-            r.cr,
-            r.episode_steps,
-            r.actor_updated,
-            r.policy_loss,
-            r.value_loss,
-            r.approx_kl,
-            r.clip_fraction,
-            r.epochs,
-            r.sigma,
-            r.decisions_per_s,
-            r.update_s
-        ));
-    }
     let path = out.join("rl.csv");
-    std::fs::write(&path, csv).map_err(|e| Error::io(&path, e))?;
+    let mut writer = csv::Writer::from_path(&path).map_err(|e| csv_error(&path, e))?;
+    for r in history {
+        writer.serialize(r).map_err(|e| csv_error(&path, e))?;
+    }
+    writer.flush().map_err(|e| Error::io(&path, e))?;
     curves_figure(history).save_png(out.join("rewards.png"))?;
     Ok(())
+}
+
+fn csv_error(path: &Path, e: csv::Error) -> Error {
+    Error::Input {
+        what: "rl.csv",
+        reason: format!("{}: {e}", path.display()),
+    }
+}
+
+/// Reads the `rl.csv` a run wrote ([`write_curves`]) back into its records.
+pub fn read_curves(path: &Path) -> Result<Vec<IterationRecord>> {
+    let mut reader = csv::Reader::from_path(path).map_err(|e| csv_error(path, e))?;
+    reader
+        .deserialize()
+        .collect::<std::result::Result<Vec<IterationRecord>, _>>()
+        .map_err(|e| csv_error(path, e))
 }
 
 fn curves_figure(history: &[IterationRecord]) -> Figure {
@@ -868,55 +857,6 @@ fn curves_figure(history: &[IterationRecord]) -> Figure {
                 .series("sigma x10", at(|r| 10.0 * r.sigma)),
         ],
     }
-}
-
-/// Reads the `rl.csv` a run wrote ([`write_curves`]) back into its records.
-pub fn read_curves(path: &Path) -> Result<Vec<IterationRecord>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let bad = |line: usize, reason: String| Error::Input {
-        what: "rl.csv",
-        reason: format!("{} line {line}: {reason}", path.display()),
-    };
-    let mut out = Vec::new();
-    for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let cells: Vec<&str> = line.split(',').collect();
-        if cells.len() != header.len() {
-            return Err(bad(
-                k + 2,
-                format!("{} cells, the header has {}", cells.len(), header.len()),
-            ));
-        }
-        let mut map = serde_json::Map::new();
-        for (name, cell) in header.iter().zip(&cells) {
-            let value = match cell.parse::<f64>() {
-                Ok(x) if *name != "family" => serde_json::json!(x),
-                _ => match *cell {
-                    "true" => serde_json::Value::Bool(true),
-                    "false" => serde_json::Value::Bool(false),
-                    other => serde_json::Value::String(other.to_string()),
-                },
-            };
-            map.insert((*name).to_string(), value);
-        }
-        // Counts are written as integers; serde wants them without a fraction.
-        for name in [
-            "iteration",
-            "total_decisions",
-            "decisions",
-            "episodes",
-            "epochs",
-        ] {
-            if let Some(x) = map.get(name).and_then(serde_json::Value::as_f64) {
-                map.insert(name.to_string(), serde_json::json!(x as u64));
-            }
-        }
-        let record: IterationRecord = serde_json::from_value(serde_json::Value::Object(map))
-            .map_err(|e| bad(k + 2, e.to_string()))?;
-        out.push(record);
-    }
-    Ok(out)
 }
 
 /// The paper's Fig. 3 for several runs side by side: mean episode return, SR and CR per
