@@ -19,6 +19,8 @@ use std::io::Write;
 use std::path::Path;
 
 use burn::module::Module;
+use burn::optim::ModuleOptimizer;
+use burn::optim::record::OptimizerRecord;
 use burn::store::ModuleRecord;
 use burn::tensor::Bytes;
 
@@ -32,6 +34,22 @@ pub fn module_bytes<M: Module>(module: &M) -> Result<Vec<u8>> {
         .into_bytes()
         .map_err(|e| Error::checkpoint("<memory>", e.to_string()))?;
     Ok(bytes.to_vec())
+}
+
+/// An optimizer's state as bytes (one section of a resumable checkpoint); `path` names the
+/// file in errors.
+pub fn optimizer_bytes(optimizer: &ModuleOptimizer, path: &Path) -> Result<Vec<u8>> {
+    let bytes = optimizer
+        .to_record()
+        .into_bytes()
+        .map_err(|e| Error::checkpoint(path, format!("optimizer state: {e}")))?;
+    Ok(bytes.to_vec())
+}
+
+/// An optimizer state read back from [`optimizer_bytes`]'s bytes.
+pub fn optimizer_record(bytes: Vec<u8>, path: &Path) -> Result<OptimizerRecord> {
+    OptimizerRecord::from_bytes(Bytes::from_bytes_vec(bytes))
+        .map_err(|e| Error::checkpoint(path, format!("optimizer state: {e}")))
 }
 
 /// Loads burnpack `bytes` ([`module_bytes`]) into `module`; `path` and `what` name the

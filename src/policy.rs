@@ -267,6 +267,29 @@ fn first_stage() -> u8 {
     1
 }
 
+impl PolicyHeader {
+    /// The JSON header of a resumable training checkpoint of `kind` at `stage`, with the
+    /// trainer's `state`; `path` names the file in errors.
+    pub fn training_json(
+        kind: &str,
+        stage: u8,
+        config: &PolicyConfig,
+        state: &impl Serialize,
+        path: &Path,
+    ) -> Result<String> {
+        let header = Self {
+            format_version: CHECKPOINT_VERSION,
+            kind: kind.into(),
+            config: config.clone(),
+            training: Some(
+                serde_json::to_value(state).map_err(|e| Error::checkpoint(path, e.to_string()))?,
+            ),
+            stage,
+        };
+        serde_json::to_string(&header).map_err(|e| Error::checkpoint(path, e.to_string()))
+    }
+}
+
 impl RoamFlowPolicy {
     /// The device the weights live on.
     pub fn device(&self) -> Device {

@@ -29,7 +29,7 @@ use burn::module::Module;
 use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::record::OptimizerRecord;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -44,7 +44,7 @@ use super::clip::clip_global_norm;
 use super::config::Stage1Config;
 use super::metrics::{OfflineMetrics, RobotFrameClearance, evaluate};
 use super::samples::{BatchImages, Sample, SampleIndex, batch_images, draw_sample, sample_indices};
-use crate::checkpoint::{self, CHECKPOINT_VERSION};
+use crate::checkpoint;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::plot::{Chart, Figure};
@@ -347,10 +347,7 @@ impl<'a> Stage1Trainer<'a> {
                 ),
             ));
         }
-        let record = |bytes: Vec<u8>| {
-            OptimizerRecord::from_bytes(Bytes::from_bytes_vec(bytes))
-                .map_err(|e| Error::checkpoint(path, format!("optimizer state: {e}")))
-        };
+        let record = |bytes: Vec<u8>| checkpoint::optimizer_record(bytes, path);
         let evaluator_record = record(sections.pop().expect("three sections"))?;
         let main_record = record(sections.pop().expect("three sections"))?;
         let weights = sections.pop().expect("three sections");
@@ -855,25 +852,11 @@ impl<'a> Stage1Trainer<'a> {
             train_samples: self.indices.len(),
             history: self.history.clone(),
         };
-        let header = PolicyHeader {
-            format_version: CHECKPOINT_VERSION,
-            kind: "stage1".into(),
-            config: self.config.policy.clone(),
-            training: Some(
-                serde_json::to_value(&state).map_err(|e| Error::checkpoint(path, e.to_string()))?,
-            ),
-            stage: 1,
-        };
-        let header =
-            serde_json::to_string(&header).map_err(|e| Error::checkpoint(path, e.to_string()))?;
+        let header = PolicyHeader::training_json("stage1", 1, &self.config.policy, &state, path)?;
         // From the inference view: it carries the BatchNorm running statistics as the
         // training forward passes left them (the autodiff module's record did not).
         let weights = self.policy().clone().valid().weight_bytes()?;
-        let record = |o: &ModuleOptimizer| {
-            o.to_record()
-                .into_bytes()
-                .map_err(|e| Error::checkpoint(path, format!("optimizer state: {e}")))
-        };
+        let record = |o: &ModuleOptimizer| checkpoint::optimizer_bytes(o, path);
         let main = record(&self.optimizer)?;
         let evaluator = record(&self.evaluator_optimizer)?;
         checkpoint::write(path, &header, &[&weights, &main, &evaluator])

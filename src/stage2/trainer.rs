@@ -7,9 +7,8 @@ use std::rc::Rc;
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::record::OptimizerRecord;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use roamflow_meanflow::{ConditionalUnet1D, StochasticPolicy, VelocityModel};
@@ -24,7 +23,7 @@ use super::rollout::{
     DecisionRecord, PendingTransition, StochasticProposer, TransitionEnd, episode_transitions,
     rows_tensor,
 };
-use crate::checkpoint::{self, CHECKPOINT_VERSION, module_bytes, with_module_bytes};
+use crate::checkpoint::{self, module_bytes, with_module_bytes};
 use crate::error::{Error, Result};
 use crate::navigation::{Benchmark, BenchmarkConfig, LearnedAgent, LearnedConfig, PreparedScene};
 use crate::plot::{Chart, Figure};
@@ -218,10 +217,7 @@ impl Stage2Trainer {
             }
             config.iterations = expected.iterations;
         }
-        let record = |bytes: Vec<u8>| {
-            OptimizerRecord::from_bytes(Bytes::from_bytes_vec(bytes))
-                .map_err(|e| Error::checkpoint(path, format!("optimizer state: {e}")))
-        };
+        let record = |bytes: Vec<u8>| checkpoint::optimizer_record(bytes, path);
         let critic_record = record(sections.pop().expect("five sections"))?;
         let actor_record = record(sections.pop().expect("five sections"))?;
         let value_bytes = sections.pop().expect("five sections");
@@ -613,22 +609,8 @@ impl Stage2Trainer {
             reward_scale: self.reward_scale.clone(),
             history: self.history.clone(),
         };
-        let header = PolicyHeader {
-            format_version: CHECKPOINT_VERSION,
-            kind: "stage2".into(),
-            config: self.base.config.clone(),
-            training: Some(
-                serde_json::to_value(&state).map_err(|e| Error::checkpoint(path, e.to_string()))?,
-            ),
-            stage: 2,
-        };
-        let header =
-            serde_json::to_string(&header).map_err(|e| Error::checkpoint(path, e.to_string()))?;
-        let record = |o: &ModuleOptimizer| {
-            o.to_record()
-                .into_bytes()
-                .map_err(|e| Error::checkpoint(path, format!("optimizer state: {e}")))
-        };
+        let header = PolicyHeader::training_json("stage2", 2, &self.base.config, &state, path)?;
+        let record = |o: &ModuleOptimizer| checkpoint::optimizer_bytes(o, path);
         let weights = self.policy().weight_bytes()?;
         let noise = module_bytes(&self.actor().noise.clone().valid())?;
         let value = module_bytes(&self.value().clone().valid())?;
