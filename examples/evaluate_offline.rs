@@ -22,7 +22,7 @@ use roamflow::RoamFlowPolicy;
 use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
-use roamflow::stage1::{Stage1Config, distance_fields, evaluate, validation_samples};
+use roamflow::stage1::{SampleConfig, Stage1Config, distance_fields, evaluate, validation_samples};
 use serde::{Deserialize, Serialize};
 
 /// What an offline evaluation depends on (the `config.toml` a run with `--out` writes).
@@ -41,6 +41,11 @@ struct OfflineConfig {
     seed: u64,
     /// Compute device: flex, ndarray, cuda[:N], wgpu.
     device: String,
+    /// How the held-out goals are drawn. Fixed apart from the training defaults, so that
+    /// a change of those does not change the benchmark: the goal mix of every offline row
+    /// in `docs/results.md` (final frame with probability 0.5, subgoals 1–20 strides
+    /// ahead), with today's pose-distance label.
+    goals: SampleConfig,
 }
 
 impl Default for OfflineConfig {
@@ -52,6 +57,11 @@ impl Default for OfflineConfig {
             candidates: 8,
             seed: 0,
             device: "flex".into(),
+            goals: SampleConfig {
+                final_goal_prob: 0.5,
+                max_goal_strides: 20,
+                ..SampleConfig::default()
+            },
         }
     }
 }
@@ -114,6 +124,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         policy: policy.config.clone(),
         val_samples: c.samples,
         seed: c.seed,
+        samples: c.goals.clone(),
         ..Stage1Config::default()
     };
     let val = Dataset::load_resized(&c.val, policy.config.image_size())?;

@@ -31,7 +31,7 @@ use roamflow::cli::ScaleOrFile;
 use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
-use roamflow::stage1::{Stage1Config, Stage1Trainer};
+use roamflow::stage1::{DistanceLabel, Stage1Config, Stage1Trainer};
 
 #[derive(Parser, Debug)]
 #[command(about = "Train the RoamFlow policy by imitation (Stage I)")]
@@ -93,6 +93,10 @@ struct Args {
     /// Override the farthest subgoal, in waypoint strides.
     #[arg(long)]
     max_goal_strides: Option<usize>,
+    /// Label imitated goals with the strides elapsed along the demonstration, as every run
+    /// before 2026-12-19 did, instead of the pose distance that every other goal gets.
+    #[arg(long)]
+    temporal_distance_label: bool,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -120,6 +124,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(k) = args.max_goal_strides {
         config.samples.max_goal_strides = k;
+    }
+    if args.temporal_distance_label {
+        config.samples.distance_label = DistanceLabel::Temporal;
     }
     let goal_pose = args.goal_pose_weight.filter(|&w| w > 0.0);
     if let Some(w) = args.goal_pose_weight {
@@ -175,11 +182,13 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         if args.goal_pose_weight.is_some()
             || args.final_goal_prob.is_some()
             || args.max_goal_strides.is_some()
+            || args.temporal_distance_label
             || args.init.is_some()
         {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
-                 --init, --goal-pose-weight, --final-goal-prob and --max-goal-strides are ignored"
+                 --init, --goal-pose-weight, --final-goal-prob, --max-goal-strides and \
+                 --temporal-distance-label are ignored"
             );
         }
         let mut t = Stage1Trainer::resume(&path, &train, val.as_ref(), &device)?;

@@ -52,6 +52,46 @@ fn pose_distance_label_by_hand() {
 }
 
 #[test]
+fn configurations_without_the_label_field_keep_the_temporal_label() {
+    use roamflow::stage1::DistanceLabel;
+    // Written before the field existed: trained with the elapsed-strides label.
+    let old: SampleConfig = serde_json::from_str(r#"{"final_goal_prob": 0.5}"#).unwrap();
+    assert_eq!(old.distance_label, DistanceLabel::Temporal);
+    assert_eq!(SampleConfig::default().distance_label, DistanceLabel::Pose);
+    let round: SampleConfig =
+        serde_json::from_str(&serde_json::to_string(&SampleConfig::default()).unwrap()).unwrap();
+    assert_eq!(round, SampleConfig::default());
+}
+
+#[test]
+fn the_temporal_label_counts_elapsed_strides() {
+    use roamflow::stage1::DistanceLabel;
+    let tmp = TempDir::new("temporal-label");
+    let data = collect_16px(
+        &tmp,
+        CollectConfig {
+            episodes: 1,
+            seed: 3,
+            ..CollectConfig::default()
+        },
+    );
+    let worlds = scene_worlds(&data).unwrap();
+    let actions = ActionSpace::default();
+    let c = SampleConfig {
+        distance_label: DistanceLabel::Temporal,
+        nearby_goal_prob: 0.0,
+        other_scene_goal_prob: 0.0,
+        ..SampleConfig::default()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for &i in sample_indices(&data).iter().step_by(7) {
+        let s = draw_sample(&data, &actions, &c, worlds.as_slice(), i, &mut rng).unwrap();
+        let elapsed = s.strides_ahead.expect("imitated");
+        assert_eq!(s.distance, elapsed.min(c.max_distance));
+    }
+}
+
+#[test]
 fn relative_goal_pose_by_hand() {
     let r = 5.0;
     // Robot at (1, 1) facing +y; a goal 2 m ahead facing -x is a quarter turn left.
@@ -154,13 +194,26 @@ fn every_goal_kind_has_its_label() {
                 assert_eq!(s.goal_trajectory, s.index.trajectory);
                 assert!(s.goal_frame > s.index.frame);
                 let temporal = (s.goal_frame - s.index.frame) as f32 / stride;
-                assert_eq!(s.distance, temporal.min(c.max_distance));
+                assert_eq!(s.strides_ahead, Some(temporal));
+                // One label for every kind: the pose distance, over the shorter of the
+                // navmesh's geodesic and the demonstration's own path.
+                let driven: f32 = own.poses[s.index.frame..=s.goal_frame]
+                    .windows(2)
+                    .map(|w| w[0].distance(&w[1]))
+                    .sum();
+                let navmesh =
+                    worlds[own.scene].geodesic_distance(s.pose.position(), goal.position());
+                let shortest = navmesh.map_or(driven, |d| d.min(driven));
+                let label =
+                    pose_distance_strides(Some(shortest), s.pose, goal, actions.spacing_m, &c);
+                assert_eq!(s.distance, label);
                 if s.kind == GoalKind::Final {
                     assert_eq!(s.goal_frame, own.poses.len() - 1);
                 }
             }
             GoalKind::Nearby => {
                 assert!(!s.kind.imitated());
+                assert_eq!(s.strides_ahead, None);
                 assert_eq!(goal_traj.scene, own.scene);
                 if s.goal_trajectory == s.index.trajectory {
                     assert!(s.goal_frame <= s.index.frame, "never the imitated future");

@@ -199,7 +199,7 @@ pub fn evaluate(
                 shuffled_sum += shuffled;
                 shuffled_distance += a.distance as f64;
                 shuffled_n += 1;
-                if s.kind.imitated() && s.distance <= horizon {
+                if s.strides_ahead.is_some_and(|k| k <= horizon) {
                     near_own += ade(&actions[i].candidates[0], &s.waypoints);
                     near_other += shuffled;
                     m.near_samples += 1;
@@ -302,6 +302,7 @@ mod tests {
             waypoints: Vec::new(),
             normalized: Vec::new(),
             distance: 1.0,
+            strides_ahead: Some(1.0),
             goal_pose: None,
         };
         // Half a batch away is sample 2 (trajectory 0 again for sample 0): the next one of

@@ -33,8 +33,8 @@ pub mod trainer;
 pub use config::Stage1Config;
 pub use metrics::{OfflineMetrics, evaluate};
 pub use samples::{
-    Augmentation, GoalKind, Sample, SampleConfig, SampleIndex, SceneGeodesic, draw_sample,
-    pose_distance_strides, relative_goal_pose, sample_indices,
+    Augmentation, DistanceLabel, GoalKind, Sample, SampleConfig, SampleIndex, SceneGeodesic,
+    draw_sample, pose_distance_strides, relative_goal_pose, sample_indices,
 };
 pub use trainer::{
     EpochRecord, History, RunSummary, Stage1Trainer, StepRecord, distance_fields, scene_worlds,

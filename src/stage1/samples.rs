@@ -5,19 +5,25 @@
 //! [`ActionSpace`]) and the temporal distance to the goal. The goal is the episode's final
 //! frame with probability [`SampleConfig::final_goal_prob`], otherwise a frame a uniform
 //! number of waypoint strides ahead (NoMaD's subgoal training: at deployment the
-//! topological graph hands the policy nearby subgoal images). The distance label is the
-//! number of waypoint strides to the goal, capped at [`SampleConfig::max_distance`]
-//! (NoMaD's `max_dist_cat`).
+//! topological graph hands the policy nearby subgoal images).
+//!
+//! Every goal that shares the observation's scene gets one distance label, the *pose
+//! distance* in strides, `geodesic / spacing + |Δθ| / turn_per_stride` ([`pose_distance_strides`]):
+//! the time (in strides) the robot needs at full speed to get there, capped at
+//! [`SampleConfig::max_distance`] (NoMaD's `max_dist_cat`). Localization compares the
+//! current view with graph nodes recorded on other traversals, where no elapsed time
+//! exists, so the head must learn one scale for every pair. (Until 2026-12-19 the imitated
+//! goals were labelled with the elapsed strides along the demonstration, larger than the
+//! pose distance for the same geometry wherever the expert slows on its arcs;
+//! [`DistanceLabel::Temporal`] keeps that for old configurations.)
 //!
 //! Two more kinds of goal train only the distance head (the imitation loss skips them,
 //! as NoMaD masks the action loss for negative goals):
 //! - a *nearby view* ([`SampleConfig::nearby_goal_prob`]): a frame of another trajectory
 //!   of the same scene, or the observation's own frame or an earlier one, taken within
-//!   [`SampleConfig::nearby_radius_m`] of the observation. Its label is the pose distance
-//!   in strides, `geodesic / spacing + |Δθ| / turn_per_stride`: the time (in strides) the
-//!   robot needs at full speed to get there, the temporal distance's counterpart for views
-//!   that no demonstration joins. The topological graph's nodes come from other traversals,
-//!   so localization asks exactly this question.
+//!   [`SampleConfig::nearby_radius_m`] of the observation, labelled with the pose
+//!   distance. The topological graph's nodes come from other traversals, so localization
+//!   asks exactly this question.
 //! - a *negative* ([`SampleConfig::other_scene_goal_prob`]): a frame of another scene,
 //!   labelled with the cap.
 //!
@@ -38,10 +44,20 @@ use crate::policy::Observation;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct SampleConfig {
-    /// Probability that the goal is the episode's final frame. Default 0.5.
+    /// Probability that the goal is the episode's final frame. Default 0.1: at deployment
+    /// the graph hands the policy the next node's image, and the final goal only on the
+    /// last node (0.5 until 2026-12-19).
     pub final_goal_prob: f64,
-    /// A subgoal lies 1 to this many waypoint strides ahead. Default 20 (10 s).
+    /// A subgoal lies 1 to this many waypoint strides ahead. Default 12: route nodes are
+    /// 1 m (4 strides) apart and the subgoal is the next node or the one after, with slack
+    /// for a localization one node off; the action horizon is 8 strides (20 until
+    /// 2026-12-19, which put most subgoals beyond the horizon).
     pub max_goal_strides: usize,
+    /// The distance label of imitated goals. Default [`DistanceLabel::Pose`], the label
+    /// of every other kind; configurations written before the field existed read as
+    /// [`DistanceLabel::Temporal`], the label they were trained with.
+    #[serde(default = "DistanceLabel::before_2026_12_19")]
+    pub distance_label: DistanceLabel,
     /// Distance labels are capped here (strides). Default 20.
     pub max_distance: f32,
     /// Probability that the goal is a nearby view from another traversal (distance head
@@ -65,8 +81,9 @@ pub struct SampleConfig {
 impl Default for SampleConfig {
     fn default() -> Self {
         Self {
-            final_goal_prob: 0.5,
-            max_goal_strides: 20,
+            final_goal_prob: 0.1,
+            max_goal_strides: 12,
+            distance_label: DistanceLabel::Pose,
             max_distance: 20.0,
             nearby_goal_prob: 0.2,
             nearby_radius_m: 3.0,
@@ -75,6 +92,26 @@ impl Default for SampleConfig {
             goal_pose_range_m: 5.0,
             augment: Augmentation::default(),
         }
+    }
+}
+
+/// The distance label of goals that the demonstration reaches.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DistanceLabel {
+    /// The pose distance ([`pose_distance_strides`]), as for nearby views: one scale for
+    /// every goal kind. The geodesic is the navmesh's, or the demonstration's own path
+    /// length between the two frames where that is shorter or the navmesh has no answer.
+    #[default]
+    Pose,
+    /// Strides elapsed along the demonstration (NoMaD's temporal distance).
+    Temporal,
+}
+
+impl DistanceLabel {
+    /// What configurations without the field were trained with.
+    fn before_2026_12_19() -> Self {
+        DistanceLabel::Temporal
     }
 }
 
@@ -204,9 +241,13 @@ pub struct Sample {
     pub waypoints: Vec<[f32; 2]>,
     /// The same, as normalized deltas (`T * 2` values).
     pub normalized: Vec<f32>,
-    /// Distance label in strides, capped: temporal for imitated goals, the pose distance
-    /// for nearby views, the cap for other scenes.
+    /// Distance label in strides, capped: the pose distance (or, with
+    /// [`DistanceLabel::Temporal`], the elapsed strides for imitated goals), the cap for
+    /// other scenes.
     pub distance: f32,
+    /// For imitated goals, the strides elapsed along the demonstration from the observation
+    /// to the goal (uncapped); `None` for the other kinds.
+    pub strides_ahead: Option<f32>,
     /// Where the goal view was taken, in the observation's robot frame
     /// ([`relative_goal_pose`]); `None` for goals of other scenes.
     pub goal_pose: Option<[f32; 4]>,
@@ -259,6 +300,11 @@ pub fn pose_distance_strides(
     }
 }
 
+/// Length of the polyline through `poses`' positions, metres.
+fn path_length(poses: &[Pose2]) -> f32 {
+    poses.windows(2).map(|w| w[0].distance(&w[1])).sum()
+}
+
 /// Draws the goal of `index` and computes its labels. `geodesic` answers for the scenes
 /// of `dataset` (only nearby views ask it).
 pub fn draw_sample(
@@ -296,6 +342,7 @@ pub fn draw_sample(
         waypoints,
         normalized,
         distance: 0.0,
+        strides_ahead: None,
         goal_pose: None,
     };
     let range = config.goal_pose_range_m;
@@ -353,13 +400,19 @@ pub fn draw_sample(
         sample.goal_frame = (index.frame + k * stride).min(last);
         sample.kind = GoalKind::Ahead;
     }
-    sample.distance =
-        (((sample.goal_frame - index.frame) as f32) / stride as f32).min(config.max_distance);
-    sample.goal_pose = Some(relative_goal_pose(
-        pose,
-        traj.poses[sample.goal_frame],
-        range,
-    ));
+    let goal = traj.poses[sample.goal_frame];
+    let elapsed = ((sample.goal_frame - index.frame) as f32) / stride as f32;
+    sample.strides_ahead = Some(elapsed);
+    sample.distance = match config.distance_label {
+        DistanceLabel::Temporal => elapsed.min(config.max_distance),
+        DistanceLabel::Pose => {
+            let driven = path_length(&traj.poses[index.frame..=sample.goal_frame]);
+            let navmesh = geodesic.geodesic(traj.scene, pose.position(), goal.position());
+            let shortest = navmesh.map_or(driven, |d| d.min(driven));
+            pose_distance_strides(Some(shortest), pose, goal, actions.spacing_m, config)
+        }
+    };
+    sample.goal_pose = Some(relative_goal_pose(pose, goal, range));
     Ok(sample)
 }
 
