@@ -6,8 +6,11 @@
 //!     --val out/data/val64b
 //! ```
 //!
-//! Prints the metrics as JSON (see `roamflow::stage1::OfflineMetrics`), computed on the
-//! held-out samples whose goals the expert's waypoints lead to; with `--out DIR` also
+//! Prints the metrics as JSON: `trajectories` (see `roamflow::stage1::OfflineMetrics`),
+//! computed on the held-out samples whose goals the expert's waypoints lead to, and
+//! `route_localization` (`roamflow::stage1::route_localization`: the distance head
+//! localizing the robot on route graphs laid along the held-out trajectories); with
+//! `--out DIR` also
 //! writes them, and the settings (`config.toml`, which `--config` reads back), there. The
 //! goal-use figures are `random_ade_m` against `shuffled_goal_ade_m` (all samples) and
 //! `near_goal_ade_m` against `near_shuffled_goal_ade_m` (goals within the action horizon).
@@ -22,7 +25,10 @@ use roamflow::RoamFlowPolicy;
 use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
-use roamflow::stage1::{SampleConfig, Stage1Config, distance_fields, evaluate, validation_samples};
+use roamflow::stage1::{
+    LocalizationConfig, SampleConfig, Stage1Config, distance_fields, evaluate, route_localization,
+    scene_worlds, validation_samples,
+};
 use serde::{Deserialize, Serialize};
 
 /// What an offline evaluation depends on (the `config.toml` a run with `--out` writes).
@@ -46,6 +52,8 @@ struct OfflineConfig {
     /// in `docs/results.md` (final frame with probability 0.5, subgoals 1–20 strides
     /// ahead), with today's pose-distance label.
     goals: SampleConfig,
+    /// The route graphs of the offline localization (`route_localization` in the output).
+    localization: LocalizationConfig,
 }
 
 impl Default for OfflineConfig {
@@ -62,6 +70,7 @@ impl Default for OfflineConfig {
                 max_goal_strides: 20,
                 ..SampleConfig::default()
             },
+            localization: LocalizationConfig::default(),
         }
     }
 }
@@ -143,7 +152,16 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         32,
         &mut ChaCha8Rng::seed_from_u64(c.seed),
     )?;
-    let text = serde_json::to_string_pretty(&metrics)?;
+    let localization = route_localization(
+        &policy,
+        &val,
+        scene_worlds(&val)?.as_slice(),
+        &c.localization,
+    )?;
+    let text = serde_json::to_string_pretty(&serde_json::json!({
+        "trajectories": metrics,
+        "route_localization": localization,
+    }))?;
     if let Some(out) = &args.out {
         std::fs::create_dir_all(out)?;
         config_file::save(&c, &out.join("config.toml"))?;

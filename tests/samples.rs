@@ -278,3 +278,57 @@ fn the_observation_and_its_goal_share_one_photometric_jitter() {
         }
     }
 }
+
+#[test]
+fn route_localization_asks_every_stride_between_nodes() {
+    use roamflow::PolicyConfig;
+    use roamflow::navigation::route_node_frames;
+    use roamflow::stage1::{LocalizationConfig, route_localization};
+    let tmp = TempDir::new("localization");
+    let data = collect_16px(
+        &tmp,
+        CollectConfig {
+            episodes: 2,
+            seed: 6,
+            ..CollectConfig::default()
+        },
+    );
+    let worlds = scene_worlds(&data).unwrap();
+    let policy = PolicyConfig::tiny()
+        .init(&burn::tensor::Device::flex())
+        .unwrap();
+    let data = Dataset::load_resized(tmp.path(), policy.config.image_size()).unwrap();
+    let c = LocalizationConfig::default();
+    let m = route_localization(&policy, &data, worlds.as_slice(), &c).unwrap();
+    // Every fifth frame that is not itself a node, on every trajectory with two nodes.
+    let expected: usize = data
+        .trajectories
+        .iter()
+        .map(|t| {
+            let nodes = route_node_frames(&t.poses, 1.0, 20f32.to_radians());
+            if nodes.len() < 2 {
+                return 0;
+            }
+            (0..t.poses.len())
+                .step_by(5)
+                .filter(|q| !nodes.contains(q))
+                .count()
+        })
+        .sum();
+    assert!(expected > 0);
+    assert_eq!(m.queries, expected);
+    assert!((0.0..=1.0).contains(&m.accuracy), "{m:?}");
+    assert!(m.mean_node_error >= 0.0 && m.mean_node_error <= c.radius as f64);
+    let per_family: usize = m.by_family.values().map(|&(_, n)| n).sum();
+    assert_eq!(per_family, m.queries);
+    // The same policy and data give the same figures.
+    assert_eq!(
+        m,
+        route_localization(&policy, &data, worlds.as_slice(), &c).unwrap()
+    );
+    let bad = LocalizationConfig {
+        query_every: 0,
+        ..c
+    };
+    assert!(route_localization(&policy, &data, worlds.as_slice(), &bad).is_err());
+}

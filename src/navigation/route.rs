@@ -81,27 +81,10 @@ impl RouteConfig {
 /// (replacing a chain node closer to it than half a spacing with less than half a turn
 /// between them).
 pub fn route_node_poses(drive: &[Pose2], goal: Pose2, spacing: f32, turn: f32) -> Vec<Pose2> {
-    let mut nodes: Vec<Pose2> = Vec::new();
-    let mut travelled = 0.0;
-    for (k, &pose) in drive.iter().enumerate() {
-        if k > 0 {
-            travelled += pose.distance(&drive[k - 1]);
-        }
-        let due = match nodes.last() {
-            None => true,
-            Some(last) => travelled >= spacing || wrap_angle(pose.yaw - last.yaw).abs() >= turn,
-        };
-        if !due {
-            continue;
-        }
-        let n = nodes.len();
-        if n > 1 && pose.distance(&nodes[n - 1]) < IN_PLACE_M {
-            nodes[n - 1] = pose;
-        } else {
-            nodes.push(pose);
-        }
-        travelled = 0.0;
-    }
+    let mut nodes: Vec<Pose2> = route_node_frames(drive, spacing, turn)
+        .into_iter()
+        .map(|k| drive[k])
+        .collect();
     if let Some(last) = nodes.last()
         && nodes.len() > 1
         && last.distance(&goal) < 0.5 * spacing
@@ -110,6 +93,36 @@ pub fn route_node_poses(drive: &[Pose2], goal: Pose2, spacing: f32, turn: f32) -
         nodes.pop();
     }
     nodes.push(goal);
+    nodes
+}
+
+/// The indices into `drive` of the chain nodes of [`route_node_poses`] (without the goal
+/// node): the placement rule alone, for any recorded drive (the offline localization
+/// metric places nodes on held-out demonstrations with it).
+pub fn route_node_frames(drive: &[Pose2], spacing: f32, turn: f32) -> Vec<usize> {
+    let mut nodes: Vec<usize> = Vec::new();
+    let mut travelled = 0.0;
+    for (k, &pose) in drive.iter().enumerate() {
+        if k > 0 {
+            travelled += pose.distance(&drive[k - 1]);
+        }
+        let due = match nodes.last() {
+            None => true,
+            Some(&last) => {
+                travelled >= spacing || wrap_angle(pose.yaw - drive[last].yaw).abs() >= turn
+            }
+        };
+        if !due {
+            continue;
+        }
+        let n = nodes.len();
+        if n > 1 && pose.distance(&drive[nodes[n - 1]]) < IN_PLACE_M {
+            nodes[n - 1] = k;
+        } else {
+            nodes.push(k);
+        }
+        travelled = 0.0;
+    }
     nodes
 }
 
@@ -211,5 +224,26 @@ mod tests {
         let nodes = route_node_poses(&straight, goal, 1.0, 1.0);
         assert_eq!(nodes.len(), 3, "{nodes:?}");
         assert_eq!(nodes[2], goal);
+    }
+
+    #[test]
+    fn node_frames_are_the_chain_of_node_poses() {
+        // A drive with a stop-and-turn in the middle: the frames are increasing indices,
+        // the first frame first, and they are exactly the chain nodes (the goal aside).
+        let mut drive: Vec<Pose2> = (0..40)
+            .map(|k| Pose2::new(0.05 * k as f32, 0.0, 0.0))
+            .collect();
+        drive.extend((1..=20).map(|k| Pose2::new(1.95, 0.0, 0.08 * k as f32)));
+        drive.extend((1..40).map(|k| Pose2::new(1.95, 0.05 * k as f32, 1.6)));
+        let frames = route_node_frames(&drive, 1.0, 20f32.to_radians());
+        assert_eq!(frames[0], 0);
+        assert!(frames.windows(2).all(|w| w[0] < w[1]), "{frames:?}");
+        let far_goal = Pose2::new(1.95, 9.0, 1.6);
+        let poses = route_node_poses(&drive, far_goal, 1.0, 20f32.to_radians());
+        let chain: Vec<Pose2> = frames.iter().map(|&k| drive[k]).collect();
+        assert_eq!(&poses[..poses.len() - 1], chain.as_slice());
+        // By hand: the start, 1 m on (frame 20), one node for the whole in-place turn
+        // (the last of its frames, facing on), then 1 m up the new way (frame 79).
+        assert_eq!(frames, [0, 20, 59, 79]);
     }
 }

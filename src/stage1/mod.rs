@@ -26,11 +26,13 @@
 
 pub mod clip;
 pub mod config;
+pub mod localization;
 pub mod metrics;
 pub mod samples;
 pub mod trainer;
 
 pub use config::Stage1Config;
+pub use localization::{LocalizationConfig, LocalizationMetrics, route_localization};
 pub use metrics::{OfflineMetrics, evaluate};
 pub use samples::{
     Augmentation, DistanceLabel, GoalKind, Sample, SampleConfig, SampleIndex, SceneGeodesic,
