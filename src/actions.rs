@@ -22,7 +22,7 @@
 //! ```
 
 use burn::tensor::Tensor;
-use roamflow_world::Pose2;
+use roamflow_world::{Pose2, Vec2};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -195,19 +195,14 @@ impl ActionSpace {
 
 /// The position of `target` in the frame of `origin` (x forward, y left), metres.
 pub fn to_robot_frame(origin: Pose2, target: Pose2) -> [f32; 2] {
-    let (s, c) = origin.yaw.sin_cos();
-    let dx = target.x - origin.x;
-    let dy = target.y - origin.y;
-    [c * dx + s * dy, -s * dx + c * dy]
+    let p = origin.to_local(target.position());
+    [p.x, p.y]
 }
 
 /// The world position of the robot-frame point `p` seen from `origin`.
 pub fn to_world_frame(origin: Pose2, p: [f32; 2]) -> [f32; 2] {
-    let (s, c) = origin.yaw.sin_cos();
-    [
-        origin.x + c * p[0] - s * p[1],
-        origin.y + s * p[0] + c * p[1],
-    ]
+    let w = origin.to_world(Vec2::new(p[0], p[1]));
+    [w.x, w.y]
 }
 
 #[cfg(test)]

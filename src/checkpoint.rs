@@ -15,7 +15,6 @@
 //! previous checkpoint intact. A truncated or damaged file, another magic, another version
 //! or a checksum mismatch is an [`Error::Checkpoint`] naming the file.
 
-use std::io::Write;
 use std::path::Path;
 
 use burn::module::Module;
@@ -105,15 +104,7 @@ pub fn write(path: &Path, header: &str, sections: &[&[u8]]) -> Result<()> {
         buf.extend_from_slice(&fnv1a(s).to_le_bytes());
         buf.extend_from_slice(s);
     }
-    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
-    }
-    let tmp = path.with_extension("partial");
-    let mut file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-    file.write_all(&buf).map_err(|e| Error::io(&tmp, e))?;
-    file.sync_all().map_err(|e| Error::io(&tmp, e))?;
-    drop(file);
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    crate::atomic::write_atomic(path, &buf).map_err(|(p, e)| Error::io(&p, e))
 }
 
 /// Reads a container written by [`write`](fn@write).

@@ -103,7 +103,5 @@ pub fn save<T: Serialize>(value: &T, path: &Path) -> Result<()> {
         Format::Json => serde_json::to_string_pretty(value)
             .map_err(|e| Error::config("config file", e.to_string()))?,
     };
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    crate::atomic::write_atomic(path, text.as_bytes()).map_err(|(p, e)| Error::io(&p, e))
 }

@@ -42,6 +42,7 @@
 //! burn-flex, the pure-Rust CPU backend, is always compiled in and is the default.
 
 pub mod actions;
+pub mod atomic;
 pub mod checkpoint;
 pub mod cli;
 pub mod config_file;
@@ -54,6 +55,7 @@ pub mod policy;
 pub mod scan;
 pub mod stage1;
 pub mod stage2;
+pub mod table;
 
 pub use device::{DeviceError, DeviceSpec};
 pub use error::{Error, Result};

@@ -106,6 +106,17 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     }
     let csv = std::fs::read_to_string(out.join("train.csv")).unwrap();
     assert_eq!(csv.lines().count(), 61, "a header and one row per step");
+    // The tables read back as the records they were written from.
+    let rows: Vec<roamflow::stage1::StepRecord> =
+        roamflow::table::read_csv(&out.join("train.csv")).unwrap();
+    assert_eq!(&rows, &trainer.history().steps);
+    let val: Vec<roamflow::stage1::ValRow> =
+        roamflow::table::read_csv(&out.join("val.csv")).unwrap();
+    assert_eq!(val.len(), trainer.history().epochs.len());
+    assert_eq!(
+        val.last().map(|r| (r.step, r.chosen_ade_m)),
+        Some((e.step, e.metrics.chosen_ade_m))
+    );
 
     // Checkpoint round trip: the same seed gives identical actions.
     let policy = trainer.into_policy();
@@ -409,9 +420,18 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
     let trained = first.into_policy();
 
     // A positive weight needs the head.
+    // The goal mix before 2026-12-19 (half of the goals the final frame, a fixed target
+    // per trajectory): the head's target is learnable in 60 tiny steps. With today's mix of
+    // near subgoals the same drop takes longer; what this test checks is that the added
+    // head trains and travels, not how fast a mix is learned.
     let without = Stage1Config {
         goal_pose_weight: 1.0,
         max_steps: Some(60),
+        samples: roamflow::stage1::SampleConfig {
+            final_goal_prob: 0.5,
+            max_goal_strides: 20,
+            ..base.samples.clone()
+        },
         ..base
     };
     assert!(without.validate().is_err());

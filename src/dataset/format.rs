@@ -146,14 +146,10 @@ pub(crate) fn to_json<T: Serialize>(value: &T) -> Result<String, serde_json::Err
     Ok(String::from_utf8(out).unwrap_or_default())
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename, so that a file that
+/// Writes `bytes` to `path` with [`crate::atomic::write_atomic`], so that a file that
 /// exists is complete.
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(|e| DatasetError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| DatasetError::io(path, e))
+    crate::atomic::write_atomic(path, bytes).map_err(|(p, e)| DatasetError::io(&p, e))
 }
 
 /// PNG bytes of an 8-bit RGB image (HWC).

@@ -192,6 +192,7 @@ pub fn evaluate(
     let summary_path = out.join("summary.json");
     let text = serde_json::to_string_pretty(&summaries)
         .map_err(|e| Error::config("summary", e.to_string()))?;
-    std::fs::write(&summary_path, text).map_err(|e| Error::io(&summary_path, e))?;
+    crate::atomic::write_atomic(&summary_path, text.as_bytes())
+        .map_err(|(p, e)| Error::io(&p, e))?;
     Ok(summaries)
 }

@@ -39,6 +39,6 @@ pub use samples::{
     draw_sample, pose_distance_strides, relative_goal_pose, sample_indices,
 };
 pub use trainer::{
-    EpochRecord, History, RunSummary, Stage1Trainer, StepRecord, distance_fields, scene_worlds,
-    validation_samples, write_curves,
+    EpochRecord, History, RunSummary, Stage1Trainer, StepRecord, ValRow, distance_fields,
+    scene_worlds, validation_samples, write_curves,
 };

@@ -944,70 +944,94 @@ impl<'a> Stage1Trainer<'a> {
             policy_path,
         };
         let metrics_path = out.join("metrics.json");
-        std::fs::write(
-            &metrics_path,
-            serde_json::to_string_pretty(&summary).expect("serializable"),
-        )
-        .map_err(|e| Error::io(&metrics_path, e))?;
+        let text = serde_json::to_string_pretty(&summary).expect("serializable");
+        crate::atomic::write_atomic(&metrics_path, text.as_bytes())
+            .map_err(|(p, e)| Error::io(&p, e))?;
         Ok(summary)
     }
 }
 
-/// Writes `train.csv`, `val.csv` and `curves.png` for `history` into `out`.
+/// Writes `train.csv` (the columns of [`StepRecord`]), `val.csv` (of [`ValRow`]) and
+/// `curves.png` for `history` into `out`.
 pub fn write_curves(history: &History, out: &Path) -> Result<()> {
-    let mut train = String::from(
-        "step,epoch,loss,meanflow_loss,meanflow_mse,distance_loss,evaluator_loss,target_mean,learning_rate,seconds,evaluator_ranking_loss,goal_pose_loss\n",
-    );
-    for s in &history.steps {
-        train.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{:.4},{},{}\n",
-            s.step,
-            s.epoch,
-            s.loss,
-            s.meanflow_loss,
-            s.meanflow_mse,
-            s.distance_loss,
-            s.evaluator_loss,
-            s.target_mean,
-            s.learning_rate,
-            s.seconds,
-            s.evaluator_ranking_loss,
-            s.goal_pose_loss
-        ));
-    }
-    let mut val = String::from(
-        "epoch,step,val_meanflow_mse,val_distance_loss,val_evaluator_loss,chosen_ade_m,chosen_fde_m,best_ade_m,random_ade_m,spearman,chosen_close_share,random_close_share,distance_mae,val_evaluator_ranking_loss,shuffled_goal_ade_m,distance_mean,shuffled_goal_distance_mean,val_goal_pose_loss\n",
-    );
-    for e in &history.epochs {
-        let m = &e.metrics;
-        val.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            e.epoch,
-            e.step,
-            e.val_meanflow_mse,
-            e.val_distance_loss,
-            e.val_evaluator_loss,
-            m.chosen_ade_m,
-            m.chosen_fde_m,
-            m.best_ade_m,
-            m.random_ade_m,
-            m.spearman,
-            m.chosen_close_share,
-            m.random_close_share,
-            m.distance_mae,
-            e.val_evaluator_ranking_loss,
-            m.shuffled_goal_ade_m,
-            m.distance_mean,
-            m.shuffled_goal_distance_mean,
-            e.val_goal_pose_loss
-        ));
-    }
-    for (name, text) in [("train.csv", train), ("val.csv", val)] {
-        let path = out.join(name);
-        std::fs::write(&path, text).map_err(|e| Error::io(&path, e))?;
-    }
+    crate::table::write_csv(&out.join("train.csv"), &history.steps)?;
+    let val: Vec<ValRow> = history.epochs.iter().map(ValRow::from).collect();
+    crate::table::write_csv(&out.join("val.csv"), &val)?;
     curves_figure(history).save_png(out.join("curves.png"))?;
     Ok(())
+}
+
+/// One line of `val.csv`: an [`EpochRecord`] with its offline metrics inline.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ValRow {
+    /// Epoch of the validation.
+    pub epoch: usize,
+    /// Steps done when it ran.
+    pub step: usize,
+    /// See [`EpochRecord::val_meanflow_mse`].
+    pub val_meanflow_mse: f64,
+    /// See [`EpochRecord::val_distance_loss`].
+    pub val_distance_loss: f64,
+    /// See [`EpochRecord::val_evaluator_loss`].
+    pub val_evaluator_loss: f64,
+    /// See [`EpochRecord::val_evaluator_ranking_loss`].
+    pub val_evaluator_ranking_loss: f64,
+    /// See [`EpochRecord::val_goal_pose_loss`].
+    pub val_goal_pose_loss: f64,
+    /// See [`OfflineMetrics::chosen_ade_m`].
+    pub chosen_ade_m: f64,
+    /// See [`OfflineMetrics::chosen_fde_m`].
+    pub chosen_fde_m: f64,
+    /// See [`OfflineMetrics::best_ade_m`].
+    pub best_ade_m: f64,
+    /// See [`OfflineMetrics::random_ade_m`].
+    pub random_ade_m: f64,
+    /// See [`OfflineMetrics::spearman`].
+    pub spearman: f64,
+    /// See [`OfflineMetrics::chosen_close_share`].
+    pub chosen_close_share: f64,
+    /// See [`OfflineMetrics::random_close_share`].
+    pub random_close_share: f64,
+    /// See [`OfflineMetrics::distance_mae`].
+    pub distance_mae: f64,
+    /// See [`OfflineMetrics::distance_mean`].
+    pub distance_mean: f64,
+    /// See [`OfflineMetrics::shuffled_goal_ade_m`].
+    pub shuffled_goal_ade_m: f64,
+    /// See [`OfflineMetrics::shuffled_goal_distance_mean`].
+    pub shuffled_goal_distance_mean: f64,
+    /// See [`OfflineMetrics::near_goal_ade_m`].
+    pub near_goal_ade_m: f64,
+    /// See [`OfflineMetrics::near_shuffled_goal_ade_m`].
+    pub near_shuffled_goal_ade_m: f64,
+}
+
+impl From<&EpochRecord> for ValRow {
+    fn from(e: &EpochRecord) -> Self {
+        let m = &e.metrics;
+        Self {
+            epoch: e.epoch,
+            step: e.step,
+            val_meanflow_mse: e.val_meanflow_mse,
+            val_distance_loss: e.val_distance_loss,
+            val_evaluator_loss: e.val_evaluator_loss,
+            val_evaluator_ranking_loss: e.val_evaluator_ranking_loss,
+            val_goal_pose_loss: e.val_goal_pose_loss,
+            chosen_ade_m: m.chosen_ade_m,
+            chosen_fde_m: m.chosen_fde_m,
+            best_ade_m: m.best_ade_m,
+            random_ade_m: m.random_ade_m,
+            spearman: m.spearman,
+            chosen_close_share: m.chosen_close_share,
+            random_close_share: m.random_close_share,
+            distance_mae: m.distance_mae,
+            distance_mean: m.distance_mean,
+            shuffled_goal_ade_m: m.shuffled_goal_ade_m,
+            shuffled_goal_distance_mean: m.shuffled_goal_distance_mean,
+            near_goal_ade_m: m.near_goal_ade_m,
+            near_shuffled_goal_ade_m: m.near_shuffled_goal_ade_m,
+        }
+    }
 }
 
 /// Moving average over a window, for readable per-step curves.

@@ -783,30 +783,14 @@ fn stage2_differences(a: &Stage2Config, b: &Stage2Config) -> Vec<String> {
 /// Writes `rl.csv` (one row per iteration, the columns of [`IterationRecord`]) and
 /// `rewards.png` for `history` into `out`.
 pub fn write_curves(history: &[IterationRecord], out: &Path) -> Result<()> {
-    let path = out.join("rl.csv");
-    let mut writer = csv::Writer::from_path(&path).map_err(|e| csv_error(&path, e))?;
-    for r in history {
-        writer.serialize(r).map_err(|e| csv_error(&path, e))?;
-    }
-    writer.flush().map_err(|e| Error::io(&path, e))?;
+    crate::table::write_csv(&out.join("rl.csv"), history)?;
     curves_figure(history).save_png(out.join("rewards.png"))?;
     Ok(())
 }
 
-fn csv_error(path: &Path, e: csv::Error) -> Error {
-    Error::Input {
-        what: "rl.csv",
-        reason: format!("{}: {e}", path.display()),
-    }
-}
-
 /// Reads the `rl.csv` a run wrote ([`write_curves`]) back into its records.
 pub fn read_curves(path: &Path) -> Result<Vec<IterationRecord>> {
-    let mut reader = csv::Reader::from_path(path).map_err(|e| csv_error(path, e))?;
-    reader
-        .deserialize()
-        .collect::<std::result::Result<Vec<IterationRecord>, _>>()
-        .map_err(|e| csv_error(path, e))
+    crate::table::read_csv(path)
 }
 
 fn curves_figure(history: &[IterationRecord]) -> Figure {

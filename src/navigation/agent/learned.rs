@@ -14,7 +14,7 @@
 
 use std::time::Instant;
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow_topomap::{BoxError, DistanceModel, Navigator, NavigatorConfig, Subgoal};
 use roamflow_world::tracker::{TrackerConfig, WaypointTracker};
@@ -673,7 +673,14 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         }
         let chosen = match c.selection {
             Selection::Evaluator => action.chosen,
-            Selection::Random => state.rng.random_range(0..action.candidates.len()),
+            Selection::Random => {
+                roamflow_evaluator::select_random(&action.scores, &mut state.rng)
+                    .map_err(|e| Error::Input {
+                        what: "random selection",
+                        reason: e.to_string(),
+                    })?
+                    .index
+            }
         };
         if state.log.snapshots.len() < 64 && (step / c.replan_every).is_multiple_of(8) {
             state.log.snapshots.push(Snapshot {
