@@ -1,15 +1,15 @@
 //! MeanFlow against flow matching on a 2-D toy distribution (eight Gaussians on a circle),
 //! for the same training budget: prints the sliced Wasserstein-2 distance between generated
 //! and held-out samples for MeanFlow with 1 and 2 steps and flow matching with 1 and 10
-//! Euler steps, and writes a PNG scatter plot of each.
+//! Euler steps, and writes a SVG scatter plot of each.
 //!
 //! ```sh
 //! cargo run --release --example meanflow_toy -- --out out/meanflow_toy
 //! cargo run --release --example meanflow_toy -- --steps 500 --jvp fd --out out/toy_fd
 //! ```
 //!
-//! Writes `data.png`, `meanflow_1step.png`, `meanflow_2step.png`,
-//! `flow_matching_1step.png`, `flow_matching_10step.png`, `curves.csv` (training loss every
+//! Writes `data.svg`, `meanflow_1step.svg`, `meanflow_2step.svg`,
+//! `flow_matching_1step.svg`, `flow_matching_10step.svg`, `curves.csv` (training loss every
 //! 50 steps) and `report.json` into `--out`.
 
 use std::path::PathBuf;

@@ -34,7 +34,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             .ok_or_else(|| format!("--run `{spec}`: expected name=path/to/rl.csv"))?;
         runs.push((name.to_string(), read_curves(path.as_ref())?));
     }
-    comparison_figure(&runs, args.window).save_png(&args.out)?;
+    comparison_figure(&runs, args.window).save_png_and_svg(&args.out)?;
     println!("wrote {}", args.out.display());
     Ok(())
 }

@@ -19,7 +19,7 @@
 //! ```
 //!
 //! Writes `config.toml` (the effective `Stage1Config`: `--config config.toml` runs it
-//! again), `checkpoint.rfp` (resumable), `train.csv`, `val.csv`, `curves.png`, and at the
+//! again), `checkpoint.rfp` (resumable), `train.csv`, `val.csv`, `curves.png` (and `.svg`), and at the
 //! end `policy.rfp` (weights and configuration) and `metrics.json` into `--out`.
 
 use std::path::PathBuf;

@@ -17,7 +17,7 @@
 //! Writes `config.toml` (the effective `Stage2Config`: `--config config.toml` runs it again),
 //! `checkpoint.rfp` (resumable), `policy.rfp` (weights, marked Stage II), `rl.csv` (one row
 //! per iteration: return and each reward term, SR, CR, losses, KL, clip fraction, σ,
-//! decisions per second) and `rewards.png` into `--out`.
+//! decisions per second) and `rewards.png` (and `.svg`) into `--out`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -864,7 +864,7 @@ impl<'a> Stage1Trainer<'a> {
 
     /// Runs to the end (or to `max_steps`), writing into `out`:
     /// `checkpoint.rfp` (resumable, every `checkpoint_every` steps and at each epoch end),
-    /// `train.csv` and `val.csv` (curves), `curves.png`, and at the end `policy.rfp`
+    /// `train.csv` and `val.csv` (curves), `curves.png` (and `curves.svg`), and at the end `policy.rfp`
     /// (weights only) and `metrics.json` (the last validation).
     pub fn run(&mut self, out: impl AsRef<Path>, progress: bool) -> Result<RunSummary> {
         let out = out.as_ref();
@@ -952,12 +952,12 @@ impl<'a> Stage1Trainer<'a> {
 }
 
 /// Writes `train.csv` (the columns of [`StepRecord`]), `val.csv` (of [`ValRow`]) and
-/// `curves.png` for `history` into `out`.
+/// `curves.png` and `curves.svg` for `history` into `out`.
 pub fn write_curves(history: &History, out: &Path) -> Result<()> {
     crate::table::write_csv(&out.join("train.csv"), &history.steps)?;
     let val: Vec<ValRow> = history.epochs.iter().map(ValRow::from).collect();
     crate::table::write_csv(&out.join("val.csv"), &val)?;
-    curves_figure(history).save_png(out.join("curves.png"))?;
+    curves_figure(history).save_png_and_svg(out.join("curves.png"))?;
     Ok(())
 }
 

@@ -629,7 +629,7 @@ impl Stage2Trainer {
 
     /// Runs to `config.iterations`, writing into `out`: `checkpoint.rfp` (resumable, every
     /// `checkpoint_every` iterations and at the end), `policy.rfp` (weights only, marked
-    /// Stage II, with it), `rl.csv` and `rewards.png`. `progress` shows a bar.
+    /// Stage II, with it), `rl.csv` and `rewards.png` (and `.svg`). `progress` shows a bar.
     pub fn run(&mut self, out: impl AsRef<Path>, progress: bool) -> Result<()> {
         let out = out.as_ref();
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
@@ -781,10 +781,10 @@ fn stage2_differences(a: &Stage2Config, b: &Stage2Config) -> Vec<String> {
 }
 
 /// Writes `rl.csv` (one row per iteration, the columns of [`IterationRecord`]) and
-/// `rewards.png` for `history` into `out`.
+/// `rewards.png` and `rewards.svg` for `history` into `out`.
 pub fn write_curves(history: &[IterationRecord], out: &Path) -> Result<()> {
     crate::table::write_csv(&out.join("rl.csv"), history)?;
-    curves_figure(history).save_png(out.join("rewards.png"))?;
+    curves_figure(history).save_png_and_svg(out.join("rewards.png"))?;
     Ok(())
 }
 

@@ -57,13 +57,13 @@ pub enum MeanFlowError {
         /// The underlying error.
         source: std::io::Error,
     },
-    /// Writing an image failed.
-    #[error("{path}: {source}")]
-    Image {
+    /// Drawing a figure failed.
+    #[error("{path}: cannot draw: {reason}")]
+    Plot {
         /// The file.
         path: PathBuf,
-        /// The underlying error.
-        source: image::ImageError,
+        /// What the drawing backend said.
+        reason: String,
     },
 }
 

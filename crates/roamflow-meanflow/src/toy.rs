@@ -12,7 +12,6 @@ use std::time::Instant;
 
 use burn::module::Module as _;
 use burn::tensor::{Device, Tensor};
-use image::{Rgb, RgbImage};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -346,9 +345,9 @@ pub fn run_comparison(
     })
 }
 
-/// Writes the outputs of a comparison into `dir` (created if missing): `data.png`,
-/// `meanflow_1step.png`, `meanflow_2step.png`, `flow_matching_1step.png`,
-/// `flow_matching_10step.png` (generated points in blue over the held-out data in grey),
+/// Writes the outputs of a comparison into `dir` (created if missing): `data.svg`,
+/// `meanflow_1step.svg`, `meanflow_2step.svg`, `flow_matching_1step.svg`,
+/// `flow_matching_10step.svg` (generated points in blue over the held-out data in grey),
 /// `curves.csv` (training diagnostics) and `report.json` (configuration and distances).
 /// Returns the files written.
 pub fn write_outputs(
@@ -364,29 +363,37 @@ pub fn write_outputs(
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let mut written = Vec::new();
     let extent = 1.6 * config.data.radius + 0.5;
-    let path = dir.join("data.png");
-    write_scatter_png(&path, &report.held_out, &[], extent, 512)?;
+    let path = dir.join("data.svg");
+    write_scatter_svg(&path, &report.held_out, &[], extent, 512)?;
     written.push(path);
     for result in &report.results {
         let name = match result.sampler {
-            Sampler::MeanFlow { steps } => format!("meanflow_{steps}step.png"),
-            Sampler::Euler { steps } => format!("flow_matching_{steps}step.png"),
+            Sampler::MeanFlow { steps } => format!("meanflow_{steps}step.svg"),
+            Sampler::Euler { steps } => format!("flow_matching_{steps}step.svg"),
         };
         let path = dir.join(name);
-        write_scatter_png(&path, &result.samples, &report.held_out, extent, 512)?;
+        write_scatter_svg(&path, &result.samples, &report.held_out, extent, 512)?;
         written.push(path);
     }
 
-    let mut csv =
-        String::from("step,meanflow_loss,meanflow_mse,flow_matching_loss,flow_matching_mse\n");
-    for (step, mf, fm) in &report.curves {
-        csv.push_str(&format!(
-            "{step},{},{},{},{}\n",
-            mf.loss, mf.mse, fm.loss, fm.mse
-        ));
-    }
     let path = dir.join("curves.csv");
-    std::fs::write(&path, csv).map_err(io(&path))?;
+    let csv_error = |e: csv::Error| MeanFlowError::Io {
+        path: path.clone(),
+        source: std::io::Error::other(e.to_string()),
+    };
+    let mut writer = csv::Writer::from_path(&path).map_err(csv_error)?;
+    for (step, mf, fm) in &report.curves {
+        writer
+            .serialize(CurveRow {
+                step: *step,
+                meanflow_loss: mf.loss,
+                meanflow_mse: mf.mse,
+                flow_matching_loss: fm.loss,
+                flow_matching_mse: fm.mse,
+            })
+            .map_err(csv_error)?;
+    }
+    writer.flush().map_err(io(&path))?;
     written.push(path);
 
     let summary = serde_json::json!({
@@ -407,15 +414,27 @@ pub fn write_outputs(
     Ok(written)
 }
 
-/// Writes a `size x size` PNG scatter plot of `points` (blue) over `reference` (grey), both
-/// row-major 2-D, on the square `[-extent, extent]²`.
-pub fn write_scatter_png(
+/// One line of `curves.csv`: both models' training diagnostics at a step.
+#[derive(Serialize)]
+struct CurveRow {
+    step: usize,
+    meanflow_loss: f64,
+    meanflow_mse: f64,
+    flow_matching_loss: f64,
+    flow_matching_mse: f64,
+}
+
+/// Writes a `size x size` SVG scatter plot (plotters) of `points` (blue) over `reference`
+/// (grey), both row-major 2-D, on the square `[-extent, extent]²`. Non-finite points are
+/// left out.
+pub fn write_scatter_svg(
     path: impl AsRef<Path>,
     points: &[f32],
     reference: &[f32],
     extent: f32,
     size: u32,
 ) -> Result<()> {
+    use plotters::prelude::*;
     let path = path.as_ref();
     if size < 8 || !(extent.is_finite() && extent > 0.0) {
         return Err(MeanFlowError::config(
@@ -423,33 +442,65 @@ pub fn write_scatter_png(
             "need size >= 8 and extent > 0",
         ));
     }
-    let mut img = RgbImage::from_pixel(size, size, Rgb([255, 255, 255]));
-    let axis = Rgb([225, 225, 225]);
-    for i in 0..size {
-        img.put_pixel(size / 2, i, axis);
-        img.put_pixel(i, size / 2, axis);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (size, size)).into_drawing_area();
+        let draw = || -> std::result::Result<(), String> {
+            let e = f64::from(extent);
+            root.fill(&WHITE).map_err(|e| e.to_string())?;
+            let mut chart = ChartBuilder::on(&root)
+                .build_cartesian_2d(-e..e, -e..e)
+                .map_err(|e| e.to_string())?;
+            let axis = RGBColor(225, 225, 225);
+            for line in [[(-e, 0.0), (e, 0.0)], [(0.0, -e), (0.0, e)]] {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(line, axis)))
+                    .map_err(|e| e.to_string())?;
+            }
+            for (pts, colour) in [
+                (reference, RGBColor(190, 190, 190)),
+                (points, RGBColor(31, 100, 200)),
+            ] {
+                let dots = pts
+                    .chunks_exact(2)
+                    .filter(|p| p[0].is_finite() && p[1].is_finite())
+                    .map(|p| Circle::new((f64::from(p[0]), f64::from(p[1])), 1.5, colour.filled()));
+                chart.draw_series(dots).map_err(|e| e.to_string())?;
+            }
+            root.present().map_err(|e| e.to_string())
+        };
+        draw().map_err(|reason| MeanFlowError::Plot {
+            path: path.to_path_buf(),
+            reason,
+        })?;
     }
-    let mut plot = |pts: &[f32], colour: Rgb<u8>, radius: i64| {
-        for p in pts.chunks_exact(2) {
-            if !(p[0].is_finite() && p[1].is_finite()) {
-                continue;
-            }
-            let px = ((p[0] / extent + 1.0) * 0.5 * size as f32) as i64;
-            let py = ((1.0 - p[1] / extent) * 0.5 * size as f32) as i64;
-            for dy in -radius..=radius {
-                for dx in -radius..=radius {
-                    let (x, y) = (px + dx, py + dy);
-                    if x >= 0 && y >= 0 && (x as u32) < size && (y as u32) < size {
-                        img.put_pixel(x as u32, y as u32, colour);
-                    }
-                }
-            }
-        }
-    };
-    plot(reference, Rgb([190, 190, 190]), 1);
-    plot(points, Rgb([31, 100, 200]), 1);
-    img.save(path).map_err(|source| MeanFlowError::Image {
+    std::fs::write(path, svg).map_err(|source| MeanFlowError::Io {
         path: path.to_path_buf(),
         source,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scatter_svg_draws_every_finite_point() {
+        let dir = std::env::temp_dir().join(format!("roamflow-toy-svg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("s.svg");
+        let points = [0.5, 0.5, f32::NAN, 1.0, -1.0, 0.25];
+        let reference = [0.0, 0.0, 1.0, 1.0, 2.0, 2.0];
+        write_scatter_svg(&path, &points, &reference, 2.5, 64).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        assert!(svg.contains("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert_eq!(
+            svg.matches("<circle").count(),
+            2 + 3,
+            "the NaN point is left out"
+        );
+        assert!(write_scatter_svg(&path, &points, &reference, 0.0, 64).is_err());
+        assert!(write_scatter_svg(&path, &points, &reference, 1.0, 4).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
