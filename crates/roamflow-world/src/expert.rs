@@ -1357,73 +1357,37 @@ fn navmesh_reason(world: &World, start: Pose2, goal: Pose2) -> String {
 mod tests {
     use super::*;
     use crate::navmesh::EpisodeConfig;
-    use crate::scene::{Footprint, Material, Obstacle, Pattern, SCENE_FORMAT_VERSION, Scene, Wall};
+    use crate::scene::Scene;
     use crate::world::WorldConfig;
     use rand::SeedableRng;
 
-    fn material() -> Material {
-        Material {
-            name: "plaster".into(),
-            color: [200, 200, 200],
-            accent: [150, 150, 150],
-            pattern: Pattern::Plain,
-        }
-    }
-
-    fn wall(a: (f32, f32), b: (f32, f32)) -> Wall {
-        Wall {
-            a: Vec2::new(a.0, a.1),
-            b: Vec2::new(b.0, b.1),
-            thickness: 0.1,
-            material: 0,
-            cap_material: None,
-        }
-    }
-
-    fn boxed(center: (f32, f32), half: (f32, f32), yaw: f32) -> Obstacle {
-        Obstacle {
-            kind: "box".into(),
-            footprint: Footprint::Box {
-                center: Vec2::new(center.0, center.1),
-                half_extents: Vec2::new(half.0, half.1),
-                yaw,
-            },
-            height: 0.8,
-            material: 0,
-        }
-    }
-
-    fn scene(name: &str, size: (f32, f32), walls: Vec<Wall>, obstacles: Vec<Obstacle>) -> Scene {
-        Scene {
-            format_version: SCENE_FORMAT_VERSION,
-            name: name.into(),
-            family: None,
-            seed: None,
-            bounds: Bounds {
-                min: Vec2::ZERO,
-                max: Vec2::new(size.0, size.1),
-            },
-            wall_height: 2.5,
-            materials: vec![material()],
-            ceiling_material: 0,
-            default_floor_material: 0,
-            walls,
-            obstacles,
-            rooms: vec![],
-            doors: vec![],
-            posters: vec![],
-        }
+    /// A scene of walls (centre lines) and boxes (centre, half extents, yaw) through the
+    /// public builder.
+    fn scene(
+        name: &str,
+        size: (f32, f32),
+        walls: Vec<((f32, f32), (f32, f32))>,
+        boxes: Vec<((f32, f32), (f32, f32), f32)>,
+    ) -> Scene {
+        let with_walls = walls
+            .into_iter()
+            .fold(Scene::builder(name, size), |b, (p, q)| b.wall(p, q));
+        boxes
+            .into_iter()
+            .fold(with_walls, |b, (c, h, yaw)| b.boxed(c, h, yaw))
+            .build()
+            .expect("a valid fixture")
     }
 
     /// The L-shaped corridor of `tests/navmesh.rs`; the square above the L is closed off.
     fn l_corridor() -> World {
         let walls = vec![
-            wall((0.0, 0.0), (6.0, 0.0)),
-            wall((6.0, 0.0), (6.0, 6.0)),
-            wall((6.0, 6.0), (4.8, 6.0)),
-            wall((4.8, 6.0), (4.8, 1.2)),
-            wall((4.8, 1.2), (0.0, 1.2)),
-            wall((0.0, 1.2), (0.0, 0.0)),
+            ((0.0, 0.0), (6.0, 0.0)),
+            ((6.0, 0.0), (6.0, 6.0)),
+            ((6.0, 6.0), (4.8, 6.0)),
+            ((4.8, 6.0), (4.8, 1.2)),
+            ((4.8, 1.2), (0.0, 1.2)),
+            ((0.0, 1.2), (0.0, 0.0)),
         ];
         World::new(
             scene("l", (6.0, 6.0), walls, vec![]),
@@ -1435,19 +1399,19 @@ mod tests {
     /// Two 4 x 4 m rooms side by side, joined by a 0.8 m doorway, with furniture.
     fn two_rooms() -> World {
         let walls = vec![
-            wall((0.0, 0.0), (8.0, 0.0)),
-            wall((8.0, 0.0), (8.0, 4.0)),
-            wall((8.0, 4.0), (0.0, 4.0)),
-            wall((0.0, 4.0), (0.0, 0.0)),
+            ((0.0, 0.0), (8.0, 0.0)),
+            ((8.0, 0.0), (8.0, 4.0)),
+            ((8.0, 4.0), (0.0, 4.0)),
+            ((0.0, 4.0), (0.0, 0.0)),
             // The dividing wall with a door at y in [1.0, 1.8].
-            wall((4.0, 0.0), (4.0, 0.95)),
-            wall((4.0, 1.85), (4.0, 4.0)),
+            ((4.0, 0.0), (4.0, 0.95)),
+            ((4.0, 1.85), (4.0, 4.0)),
         ];
         let obstacles = vec![
-            boxed((2.0, 2.0), (0.5, 0.3), 0.3),
-            boxed((1.0, 3.3), (0.6, 0.3), 0.0),
-            boxed((6.0, 1.0), (0.4, 0.4), 0.0),
-            boxed((6.2, 3.0), (0.8, 0.25), -0.2),
+            ((2.0, 2.0), (0.5, 0.3), 0.3),
+            ((1.0, 3.3), (0.6, 0.3), 0.0),
+            ((6.0, 1.0), (0.4, 0.4), 0.0),
+            ((6.2, 3.0), (0.8, 0.25), -0.2),
         ];
         World::new(
             scene("two rooms", (8.0, 4.0), walls, obstacles),
@@ -1459,37 +1423,37 @@ mod tests {
     /// A 10 x 12 m flat: six rooms on a 3 x 2 grid of walls with doorways, plus furniture.
     fn apartment() -> World {
         let mut walls = vec![
-            wall((0.0, 0.0), (10.0, 0.0)),
-            wall((10.0, 0.0), (10.0, 12.0)),
-            wall((10.0, 12.0), (0.0, 12.0)),
-            wall((0.0, 12.0), (0.0, 0.0)),
+            ((0.0, 0.0), (10.0, 0.0)),
+            ((10.0, 0.0), (10.0, 12.0)),
+            ((10.0, 12.0), (0.0, 12.0)),
+            ((0.0, 12.0), (0.0, 0.0)),
         ];
         // Horizontal walls at y = 4 and y = 8 with doors; vertical wall at x = 5.
         for (y, doors) in [(4.0, [1.5, 7.5]), (8.0, [3.0, 8.5])] {
             let mut x = 0.0;
             for d in doors {
-                walls.push(wall((x, y), (d - 0.45, y)));
+                walls.push(((x, y), (d - 0.45, y)));
                 x = d + 0.45;
             }
-            walls.push(wall((x, y), (10.0, y)));
+            walls.push(((x, y), (10.0, y)));
         }
         for (y0, door) in [(0.0, 2.0), (4.0, 6.0), (8.0, 10.5)] {
-            walls.push(wall((5.0, y0), (5.0, door - 0.45)));
-            walls.push(wall((5.0, door + 0.45), (5.0, y0 + 4.0)));
+            walls.push(((5.0, y0), (5.0, door - 0.45)));
+            walls.push(((5.0, door + 0.45), (5.0, y0 + 4.0)));
         }
         let obstacles = vec![
-            boxed((2.5, 1.5), (0.8, 0.4), 0.0),
-            boxed((0.6, 3.2), (0.3, 0.6), 0.0),
-            boxed((7.5, 2.0), (0.5, 0.5), 0.6),
-            boxed((9.3, 0.8), (0.4, 0.6), 0.0),
-            boxed((2.0, 6.0), (1.0, 0.5), 0.0),
-            boxed((4.3, 7.2), (0.4, 0.4), 0.0),
-            boxed((7.0, 5.5), (0.6, 0.3), 1.2),
-            boxed((9.2, 7.0), (0.5, 0.8), 0.0),
-            boxed((1.5, 10.0), (0.7, 0.7), 0.4),
-            boxed((4.0, 11.3), (0.8, 0.4), 0.0),
-            boxed((7.5, 10.0), (1.2, 0.4), 0.0),
-            boxed((6.0, 9.0), (0.3, 0.3), 0.0),
+            ((2.5, 1.5), (0.8, 0.4), 0.0),
+            ((0.6, 3.2), (0.3, 0.6), 0.0),
+            ((7.5, 2.0), (0.5, 0.5), 0.6),
+            ((9.3, 0.8), (0.4, 0.6), 0.0),
+            ((2.0, 6.0), (1.0, 0.5), 0.0),
+            ((4.3, 7.2), (0.4, 0.4), 0.0),
+            ((7.0, 5.5), (0.6, 0.3), 1.2),
+            ((9.2, 7.0), (0.5, 0.8), 0.0),
+            ((1.5, 10.0), (0.7, 0.7), 0.4),
+            ((4.0, 11.3), (0.8, 0.4), 0.0),
+            ((7.5, 10.0), (1.2, 0.4), 0.0),
+            ((6.0, 9.0), (0.3, 0.3), 0.0),
         ];
         World::new(
             scene("flat", (10.0, 12.0), walls, obstacles),
@@ -1590,12 +1554,12 @@ mod tests {
         // A 0.42 m doorway: its centre keeps 0.21 m, under radius + margin (0.23 m), so
         // only a fallback margin gets through.
         let walls = vec![
-            wall((0.0, 0.0), (6.0, 0.0)),
-            wall((6.0, 0.0), (6.0, 3.0)),
-            wall((6.0, 3.0), (0.0, 3.0)),
-            wall((0.0, 3.0), (0.0, 0.0)),
-            wall((3.0, 0.0), (3.0, 1.0)),
-            wall((3.0, 1.52), (3.0, 3.0)),
+            ((0.0, 0.0), (6.0, 0.0)),
+            ((6.0, 0.0), (6.0, 3.0)),
+            ((6.0, 3.0), (0.0, 3.0)),
+            ((0.0, 3.0), (0.0, 0.0)),
+            ((3.0, 0.0), (3.0, 1.0)),
+            ((3.0, 1.52), (3.0, 3.0)),
         ];
         let world = World::new(
             scene("narrow door", (6.0, 3.0), walls, vec![]),

@@ -55,6 +55,7 @@
 //! Every random choice takes a seed: the same family and seed give the same scene, the
 //! same sampler seed the same episodes, and the same noise seed the same camera noise.
 
+pub mod builder;
 pub mod camera;
 pub mod collision;
 pub mod distance_field;
@@ -70,6 +71,7 @@ pub mod scene;
 pub mod tracker;
 pub mod world;
 
+pub use builder::SceneBuilder;
 pub use camera::{Camera, CameraConfig, CameraNoise, RgbdFrame};
 pub use collision::CollisionWorld;
 pub use distance_field::DistanceField;

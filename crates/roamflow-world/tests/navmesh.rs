@@ -2,55 +2,19 @@
 
 use roamflow_world::*;
 
-fn material() -> Material {
-    Material {
-        name: "plaster".into(),
-        color: [200, 200, 200],
-        accent: [150, 150, 150],
-        pattern: Pattern::Plain,
-    }
-}
-
-fn wall(a: (f32, f32), b: (f32, f32)) -> Wall {
-    Wall {
-        a: Vec2::new(a.0, a.1),
-        b: Vec2::new(b.0, b.1),
-        thickness: 0.1,
-        material: 0,
-        cap_material: None,
-    }
-}
-
 /// An L-shaped corridor inside a 6 x 6 m box: walls 0.1 m thick on the centre lines of
 /// [0, 6] x [0, 1.2] and [4.8, 6] x [0, 6]. The square left over above the L (x < 4.75,
 /// y > 1.25) is a separate, closed-off island.
 pub fn l_corridor() -> Scene {
-    Scene {
-        format_version: SCENE_FORMAT_VERSION,
-        name: "l-corridor".into(),
-        family: None,
-        seed: None,
-        bounds: Bounds {
-            min: Vec2::new(0.0, 0.0),
-            max: Vec2::new(6.0, 6.0),
-        },
-        wall_height: 2.5,
-        materials: vec![material()],
-        ceiling_material: 0,
-        default_floor_material: 0,
-        walls: vec![
-            wall((0.0, 0.0), (6.0, 0.0)),
-            wall((6.0, 0.0), (6.0, 6.0)),
-            wall((6.0, 6.0), (4.8, 6.0)),
-            wall((4.8, 6.0), (4.8, 1.2)),
-            wall((4.8, 1.2), (0.0, 1.2)),
-            wall((0.0, 1.2), (0.0, 0.0)),
-        ],
-        obstacles: vec![],
-        rooms: vec![],
-        doors: vec![],
-        posters: vec![],
-    }
+    Scene::builder("l-corridor", (6.0, 6.0))
+        .wall((0.0, 0.0), (6.0, 0.0))
+        .wall((6.0, 0.0), (6.0, 6.0))
+        .wall((6.0, 6.0), (4.8, 6.0))
+        .wall((4.8, 6.0), (4.8, 1.2))
+        .wall((4.8, 1.2), (0.0, 1.2))
+        .wall((0.0, 1.2), (0.0, 0.0))
+        .build()
+        .unwrap()
 }
 
 #[test]
