@@ -1361,14 +1361,13 @@ mod tests {
     use crate::world::WorldConfig;
     use rand::SeedableRng;
 
-    /// A scene of walls (centre lines) and boxes (centre, half extents, yaw) through the
-    /// public builder.
-    fn scene(
-        name: &str,
-        size: (f32, f32),
-        walls: Vec<((f32, f32), (f32, f32))>,
-        boxes: Vec<((f32, f32), (f32, f32), f32)>,
-    ) -> Scene {
+    /// A wall's centre line, end to end.
+    type WallLine = ((f32, f32), (f32, f32));
+    /// A box: centre, half extents, yaw.
+    type BoxSpec = ((f32, f32), (f32, f32), f32);
+
+    /// A scene of walls and boxes through the public builder.
+    fn scene(name: &str, size: (f32, f32), walls: Vec<WallLine>, boxes: Vec<BoxSpec>) -> Scene {
         let with_walls = walls
             .into_iter()
             .fold(Scene::builder(name, size), |b, (p, q)| b.wall(p, q));
