@@ -146,7 +146,8 @@ pub struct Chart {
     pub y_label: String,
     /// The lines, coloured in order from [`PALETTE`].
     pub series: Vec<Series>,
-    /// Whether the y axis is logarithmic (base 10).
+    /// Whether the y axis is logarithmic (base 10). Data spanning less than two decades
+    /// is drawn on a linear axis all the same (a log axis would show no tick label).
     pub log_y: bool,
 }
 
@@ -229,13 +230,21 @@ impl Chart {
                 .map_err(|e| e.to_string())?;
             return Ok(());
         };
+        // plotters labels no tick inside a single decade: a log axis over less than two
+        // decades is drawn linear, where the ticks say more.
+        let log_y = self.log_y && yr.1 / yr.0 >= 100.0;
+        let yr = if self.log_y && !log_y {
+            padded_range(points().map(|p| p.1), 0.05, false).unwrap_or(yr)
+        } else {
+            yr
+        };
         let mut builder = ChartBuilder::on(area);
         builder
             .caption(sanitize(&self.title), caption)
             .margin(10 * s)
             .x_label_area_size(34 * s)
             .y_label_area_size(62 * s);
-        if self.log_y {
+        if log_y {
             let ctx = builder
                 .build_cartesian_2d(xr.0..xr.1, (yr.0..yr.1).log_scale())
                 .map_err(|e| e.to_string())?;
