@@ -146,8 +146,7 @@ pub struct Chart {
     pub y_label: String,
     /// The lines, coloured in order from [`PALETTE`].
     pub series: Vec<Series>,
-    /// Whether the y axis is logarithmic (base 10). Data spanning less than two decades
-    /// is drawn on a linear axis all the same (a log axis would show no tick label).
+    /// Whether the y axis is logarithmic (base 10).
     pub log_y: bool,
 }
 
@@ -230,23 +229,16 @@ impl Chart {
                 .map_err(|e| e.to_string())?;
             return Ok(());
         };
-        // plotters labels no tick inside a single decade: a log axis over less than two
-        // decades is drawn linear, where the ticks say more.
-        let log_y = self.log_y && yr.1 / yr.0 >= 100.0;
-        let yr = if self.log_y && !log_y {
-            padded_range(points().map(|p| p.1), 0.05, false).unwrap_or(yr)
-        } else {
-            yr
-        };
         let mut builder = ChartBuilder::on(area);
         builder
             .caption(sanitize(&self.title), caption)
             .margin(10 * s)
             .x_label_area_size(34 * s)
             .y_label_area_size(62 * s);
-        if log_y {
+        if self.log_y {
+            let ticks = log_ticks(yr.0, yr.1);
             let ctx = builder
-                .build_cartesian_2d(xr.0..xr.1, (yr.0..yr.1).log_scale())
+                .build_cartesian_2d(xr.0..xr.1, (yr.0..yr.1).log_scale().with_key_points(ticks))
                 .map_err(|e| e.to_string())?;
             self.finish(ctx, &runs, s)
         } else {
@@ -480,6 +472,43 @@ fn padded_range(values: impl Iterator<Item = f64>, pad: f64, log: bool) -> Optio
     })
 }
 
+/// Ticks of a log axis over `[lo, hi]`: 1-2-5 times powers of ten, thinned to at most
+/// eight (powers of ten only, then every few of them); every integer multiple inside a
+/// single decade.
+fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let within = |m: &[f64], every: i32| -> Vec<f64> {
+        let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+        (a..=b)
+            .filter(|k| k.rem_euclid(every) == 0)
+            .flat_map(|k| m.iter().map(move |&m| m * 10f64.powi(k)))
+            .filter(|&v| v >= lo && v <= hi)
+            .collect()
+    };
+    let ticks = within(&[1.0, 2.0, 5.0], 1);
+    if ticks.len() < 2 {
+        let fine = within(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0], 1);
+        if fine.len() >= 2 {
+            return fine;
+        }
+        // Narrower still: four steps evenly spaced in log, at two significant digits.
+        return (1..=4)
+            .map(|i| {
+                let v = lo * (hi / lo).powf(f64::from(i) / 5.0);
+                let unit = 10f64.powi(v.log10().floor() as i32 - 1);
+                (v / unit).round() * unit
+            })
+            .collect();
+    }
+    if ticks.len() <= 8 {
+        return ticks;
+    }
+    let decades = within(&[1.0], 1);
+    if decades.len() <= 8 {
+        return decades;
+    }
+    within(&[1.0], decades.len().div_ceil(8) as i32)
+}
+
 /// A short tick label: up to four significant digits, scientific outside 1e-3..1e5.
 fn compact(v: f64) -> String {
     if v == 0.0 {
@@ -668,6 +697,21 @@ mod tests {
         assert!(lo.is_finite() && hi.is_finite() && lo < hi);
         assert_eq!(padded_range([f64::MAX].into_iter(), 0.05, false), None);
         assert_eq!(padded_range([f64::NAN].into_iter(), 0.05, false), None);
+    }
+
+    #[test]
+    fn log_ticks_are_one_two_five_and_thinned() {
+        assert_eq!(
+            log_ticks(0.15, 30.0),
+            vec![0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0]
+        );
+        assert_eq!(log_ticks(1e-3, 1e3).len(), 7);
+        assert_eq!(log_ticks(3.5, 8.5), vec![4.0, 5.0, 6.0, 7.0, 8.0]);
+        let narrow = log_ticks(10.5, 27.0);
+        assert_eq!(narrow.len(), 4, "{narrow:?}");
+        assert!(narrow.windows(2).all(|w| w[0] < w[1]) && narrow[0] > 10.5 && narrow[3] < 27.0);
+        let wide = log_ticks(1e-100, 1e100);
+        assert!((2..=9).contains(&wide.len()), "{wide:?}");
     }
 
     #[test]
