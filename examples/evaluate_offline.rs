@@ -26,8 +26,8 @@ use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
 use roamflow::stage1::{
-    LocalizationConfig, SampleConfig, Stage1Config, distance_fields, evaluate, route_localization,
-    scene_worlds, validation_samples,
+    Augmentation, DistanceLabel, LocalizationConfig, SampleConfig, Stage1Config, distance_fields,
+    evaluate, route_localization, scene_worlds, validation_samples,
 };
 use serde::{Deserialize, Serialize};
 
@@ -65,10 +65,18 @@ impl Default for OfflineConfig {
             candidates: 8,
             seed: 0,
             device: "flex".into(),
+            // Written out in full: the training defaults may move, this may not.
             goals: SampleConfig {
                 final_goal_prob: 0.5,
                 max_goal_strides: 20,
-                ..SampleConfig::default()
+                distance_label: DistanceLabel::Pose,
+                max_distance: 20.0,
+                nearby_goal_prob: 0.2,
+                nearby_radius_m: 3.0,
+                turn_per_stride: 0.5,
+                other_scene_goal_prob: 0.1,
+                goal_pose_range_m: 5.0,
+                augment: Augmentation::default(),
             },
             localization: LocalizationConfig::default(),
         }
@@ -127,6 +135,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(v) = args.device {
         c.device = v;
     }
+    c.goals.validate()?;
     let device = DeviceSpec::parse(&c.device)?.device(false)?;
     let policy = RoamFlowPolicy::load(&c.checkpoint, &device)?;
     let config = Stage1Config {

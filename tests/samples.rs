@@ -52,12 +52,15 @@ fn pose_distance_label_by_hand() {
 }
 
 #[test]
-fn configurations_without_the_label_field_keep_the_temporal_label() {
+fn every_configuration_defaults_to_the_pose_label() {
     use roamflow::stage1::DistanceLabel;
-    // Written before the field existed: trained with the elapsed-strides label.
-    let old: SampleConfig = serde_json::from_str(r#"{"final_goal_prob": 0.5}"#).unwrap();
-    assert_eq!(old.distance_label, DistanceLabel::Temporal);
+    // A partial table (or one written before the field existed) gets the same label as
+    // the defaults: the field never depends on how much of the table is written.
+    let partial: SampleConfig = serde_json::from_str(r#"{"final_goal_prob": 0.5}"#).unwrap();
+    assert_eq!(partial.distance_label, DistanceLabel::Pose);
     assert_eq!(SampleConfig::default().distance_label, DistanceLabel::Pose);
+    let temporal: SampleConfig = serde_json::from_str(r#"{"distance_label": "temporal"}"#).unwrap();
+    assert_eq!(temporal.distance_label, DistanceLabel::Temporal);
     let round: SampleConfig =
         serde_json::from_str(&serde_json::to_string(&SampleConfig::default()).unwrap()).unwrap();
     assert_eq!(round, SampleConfig::default());
@@ -282,7 +285,7 @@ fn the_observation_and_its_goal_share_one_photometric_jitter() {
 #[test]
 fn route_localization_asks_every_stride_between_nodes() {
     use roamflow::PolicyConfig;
-    use roamflow::navigation::route_node_frames;
+    use roamflow::navigation::{goal_replaces, route_node_frames};
     use roamflow::stage1::{LocalizationConfig, route_localization};
     let tmp = TempDir::new("localization");
     let data = collect_16px(
@@ -305,7 +308,17 @@ fn route_localization_asks_every_stride_between_nodes() {
         .trajectories
         .iter()
         .map(|t| {
-            let nodes = route_node_frames(&t.poses, 1.0, 20f32.to_radians());
+            let turn = 20f32.to_radians();
+            let mut nodes = route_node_frames(&t.poses, 1.0, turn);
+            let last = t.poses.len() - 1;
+            if nodes.len() > 1
+                && goal_replaces(t.poses[nodes[nodes.len() - 1]], t.poses[last], 1.0, turn)
+            {
+                nodes.pop();
+            }
+            if nodes.last() != Some(&last) {
+                nodes.push(last);
+            }
             if nodes.len() < 2 {
                 return 0;
             }

@@ -57,6 +57,8 @@ pub use episode::{
     wilson95,
 };
 pub use graph::{GraphConfig, NavGraph, NodeViews, RecordedGraph, build_graph};
-pub use route::{RouteConfig, build_route_graph, route_node_frames, route_node_poses};
+pub use route::{
+    RouteConfig, build_route_graph, goal_replaces, route_node_frames, route_node_poses,
+};
 pub use run::{Method, NavigateConfig, evaluate};
 pub use sensors::{Sensors, Truth};

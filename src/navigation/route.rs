@@ -85,15 +85,17 @@ pub fn route_node_poses(drive: &[Pose2], goal: Pose2, spacing: f32, turn: f32) -
         .into_iter()
         .map(|k| drive[k])
         .collect();
-    if let Some(last) = nodes.last()
-        && nodes.len() > 1
-        && last.distance(&goal) < 0.5 * spacing
-        && wrap_angle(last.yaw - goal.yaw).abs() < 0.5 * turn
-    {
+    if nodes.len() > 1 && goal_replaces(nodes[nodes.len() - 1], goal, spacing, turn) {
         nodes.pop();
     }
     nodes.push(goal);
     nodes
+}
+
+/// Whether the goal node replaces the chain's last node `last`: closer than half a
+/// spacing, with less than half a turn between them.
+pub fn goal_replaces(last: Pose2, goal: Pose2, spacing: f32, turn: f32) -> bool {
+    last.distance(&goal) < 0.5 * spacing && wrap_angle(last.yaw - goal.yaw).abs() < 0.5 * turn
 }
 
 /// The indices into `drive` of the chain nodes of [`route_node_poses`] (without the goal

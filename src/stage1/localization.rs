@@ -2,7 +2,8 @@
 //! robot along held-out demonstrations, before any closed loop.
 //!
 //! Each held-out trajectory becomes a route graph as the benchmark records one
-//! ([`route_node_frames`]: a node every metre of driving or 20° of turn), and every
+//! ([`route_node_frames`]: a node every metre of driving or 20° of turn, then the goal
+//! node at the last frame), and every
 //! waypoint stride between the nodes becomes a query: the frame seen there against the
 //! node images in the localization window (NoMaD's: the nodes at most `radius` hops from
 //! the node nearest the truth, as if the previous localization was right). The query is
@@ -23,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use super::samples::SceneGeodesic;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::navigation::{RouteConfig, route_node_frames};
+use crate::navigation::{RouteConfig, goal_replaces, route_node_frames};
 use crate::policy::{Observation, RoamFlowPolicy};
 
 /// How route graphs are laid on held-out trajectories.
@@ -91,11 +92,26 @@ pub fn route_localization(
     let (mut correct, mut exact, mut tracked) = (0usize, 0usize, 0usize);
     let mut by_family: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     for traj in &dataset.trajectories {
-        let nodes = route_node_frames(
-            &traj.poses,
-            config.node_spacing_m,
-            config.node_turn_deg.to_radians(),
-        );
+        // The chain, then the goal node: the trajectory's last frame, as the benchmark
+        // records a route (replacing a chain node right next to it).
+        let turn = config.node_turn_deg.to_radians();
+        let mut nodes = route_node_frames(&traj.poses, config.node_spacing_m, turn);
+        let Some(last) = traj.poses.len().checked_sub(1) else {
+            continue;
+        };
+        if nodes.len() > 1
+            && goal_replaces(
+                traj.poses[nodes[nodes.len() - 1]],
+                traj.poses[last],
+                config.node_spacing_m,
+                turn,
+            )
+        {
+            nodes.pop();
+        }
+        if nodes.last() != Some(&last) {
+            nodes.push(last);
+        }
         if nodes.len() < 2 {
             continue;
         }
@@ -118,17 +134,24 @@ pub fn route_localization(
                 continue;
             }
             let at = traj.poses[q];
-            // The truth: the node nearest along the navmesh (straight line off it).
+            // The truth, as the benchmark takes it: the node nearest along the navmesh
+            // (nodes it cannot reach do not count); the straight line only where the
+            // navmesh reaches none.
+            let line: Vec<f32> = nodes
+                .iter()
+                .map(|&k| at.position().distance(traj.poses[k].position()))
+                .collect();
             let reach: Vec<f32> = nodes
                 .iter()
                 .map(|&k| {
-                    let p = traj.poses[k].position();
                     geodesic
-                        .geodesic(traj.scene, at.position(), p)
-                        .unwrap_or_else(|| at.position().distance(p))
+                        .geodesic(traj.scene, at.position(), traj.poses[k].position())
+                        .unwrap_or(f32::INFINITY)
                 })
                 .collect();
-            let truth = argmin(&reach).expect("two nodes or more");
+            let truth = argmin(&reach)
+                .or_else(|| argmin(&line))
+                .expect("two nodes or more");
             let frame = &traj.frames[q];
             let observation = Observation {
                 rgb: &frame.rgb,

@@ -60,7 +60,8 @@ pub struct OfflineMetrics {
     #[serde(default)]
     pub distance_mean: f64,
     /// First-candidate ADE with the sample's own goal, over the samples whose goal lies
-    /// within the action horizon (distance label at most `T` strides) and that have a
+    /// within the action horizon (at most `T` strides ahead along the demonstration,
+    /// [`Sample::strides_ahead`]) and that have a
     /// sample of another trajectory in their batch, metres.
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub near_goal_ade_m: f64,

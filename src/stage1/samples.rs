@@ -15,7 +15,7 @@
 //! exists, so the head must learn one scale for every pair. (Until 2026-12-19 the imitated
 //! goals were labelled with the elapsed strides along the demonstration, larger than the
 //! pose distance for the same geometry wherever the expert slows on its arcs;
-//! [`DistanceLabel::Temporal`] keeps that for old configurations.)
+//! [`DistanceLabel::Temporal`] reproduces those runs.)
 //!
 //! Two more kinds of goal train only the distance head (the imitation loss skips them,
 //! as NoMaD masks the action loss for negative goals):
@@ -54,9 +54,10 @@ pub struct SampleConfig {
     /// 2026-12-19, which put most subgoals beyond the horizon).
     pub max_goal_strides: usize,
     /// The distance label of imitated goals. Default [`DistanceLabel::Pose`], the label
-    /// of every other kind; configurations written before the field existed read as
-    /// [`DistanceLabel::Temporal`], the label they were trained with.
-    #[serde(default = "DistanceLabel::before_2026_12_19")]
+    /// of every other kind. Configurations written before the field existed (2026-12-19)
+    /// read as `Pose` too, whatever else they set, so that a partial `[samples]` table
+    /// never picks the label silently; runs before that date used
+    /// [`DistanceLabel::Temporal`] (`train_il --temporal-distance-label`).
     pub distance_label: DistanceLabel,
     /// Distance labels are capped here (strides). Default 20.
     pub max_distance: f32,
@@ -106,13 +107,6 @@ pub enum DistanceLabel {
     Pose,
     /// Strides elapsed along the demonstration (NoMaD's temporal distance).
     Temporal,
-}
-
-impl DistanceLabel {
-    /// What configurations without the field were trained with.
-    fn before_2026_12_19() -> Self {
-        DistanceLabel::Temporal
-    }
 }
 
 /// Image augmentation applied to training batches (never to validation).
@@ -269,7 +263,7 @@ pub fn relative_goal_pose(at: Pose2, goal: Pose2, range_m: f32) -> [f32; 4] {
     [local.x * scale, local.y * scale, turn.cos(), turn.sin()]
 }
 
-/// Geodesic distance between two points of a dataset scene (the label of nearby views).
+/// Geodesic distance between two points of a dataset scene (for the pose-distance label).
 /// `None`: not connected. Implemented for a slice of worlds, one per `Dataset::scenes`
 /// entry.
 pub trait SceneGeodesic {
@@ -306,7 +300,8 @@ fn path_length(poses: &[Pose2]) -> f32 {
 }
 
 /// Draws the goal of `index` and computes its labels. `geodesic` answers for the scenes
-/// of `dataset` (only nearby views ask it).
+/// of `dataset` (the pose-distance labels ask it: nearby views, and imitated goals under
+/// [`DistanceLabel::Pose`]).
 pub fn draw_sample(
     dataset: &Dataset,
     actions: &ActionSpace,
