@@ -26,8 +26,8 @@ use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
 use roamflow::stage1::{
-    Augmentation, DistanceLabel, LocalizationConfig, SampleConfig, Stage1Config, distance_fields,
-    evaluate, route_localization, scene_worlds, validation_samples,
+    LocalizationConfig, SampleConfig, Stage1Config, distance_fields, evaluate, route_localization,
+    scene_worlds, validation_samples,
 };
 use serde::{Deserialize, Serialize};
 
@@ -47,10 +47,8 @@ struct OfflineConfig {
     seed: u64,
     /// Compute device: flex, ndarray, cuda[:N], wgpu.
     device: String,
-    /// How the held-out goals are drawn. Fixed apart from the training defaults, so that
-    /// a change of those does not change the benchmark: the goal mix of every offline row
-    /// in `docs/results.md` (final frame with probability 0.5, subgoals 1–20 strides
-    /// ahead), with today's pose-distance label.
+    /// How the held-out goals are drawn (default `SampleConfig::offline_benchmark`, fixed
+    /// apart from the training defaults).
     goals: SampleConfig,
     /// The route graphs of the offline localization (`route_localization` in the output).
     localization: LocalizationConfig,
@@ -65,19 +63,7 @@ impl Default for OfflineConfig {
             candidates: 8,
             seed: 0,
             device: "flex".into(),
-            // Written out in full: the training defaults may move, this may not.
-            goals: SampleConfig {
-                final_goal_prob: 0.5,
-                max_goal_strides: 20,
-                distance_label: DistanceLabel::Pose,
-                max_distance: 20.0,
-                nearby_goal_prob: 0.2,
-                nearby_radius_m: 3.0,
-                turn_per_stride: 0.5,
-                other_scene_goal_prob: 0.1,
-                goal_pose_range_m: 5.0,
-                augment: Augmentation::default(),
-            },
+            goals: SampleConfig::offline_benchmark(),
             localization: LocalizationConfig::default(),
         }
     }

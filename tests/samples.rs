@@ -285,7 +285,7 @@ fn the_observation_and_its_goal_share_one_photometric_jitter() {
 #[test]
 fn route_localization_asks_every_stride_between_nodes() {
     use roamflow::PolicyConfig;
-    use roamflow::navigation::{goal_replaces, route_node_frames};
+    use roamflow::navigation::route_graph_frames;
     use roamflow::stage1::{LocalizationConfig, route_localization};
     let tmp = TempDir::new("localization");
     let data = collect_16px(
@@ -308,17 +308,7 @@ fn route_localization_asks_every_stride_between_nodes() {
         .trajectories
         .iter()
         .map(|t| {
-            let turn = 20f32.to_radians();
-            let mut nodes = route_node_frames(&t.poses, 1.0, turn);
-            let last = t.poses.len() - 1;
-            if nodes.len() > 1
-                && goal_replaces(t.poses[nodes[nodes.len() - 1]], t.poses[last], 1.0, turn)
-            {
-                nodes.pop();
-            }
-            if nodes.last() != Some(&last) {
-                nodes.push(last);
-            }
+            let nodes = route_graph_frames(&t.poses, 1.0, 20f32.to_radians());
             if nodes.len() < 2 {
                 return 0;
             }

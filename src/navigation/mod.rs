@@ -58,7 +58,8 @@ pub use episode::{
 };
 pub use graph::{GraphConfig, NavGraph, NodeViews, RecordedGraph, build_graph};
 pub use route::{
-    RouteConfig, build_route_graph, goal_replaces, route_node_frames, route_node_poses,
+    RouteConfig, build_route_graph, goal_replaces, route_graph_frames, route_node_frames,
+    route_node_poses,
 };
 pub use run::{Method, NavigateConfig, evaluate};
 pub use sensors::{Sensors, Truth};

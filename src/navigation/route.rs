@@ -92,6 +92,23 @@ pub fn route_node_poses(drive: &[Pose2], goal: Pose2, spacing: f32, turn: f32) -
     nodes
 }
 
+/// The frames of a recorded drive that become route nodes when its last frame is the goal
+/// view: the chain of [`route_node_frames`], then the last frame (replacing a chain node
+/// right next to it, as [`route_node_poses`] does with its goal).
+pub fn route_graph_frames(drive: &[Pose2], spacing: f32, turn: f32) -> Vec<usize> {
+    let Some(last) = drive.len().checked_sub(1) else {
+        return Vec::new();
+    };
+    let mut nodes = route_node_frames(drive, spacing, turn);
+    if nodes.len() > 1 && goal_replaces(drive[nodes[nodes.len() - 1]], drive[last], spacing, turn) {
+        nodes.pop();
+    }
+    if nodes.last() != Some(&last) {
+        nodes.push(last);
+    }
+    nodes
+}
+
 /// Whether the goal node replaces the chain's last node `last`: closer than half a
 /// spacing, with less than half a turn between them.
 pub fn goal_replaces(last: Pose2, goal: Pose2, spacing: f32, turn: f32) -> bool {

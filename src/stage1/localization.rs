@@ -2,7 +2,7 @@
 //! robot along held-out demonstrations, before any closed loop.
 //!
 //! Each held-out trajectory becomes a route graph as the benchmark records one
-//! ([`route_node_frames`]: a node every metre of driving or 20° of turn, then the goal
+//! ([`route_graph_frames`]: a node every metre of driving or 20° of turn, then the goal
 //! node at the last frame), and every
 //! waypoint stride between the nodes becomes a query: the frame seen there against the
 //! node images in the localization window (NoMaD's: the nodes at most `radius` hops from
@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use super::samples::SceneGeodesic;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::navigation::{RouteConfig, goal_replaces, route_node_frames};
+use crate::navigation::{RouteConfig, route_graph_frames};
 use crate::policy::{Observation, RoamFlowPolicy};
 
 /// How route graphs are laid on held-out trajectories.
@@ -92,26 +92,12 @@ pub fn route_localization(
     let (mut correct, mut exact, mut tracked) = (0usize, 0usize, 0usize);
     let mut by_family: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     for traj in &dataset.trajectories {
-        // The chain, then the goal node: the trajectory's last frame, as the benchmark
-        // records a route (replacing a chain node right next to it).
-        let turn = config.node_turn_deg.to_radians();
-        let mut nodes = route_node_frames(&traj.poses, config.node_spacing_m, turn);
-        let Some(last) = traj.poses.len().checked_sub(1) else {
-            continue;
-        };
-        if nodes.len() > 1
-            && goal_replaces(
-                traj.poses[nodes[nodes.len() - 1]],
-                traj.poses[last],
-                config.node_spacing_m,
-                turn,
-            )
-        {
-            nodes.pop();
-        }
-        if nodes.last() != Some(&last) {
-            nodes.push(last);
-        }
+        // The chain, then the goal node at the last frame, as the benchmark records it.
+        let nodes = route_graph_frames(
+            &traj.poses,
+            config.node_spacing_m,
+            config.node_turn_deg.to_radians(),
+        );
         if nodes.len() < 2 {
             continue;
         }

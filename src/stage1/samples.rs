@@ -135,6 +135,25 @@ impl Default for Augmentation {
 }
 
 impl SampleConfig {
+    /// The held-out goal protocol of every offline row in `docs/results.md` (final frame
+    /// with probability 0.5, subgoals 1–20 strides ahead, today's pose label). Written out
+    /// in full, apart from [`Default`], so that a change of the training defaults does not
+    /// change the benchmark.
+    pub fn offline_benchmark() -> Self {
+        Self {
+            final_goal_prob: 0.5,
+            max_goal_strides: 20,
+            distance_label: DistanceLabel::Pose,
+            max_distance: 20.0,
+            nearby_goal_prob: 0.2,
+            nearby_radius_m: 3.0,
+            turn_per_stride: 0.5,
+            other_scene_goal_prob: 0.1,
+            goal_pose_range_m: 5.0,
+            augment: Augmentation::default(),
+        }
+    }
+
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
         if !(0.0..=1.0).contains(&self.final_goal_prob) {

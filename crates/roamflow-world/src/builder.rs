@@ -166,12 +166,6 @@ impl SceneBuilder {
         self
     }
 
-    /// Any other item: the scene so far, to change as a caller likes.
-    pub fn with(mut self, edit: impl FnOnce(&mut Scene)) -> Self {
-        edit(&mut self.scene);
-        self
-    }
-
     /// The scene, checked ([`Scene::validate`]): bad coordinates, sizes or material
     /// indices are errors.
     pub fn build(mut self) -> Result<Scene> {
