@@ -22,7 +22,7 @@
 //! ```
 
 use burn::tensor::Tensor;
-use roamflow_world::{Pose2, Vec2};
+use roamflow_world::Pose2;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -201,8 +201,14 @@ pub fn to_robot_frame(origin: Pose2, target: Pose2) -> [f32; 2] {
 
 /// The world position of the robot-frame point `p` seen from `origin`.
 pub fn to_world_frame(origin: Pose2, p: [f32; 2]) -> [f32; 2] {
-    let w = origin.to_world(Vec2::new(p[0], p[1]));
-    [w.x, w.y]
+    // Written out rather than through `Pose2::to_world`, which adds in another order: the
+    // last bit of a waypoint changes the closed loop's course (a chaotic system), and every
+    // benchmark row since session 2 was measured with this order.
+    let (s, c) = origin.yaw.sin_cos();
+    [
+        origin.x + c * p[0] - s * p[1],
+        origin.y + s * p[0] + c * p[1],
+    ]
 }
 
 #[cfg(test)]

@@ -30,7 +30,7 @@ use roamflow_world::{
 use serde::{Deserialize, Serialize};
 
 use super::agent::{AgentLog, Command, PrivilegedAgent, Task};
-use super::episode::{EpisodeResult, GoalEstimate, SuccessCriterion, spl};
+use super::episode::{EpisodeResult, GoalEstimate, LocalizationRecord, SuccessCriterion, spl};
 use super::figure::draw_episode;
 use super::graph::{GraphConfig, RecordedGraph, build_graph};
 use super::route::{RouteConfig, build_route_graph};
@@ -530,18 +530,26 @@ impl Benchmark {
         let graph = &e.graph;
         // A localization is right when it picked the node nearest the true position (along
         // the navmesh) or a node within 1 m of the robot.
-        let localizations_correct = log
+        let localization_log: Vec<LocalizationRecord> = log
             .localizations
             .iter()
-            .filter(|&&(step, node)| {
+            .map(|&(step, node)| {
                 let pose = trace.poses[step.min(trace.poses.len() - 1)];
-                graph.nearest_node(&scene.world, pose.position()) == Some(node)
+                let correct = graph.nearest_node(&scene.world, pose.position()) == Some(node)
                     || graph
                         .poses
                         .get(node)
-                        .is_some_and(|p| p.distance(&pose) <= 1.0)
+                        .is_some_and(|p| p.distance(&pose) <= 1.0);
+                LocalizationRecord {
+                    step,
+                    node,
+                    correct,
+                    off_route_m: graph.distance_to_edges(pose.position()),
+                    heading_off_deg: graph.heading_off_deg(pose),
+                }
             })
-            .count();
+            .collect();
+        let localizations_correct = localization_log.iter().filter(|r| r.correct).count();
         EpisodeResult {
             episode: e.index,
             scene: scene.name.clone(),
@@ -567,6 +575,7 @@ impl Benchmark {
             inference_ms: log.inference_ms.clone(),
             localizations: log.localizations.len(),
             localizations_correct,
+            localization_log,
             graph_nodes: graph.poses.len(),
             visited: match self.config.visit_every {
                 0 => Vec::new(),

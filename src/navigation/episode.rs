@@ -100,6 +100,11 @@ pub struct EpisodeResult {
     pub localizations: usize,
     /// Of those, correct ones (the true nearest node, or a node within 1 m of the robot).
     pub localizations_correct: usize,
+    /// Each localization with where the robot stood when it made it: how far from the
+    /// graph's edges, how far its heading from the nearest node's (empty in files written
+    /// before this field existed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub localization_log: Vec<LocalizationRecord>,
     /// Nodes of the graph the episode ran on.
     #[serde(default)]
     pub graph_nodes: usize,
@@ -116,6 +121,25 @@ pub struct EpisodeResult {
     /// [`StopConfig`](super::StopConfig)).
     #[serde(default)]
     pub look_arounds: usize,
+}
+
+/// One localization of an episode, with the robot's place relative to the graph at that
+/// step: what splits the closed-loop accuracy into "the head is wrong on the route" and
+/// "the robot had left the route".
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LocalizationRecord {
+    /// Control step of the localization.
+    pub step: usize,
+    /// The node the agent picked.
+    pub node: usize,
+    /// Whether it counts as right (the node nearest along the navmesh, or within 1 m).
+    pub correct: bool,
+    /// Distance from the robot to the nearest edge of the graph (a node where a node has
+    /// no edge), metres: 0 on a route graph's recorded path.
+    pub off_route_m: f32,
+    /// Heading difference between the robot and the recorded heading of the node nearest
+    /// in a straight line, degrees (0 to 180).
+    pub heading_off_deg: f32,
 }
 
 /// One decision's estimate of the distance to the goal image, and the truth at that step.
@@ -316,6 +340,66 @@ pub struct Summary {
     pub reached_rate: f64,
     /// Which part of the loop lost the failed episodes.
     pub losses: LossBreakdown,
+    /// Localization accuracy by the robot's distance from the graph's edges (from
+    /// [`EpisodeResult::localization_log`]; empty where no episode has one).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub localization_by_offset: Vec<OffsetBin>,
+}
+
+/// Localizations made at a distance from the graph in `[from_m, to_m)`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OffsetBin {
+    /// Lower edge, metres.
+    pub from_m: f32,
+    /// Upper edge, metres (`None` for the last bin, which is open).
+    pub to_m: Option<f32>,
+    /// Localizations made there.
+    pub localizations: usize,
+    /// Of those, right ones.
+    pub correct: usize,
+}
+
+/// The edges of [`Summary::localization_by_offset`]'s bins, metres.
+pub const OFFSET_BIN_EDGES_M: [f32; 5] = [0.0, 0.25, 0.5, 1.0, 2.0];
+
+impl OffsetBin {
+    /// Bins [`OFFSET_BIN_EDGES_M`] (the last one open) of every record of `results`; empty
+    /// when no result has a record.
+    pub fn of(results: &[EpisodeResult]) -> Vec<OffsetBin> {
+        let records = || results.iter().flat_map(|r| r.localization_log.iter());
+        if records().next().is_none() {
+            return Vec::new();
+        }
+        let mut bins: Vec<OffsetBin> = OFFSET_BIN_EDGES_M
+            .iter()
+            .enumerate()
+            .map(|(i, &from_m)| OffsetBin {
+                from_m,
+                to_m: OFFSET_BIN_EDGES_M.get(i + 1).copied(),
+                localizations: 0,
+                correct: 0,
+            })
+            .collect();
+        for rec in records() {
+            // A NaN offset (no graph pose) falls into no bin.
+            if let Some(bin) = bins.iter_mut().find(|b| {
+                rec.off_route_m >= b.from_m && b.to_m.is_none_or(|to| rec.off_route_m < to)
+            }) {
+                bin.localizations += 1;
+                bin.correct += usize::from(rec.correct);
+            }
+        }
+        bins
+    }
+
+    /// Share of right localizations (NaN for an empty bin).
+    pub fn accuracy(&self) -> f64 {
+        if self.localizations == 0 {
+            f64::NAN
+        } else {
+            self.correct as f64 / self.localizations as f64
+        }
+    }
 }
 
 /// Which part of the loop lost each failed episode, tested in this order (a rough
@@ -509,6 +593,7 @@ impl Summary {
                 .count() as f64
                 / n,
             losses: LossBreakdown::of(results, success_m),
+            localization_by_offset: OffsetBin::of(results),
         }
     }
 }
@@ -612,6 +697,7 @@ mod tests {
             inference_ms: ms,
             localizations: 2,
             localizations_correct: 1,
+            localization_log: Vec::new(),
             graph_nodes: 3,
             visited: Vec::new(),
             goal_estimates: Vec::new(),
@@ -638,6 +724,33 @@ mod tests {
                 ..LossBreakdown::default()
             }
         );
+        // No episode has a localization log: no bins.
+        assert!(s.localization_by_offset.is_empty());
+
+        let record = |off_route_m: f32, correct: bool| LocalizationRecord {
+            step: 0,
+            node: 0,
+            correct,
+            off_route_m,
+            heading_off_deg: 0.0,
+        };
+        let mut logged = r(false, 0, Vec::new());
+        logged.localization_log = vec![
+            record(0.0, true),
+            record(0.2, false),
+            record(0.25, true),
+            record(1.5, true),
+            record(7.0, false),
+            record(f32::NAN, true),
+        ];
+        let bins = Summary::of("m", &[logged], 1.0).localization_by_offset;
+        let counts: Vec<(usize, usize)> =
+            bins.iter().map(|b| (b.localizations, b.correct)).collect();
+        assert_eq!(counts, [(2, 1), (1, 1), (0, 0), (1, 1), (1, 0)]);
+        assert_eq!(bins[0].to_m, Some(0.25));
+        assert_eq!(bins[4].to_m, None);
+        assert_eq!(bins[0].accuracy(), 0.5);
+        assert!(bins[2].accuracy().is_nan());
     }
 
     #[test]

@@ -215,6 +215,58 @@ impl RecordedGraph {
         best.map(|(id, _)| id)
     }
 
+    /// Straight-line distance from `p` to the nearest edge of the graph, each edge the
+    /// segment between its nodes' recorded positions (to the nearest node where the graph
+    /// has no edge; NaN for a graph without nodes). On a route graph this is how far the
+    /// robot has left the recorded route.
+    pub fn distance_to_edges(&self, p: Vec2) -> f32 {
+        let segment = |a: Vec2, b: Vec2| {
+            let ab = b - a;
+            let len2 = ab.length_squared();
+            let s = if len2 > 0.0 {
+                ((p - a).dot(ab) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            p.distance(a + ab * s)
+        };
+        let by_edges = self
+            .graph
+            .map
+            .edges()
+            .filter_map(|e| {
+                Some(segment(
+                    self.poses.get(e.a)?.position(),
+                    self.poses.get(e.b)?.position(),
+                ))
+            })
+            .fold(f32::INFINITY, f32::min);
+        let by_nodes = self
+            .poses
+            .iter()
+            .map(|q| p.distance(q.position()))
+            .fold(f32::INFINITY, f32::min);
+        match by_edges.min(by_nodes) {
+            d if d.is_finite() => d,
+            _ => f32::NAN,
+        }
+    }
+
+    /// Absolute heading difference, degrees, between `pose` and the recorded heading of the
+    /// node nearest it in a straight line (NaN for a graph without nodes).
+    pub fn heading_off_deg(&self, pose: Pose2) -> f32 {
+        self.poses
+            .iter()
+            .min_by(|a, b| {
+                a.position()
+                    .distance(pose.position())
+                    .total_cmp(&b.position().distance(pose.position()))
+            })
+            .map_or(f32::NAN, |q| {
+                wrap_angle(pose.yaw - q.yaw).abs().to_degrees()
+            })
+    }
+
     /// The view of `node` facing most nearly from `from` towards it (the node's recording
     /// heading when the two coincide): the way-in view of a robot standing at `from`.
     pub fn view_facing_from(&self, node: usize, from: Vec2) -> usize {
@@ -450,4 +502,69 @@ pub fn build_graph(
         },
         poses,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three nodes at (0,0), (2,0), (2,2) heading along the x axis, the first two joined.
+    fn l_shaped() -> RecordedGraph {
+        let poses = vec![
+            Pose2::new(0.0, 0.0, 0.0),
+            Pose2::new(2.0, 0.0, 0.0),
+            Pose2::new(2.0, 2.0, 0.0),
+        ];
+        let mut map: TopoMap<NodeViews> = TopoMap::new();
+        for node in 0..poses.len() {
+            map.add_node(
+                NodeViews {
+                    node,
+                    views: vec![Vec::new()],
+                    localization_views: vec![0],
+                    localization_depths: vec![Vec::new()],
+                },
+                None,
+            );
+        }
+        map.add_edge(0, 1, 1.0).unwrap();
+        let graph = NavGraph {
+            map,
+            edge_view: BTreeMap::new(),
+            views: 1,
+            goal_node: None,
+        };
+        RecordedGraph::new(graph, poses).unwrap()
+    }
+
+    #[test]
+    fn distance_to_edges_measures_to_segments_and_lone_nodes() {
+        let g = l_shaped();
+        // Above the middle of the edge 0-1.
+        assert!((g.distance_to_edges(Vec2::new(1.0, 0.3)) - 0.3).abs() < 1e-6);
+        // Beyond the edge's end: the distance to its end point.
+        assert!((g.distance_to_edges(Vec2::new(-0.3, -0.4)) - 0.5).abs() < 1e-6);
+        // Nearer the lone node 2 than any edge.
+        assert!((g.distance_to_edges(Vec2::new(2.0, 1.7)) - 0.3).abs() < 1e-6);
+        let empty = RecordedGraph::new(
+            NavGraph {
+                map: TopoMap::new(),
+                edge_view: BTreeMap::new(),
+                views: 1,
+                goal_node: None,
+            },
+            Vec::new(),
+        )
+        .unwrap();
+        assert!(empty.distance_to_edges(Vec2::ZERO).is_nan());
+    }
+
+    #[test]
+    fn heading_off_is_against_the_nearest_node() {
+        let g = l_shaped();
+        let off = g.heading_off_deg(Pose2::new(0.1, 0.0, -std::f32::consts::FRAC_PI_2));
+        assert!((off - 90.0).abs() < 1e-3, "{off}");
+        let off = g.heading_off_deg(Pose2::new(1.9, 1.9, std::f32::consts::PI));
+        assert!((off - 180.0).abs() < 1e-3, "{off}");
+    }
 }
