@@ -71,18 +71,16 @@ pub enum MeanFlowError {
 pub type Result<T> = std::result::Result<T, MeanFlowError>;
 
 impl MeanFlowError {
-    pub(crate) fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
+    /// An [`InvalidConfig`](Self::InvalidConfig) error.
+    pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
         Self::InvalidConfig {
             field: field.into(),
             reason: reason.into(),
         }
     }
 
-    pub(crate) fn shape(
-        what: impl Into<String>,
-        expected: impl Into<String>,
-        found: &[usize],
-    ) -> Self {
+    /// A [`Shape`](Self::Shape) error.
+    pub fn shape(what: impl Into<String>, expected: impl Into<String>, found: &[usize]) -> Self {
         Self::Shape {
             what: what.into(),
             expected: expected.into(),

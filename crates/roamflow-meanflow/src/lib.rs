@@ -19,7 +19,7 @@
 //! - [`StochasticPolicy`] ([`NoiseHead`], [`TransportConfig`]): the chain
 //!   `x_{k+1} ~ N(x_k - (t_k - t_{k+1}) u(x_k, t_{k+1}, t_k), σ²)`, its sampling, the
 //!   log-probability and entropy of stored chains.
-//! - [`Trainer`]: AdamW on the objective; [`save_weights`] / [`load_weights`]; [`toy`]:
+//! - [`Trainer`]: AdamW on the objective (any [`Objective`]; the baselines bring theirs); [`save_weights`] / [`load_weights`]; [`toy`]:
 //!   MeanFlow against flow matching on eight Gaussians; [`sliced_wasserstein`].
 //!
 //! Any network implementing [`VelocityModel`] works with the objective, the samplers and
@@ -99,7 +99,7 @@ pub use metrics::sliced_wasserstein;
 pub use mlp::{MlpVelocity, MlpVelocityConfig};
 pub use model::{ModelShape, VelocityModel};
 pub use objective::{
-    AdaptiveWeight, Diagnostics, ErrorReduction, MeanFlow, MeanFlowConfig, MeanFlowLoss,
+    AdaptiveWeight, Diagnostics, ErrorReduction, MeanFlow, MeanFlowConfig, MeanFlowLoss, Objective,
     TimeDistribution, TimeSamples,
 };
 pub use sampler::{Sampler, time_grid};

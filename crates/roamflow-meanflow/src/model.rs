@@ -118,6 +118,25 @@ pub trait VelocityModel: Module {
     }
 }
 
+/// Checks a request for `candidates` samples under `cond: [B, C]` (at least one
+/// candidate, a non-empty batch of the model's width, finite values); returns `B`.
+pub fn check_condition(shape: ModelShape, cond: &Tensor<2>, candidates: usize) -> Result<usize> {
+    if candidates == 0 {
+        return Err(MeanFlowError::config("candidates", "must be >= 1"));
+    }
+    check_dims("cond", cond, [None, Some(shape.cond_dim)])?;
+    let b = cond.dims()[0];
+    if b == 0 {
+        return Err(MeanFlowError::shape(
+            "cond",
+            "a batch of at least one",
+            &cond.dims(),
+        ));
+    }
+    crate::util::check_finite("cond", cond)?;
+    Ok(b)
+}
+
 /// Checks `z: [B, T, D]`, `r, t: [B]`, `cond: [B, C]` against `shape`; returns `B`.
 pub fn check_inputs(
     shape: ModelShape,

@@ -200,7 +200,10 @@ impl TimeSamples {
     }
 }
 
-/// The loss of one batch, as tensors (the loss keeps its autodiff graph).
+/// The loss of one batch, as tensors (the loss keeps its autodiff graph). Every
+/// [`Objective`] returns one; an objective without a `(r, t)` sampler reports
+/// `share_r_neq_t = 0`, and `mean_abs_target` is the mean magnitude of whatever it regresses
+/// onto.
 #[derive(Clone, Debug)]
 pub struct MeanFlowLoss {
     /// The weighted loss, one element; call `backward()` on it.
@@ -245,6 +248,35 @@ impl MeanFlowLoss {
             mean_abs_target: values[2] as f64,
             share_r_neq_t: self.share_r_neq_t,
         })
+    }
+}
+
+/// A training objective for a [`VelocityModel`]: the loss of one batch of data under its
+/// conditions, drawing whatever noise and times it needs from `rng`. [`MeanFlow`] is one;
+/// the baselines' objectives (DDPM's noise prediction, flow matching) are others, so that
+/// one [`Trainer`](crate::Trainer) trains them all.
+pub trait Objective {
+    /// The loss of `x: [B, T, D]` under `cond: [B, C]` (bad shapes and non-finite inputs
+    /// are errors). The loss keeps its autodiff graph when the model is on an autodiff
+    /// device.
+    fn loss<M: VelocityModel>(
+        &self,
+        model: &M,
+        x: Tensor<3>,
+        cond: Tensor<2>,
+        rng: &mut impl Rng,
+    ) -> Result<MeanFlowLoss>;
+}
+
+impl Objective for MeanFlow {
+    fn loss<M: VelocityModel>(
+        &self,
+        model: &M,
+        x: Tensor<3>,
+        cond: Tensor<2>,
+        rng: &mut impl Rng,
+    ) -> Result<MeanFlowLoss> {
+        MeanFlow::loss(self, model, x, cond, rng)
     }
 }
 

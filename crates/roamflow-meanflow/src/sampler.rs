@@ -18,7 +18,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{MeanFlowError, Result};
-use crate::model::VelocityModel;
+use crate::model::{VelocityModel, check_condition};
 use crate::util::{check_dims, check_finite, randn};
 
 /// A deterministic sampler with its number of steps.
@@ -156,21 +156,9 @@ impl Sampler {
         candidates: usize,
         rng: &mut impl Rng,
     ) -> Result<Tensor<4>> {
-        if candidates == 0 {
-            return Err(MeanFlowError::config("candidates", "must be >= 1"));
-        }
         self.validate()?;
         let shape = model.shape();
-        check_dims("cond", &cond, [None, Some(shape.cond_dim)])?;
-        let b = cond.dims()[0];
-        if b == 0 {
-            return Err(MeanFlowError::shape(
-                "cond",
-                "a batch of at least one",
-                &cond.dims(),
-            ));
-        }
-        check_finite("cond", &cond)?;
+        let b = check_condition(shape, &cond, candidates)?;
         let n = b * candidates;
         let noise = randn(rng, [n, shape.horizon, shape.action_dim], &cond.device());
         let out = self.run_unchecked(model, noise, cond, candidates);

@@ -63,6 +63,36 @@ impl EightGaussians {
     }
 }
 
+/// Checks a toy set-up: a 2-D unconditional model of horizon 1, a non-empty budget and a
+/// valid data distribution (shared with the baselines' version of this comparison).
+pub fn check_setup(
+    model: &MlpVelocityConfig,
+    data: &EightGaussians,
+    train_steps: usize,
+    batch_size: usize,
+    eval_samples: usize,
+) -> Result<()> {
+    if model.horizon != 1 || model.action_dim != 2 || model.cond_dim != 0 {
+        return Err(MeanFlowError::config(
+            "model",
+            "the toy model must have horizon 1, action_dim 2 and cond_dim 0",
+        ));
+    }
+    if train_steps == 0 || batch_size == 0 || eval_samples == 0 {
+        return Err(MeanFlowError::config(
+            "train_steps/batch_size/eval_samples",
+            "must all be >= 1",
+        ));
+    }
+    if data.modes == 0 || !(data.std >= 0.0 && data.radius.is_finite()) {
+        return Err(MeanFlowError::config(
+            "data",
+            "needs >= 1 mode and a finite size",
+        ));
+    }
+    model.validate()
+}
+
 /// Configuration of the comparison.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -130,25 +160,13 @@ impl ToyConfig {
 
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
-        if self.model.horizon != 1 || self.model.action_dim != 2 || self.model.cond_dim != 0 {
-            return Err(MeanFlowError::config(
-                "model",
-                "the toy model must have horizon 1, action_dim 2 and cond_dim 0",
-            ));
-        }
-        if self.train_steps == 0 || self.batch_size == 0 || self.eval_samples == 0 {
-            return Err(MeanFlowError::config(
-                "train_steps/batch_size/eval_samples",
-                "must all be >= 1",
-            ));
-        }
-        if self.data.modes == 0 || !(self.data.std >= 0.0 && self.data.radius.is_finite()) {
-            return Err(MeanFlowError::config(
-                "data",
-                "needs >= 1 mode and a finite size",
-            ));
-        }
-        self.model.validate()?;
+        check_setup(
+            &self.model,
+            &self.data,
+            self.train_steps,
+            self.batch_size,
+            self.eval_samples,
+        )?;
         self.meanflow.validate()?;
         self.trainer.validate()
     }

@@ -1,4 +1,5 @@
-//! A minimal training loop for the MeanFlow objective: AdamW over any [`VelocityModel`].
+//! A minimal training loop: AdamW over any [`VelocityModel`] on any [`Objective`] (the
+//! MeanFlow objective by default).
 
 use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
@@ -9,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{MeanFlowError, Result};
 use crate::model::VelocityModel;
-use crate::objective::{Diagnostics, MeanFlow};
+use crate::objective::{Diagnostics, MeanFlow, Objective};
 
 /// Optimiser settings of a [`Trainer`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -63,23 +64,23 @@ impl TrainerConfig {
     }
 }
 
-/// Trains a velocity model with the MeanFlow objective.
+/// Trains a velocity model with an [`Objective`] (by default [`MeanFlow`]).
 ///
 /// The model must live on an autodiff device (`Device::flex().autodiff()`); its noise and
 /// time draws come from an RNG seeded by [`TrainerConfig::seed`], so the same seed, model
 /// and batches give the same training curve.
-pub struct Trainer<M: VelocityModel> {
+pub struct Trainer<M: VelocityModel, O: Objective = MeanFlow> {
     model: Option<M>,
     optimizer: ModuleOptimizer,
-    objective: MeanFlow,
+    objective: O,
     learning_rate: f64,
     rng: ChaCha8Rng,
     steps: usize,
 }
 
-impl<M: VelocityModel> Trainer<M> {
+impl<M: VelocityModel, O: Objective> Trainer<M, O> {
     /// A trainer for `model` (on an autodiff device).
-    pub fn new(model: M, objective: MeanFlow, config: TrainerConfig) -> Result<Self> {
+    pub fn new(model: M, objective: O, config: TrainerConfig) -> Result<Self> {
         config.validate()?;
         if !model.devices().iter().all(|d| d.is_autodiff()) {
             return Err(MeanFlowError::config(
@@ -136,7 +137,7 @@ impl<M: VelocityModel> Trainer<M> {
     }
 
     /// The objective.
-    pub fn objective(&self) -> &MeanFlow {
+    pub fn objective(&self) -> &O {
         &self.objective
     }
 

@@ -31,7 +31,7 @@ pub fn randn<const D: usize>(rng: &mut impl Rng, shape: [usize; D], device: &Dev
 }
 
 /// A tensor from host values (`values.len()` must equal the product of `shape`).
-pub(crate) fn tensor_from<const D: usize>(
+pub fn tensor_from<const D: usize>(
     values: Vec<f32>,
     shape: [usize; D],
     device: &Device,
@@ -48,7 +48,7 @@ pub fn to_vec<const D: usize>(tensor: Tensor<D>) -> Result<Vec<f32>> {
 }
 
 /// Checks that `tensor` has exactly `expected` dims (`None` = any size).
-pub(crate) fn check_dims<const D: usize>(
+pub fn check_dims<const D: usize>(
     what: &str,
     tensor: &Tensor<D>,
     expected: [Option<usize>; D],
@@ -79,7 +79,7 @@ pub(crate) fn check_dims<const D: usize>(
 }
 
 /// Fails when `tensor` holds NaN or infinite values (one small reduction and a host read).
-pub(crate) fn check_finite<const D: usize>(what: &str, tensor: &Tensor<D>) -> Result<()> {
+pub fn check_finite<const D: usize>(what: &str, tensor: &Tensor<D>) -> Result<()> {
     let finite = tensor
         .clone()
         .is_finite()
@@ -100,6 +100,11 @@ pub fn repeat_rows(cond: Tensor<2>, n: usize) -> Tensor<2> {
     let [b, c] = cond.dims();
     if n == 1 {
         return cond;
+    }
+    if c == 0 {
+        // An unconditional model's empty condition (burn's unsqueeze fails on a zero-width
+        // tensor).
+        return Tensor::zeros([b * n, 0], &cond.device());
     }
     cond.unsqueeze_dim::<3>(1)
         .repeat_dim(1, n)

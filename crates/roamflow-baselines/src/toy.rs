@@ -1,0 +1,278 @@
+//! Every generator on eight Gaussians, at the same training budget: the toy problem of
+//! `roamflow_meanflow::toy` (the same data, the same network, the same optimizer and data
+//! batches), with NoMaD's DDPM and FlowNav's flow matching beside MeanFlow, each sampled
+//! at its own step count and at one step.
+//!
+//! Quality is the sliced Wasserstein-2 distance to held-out data; two independent data
+//! sets of the same size give the floor.
+
+use burn::module::Module as _;
+use burn::tensor::{Device, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use roamflow_meanflow::toy::{EightGaussians, check_setup};
+use roamflow_meanflow::util::{tensor_from, to_vec};
+use roamflow_meanflow::{
+    MeanFlowConfig, MlpVelocity, MlpVelocityConfig, Trainer, TrainerConfig, sliced_wasserstein,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::ddpm::{DdpmConfig, DdpmSampler};
+use crate::error::Result;
+use crate::flow_matching::{FlowMatching, FlowMatchingConfig};
+use crate::generator::{AnyGenerator, Generator, GeneratorConfig, MeanFlowGenerator};
+
+/// Configuration of the comparison.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GeneratorToyConfig {
+    /// The data.
+    pub data: EightGaussians,
+    /// The network every generator trains (horizon 1, 2 dims, no condition).
+    pub model: MlpVelocityConfig,
+    /// Optimizer (learning rate 1e-3).
+    pub trainer: TrainerConfig,
+    /// Training steps of each generator.
+    pub train_steps: usize,
+    /// Batch size.
+    pub batch_size: usize,
+    /// Samples drawn for each evaluation (and held-out data points).
+    pub eval_samples: usize,
+    /// Random projections of the sliced Wasserstein distance.
+    pub projections: usize,
+    /// Seed of the data, the noise and the projections.
+    pub seed: u64,
+}
+
+impl Default for GeneratorToyConfig {
+    fn default() -> Self {
+        Self {
+            data: EightGaussians::default(),
+            model: MlpVelocityConfig::default(),
+            trainer: TrainerConfig {
+                learning_rate: 1e-3,
+                ..TrainerConfig::default()
+            },
+            train_steps: 3000,
+            batch_size: 256,
+            eval_samples: 5000,
+            projections: 128,
+            seed: 0,
+        }
+    }
+}
+
+impl GeneratorToyConfig {
+    /// A budget of seconds per generator, for tests.
+    pub fn tiny() -> Self {
+        Self {
+            model: MlpVelocityConfig {
+                hidden: vec![64, 64, 64],
+                ..MlpVelocityConfig::default()
+            },
+            train_steps: 800,
+            batch_size: 128,
+            eval_samples: 1000,
+            projections: 64,
+            ..Self::default()
+        }
+    }
+
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        check_setup(
+            &self.model,
+            &self.data,
+            self.train_steps,
+            self.batch_size,
+            self.eval_samples,
+        )?;
+        Ok(self.trainer.validate()?)
+    }
+
+    /// The generators compared, as trained: MeanFlow, DDPM (NoMaD's schedule, its clean
+    /// estimates clipped to `[-2.5, 2.5]`, the toy's data range (radius 2 plus five standard
+    /// deviations), as NoMaD clips to its normalized `[-1, 1]`), flow matching.
+    pub fn generators() -> Vec<(&'static str, GeneratorConfig)> {
+        vec![
+            (
+                "MeanFlow",
+                GeneratorConfig::MeanFlow {
+                    objective: MeanFlowConfig::default(),
+                    steps: 1,
+                },
+            ),
+            (
+                "DDPM",
+                GeneratorConfig::Ddpm(DdpmConfig {
+                    clip_sample: Some(2.5),
+                    ..DdpmConfig::default()
+                }),
+            ),
+            (
+                "FlowMatching",
+                GeneratorConfig::FlowMatching(FlowMatchingConfig::default()),
+            ),
+        ]
+    }
+}
+
+/// One trained generator sampled one way.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GeneratorToyRow {
+    /// The generator as trained ("MeanFlow", "DDPM", "FlowMatching").
+    pub generator: String,
+    /// How it was sampled, for example "ancestral, 10 steps".
+    pub sampler: String,
+    /// Network passes per sample.
+    pub passes: usize,
+    /// Sliced Wasserstein-2 distance to held-out data.
+    pub distance: f64,
+}
+
+/// The comparison's outcome.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GeneratorToyReport {
+    /// Every generator at every sampler.
+    pub rows: Vec<GeneratorToyRow>,
+    /// Distance between the held-out data and a fresh draw of the same size (the floor).
+    pub data_vs_data: f64,
+    /// Seconds of training, per generator in the order of [`GeneratorToyReport::rows`]'
+    /// generators.
+    pub train_seconds: Vec<(String, f64)>,
+}
+
+impl GeneratorToyReport {
+    /// The distance of `generator` sampled with `passes` network passes.
+    pub fn distance(&self, generator: &str, passes: usize) -> Option<f64> {
+        self.rows
+            .iter()
+            .find(|r| r.generator == generator && r.passes == passes)
+            .map(|r| r.distance)
+    }
+
+    /// A text table.
+    pub fn table(&self) -> String {
+        let mut s = String::from("generator     sampler                  passes  sliced W2\n");
+        for r in &self.rows {
+            s.push_str(&format!(
+                "{:<13} {:<24} {:>6}  {:.4}\n",
+                r.generator, r.sampler, r.passes, r.distance
+            ));
+        }
+        s.push_str(&format!(
+            "{:<13} {:<24} {:>6}  {:.4}\n",
+            "(data)", "held-out vs fresh", "", self.data_vs_data
+        ));
+        s
+    }
+}
+
+/// Trains every generator of [`GeneratorToyConfig::generators`] on the same data stream and
+/// evaluates each at its own step count and at one step; `progress(generator, step, loss)`
+/// is called every 100 steps.
+pub fn compare_generators(
+    config: &GeneratorToyConfig,
+    device: &Device,
+    progress: &mut dyn FnMut(&str, usize, f64),
+) -> Result<GeneratorToyReport> {
+    config.validate()?;
+    let device = device.clone().without_autodiff();
+    let mut eval_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0xE7A1);
+    let held_out = config.data.sample(config.eval_samples, &mut eval_rng);
+    let fresh = config.data.sample(config.eval_samples, &mut eval_rng);
+    let data_vs_data = sliced_wasserstein(&fresh, &held_out, 2, config.projections, config.seed)?;
+
+    let mut rows = Vec::new();
+    let mut train_seconds = Vec::new();
+    for (name, generator) in GeneratorToyConfig::generators() {
+        let generator = generator.build()?;
+        let start = std::time::Instant::now();
+        let model = train(config, generator.clone(), name, &device, progress)?;
+        train_seconds.push((name.to_string(), start.elapsed().as_secs_f64()));
+        for (sampler, sampled) in samplers(&generator)? {
+            let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5EED);
+            let cond = Tensor::<2>::zeros([1, 0], &device);
+            let samples = sampled.generate(&model, cond, config.eval_samples, &mut rng)?;
+            let samples = to_vec(samples)?;
+            rows.push(GeneratorToyRow {
+                generator: name.to_string(),
+                sampler,
+                passes: sampled.network_passes(),
+                distance: sliced_wasserstein(
+                    &samples,
+                    &held_out,
+                    2,
+                    config.projections,
+                    config.seed,
+                )?,
+            });
+        }
+    }
+    Ok(GeneratorToyReport {
+        rows,
+        data_vs_data,
+        train_seconds,
+    })
+}
+
+/// The samplers a trained generator is evaluated with: its own, and one step.
+fn samplers(generator: &AnyGenerator) -> Result<Vec<(String, AnyGenerator)>> {
+    Ok(match generator {
+        AnyGenerator::MeanFlow(g) => vec![
+            ("MeanFlow, 1 step".into(), generator.clone()),
+            (
+                "MeanFlow, 2 steps".into(),
+                AnyGenerator::MeanFlow(MeanFlowGenerator::new(g.config().clone(), 2)?),
+            ),
+        ],
+        AnyGenerator::Ddpm(g) => {
+            let k = g.schedule().steps();
+            vec![
+                (format!("ancestral, {k} steps"), generator.clone()),
+                (
+                    format!("DDIM, {k} steps"),
+                    AnyGenerator::Ddpm(g.with_sampler(DdpmSampler::Ddim { steps: k })?),
+                ),
+                (
+                    "DDIM, 1 step".into(),
+                    AnyGenerator::Ddpm(g.with_sampler(DdpmSampler::Ddim { steps: 1 })?),
+                ),
+            ]
+        }
+        AnyGenerator::FlowMatching(g) => vec![
+            (
+                format!("Euler, {} steps", g.config().steps),
+                generator.clone(),
+            ),
+            (
+                "Euler, 1 step".into(),
+                AnyGenerator::FlowMatching(FlowMatching::new(FlowMatchingConfig { steps: 1 })?),
+            ),
+        ],
+    })
+}
+
+fn train(
+    config: &GeneratorToyConfig,
+    generator: AnyGenerator,
+    name: &str,
+    device: &Device,
+    progress: &mut dyn FnMut(&str, usize, f64),
+) -> Result<MlpVelocity> {
+    let ad = device.clone().autodiff();
+    let model = config.model.init(&ad)?;
+    let mut trainer = Trainer::new(model, generator, config.trainer.clone())?;
+    // The same data stream for every generator.
+    let mut data_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0xDA7A);
+    let b = config.batch_size;
+    let cond = Tensor::<2>::zeros([b, 0], &ad);
+    for step in 1..=config.train_steps {
+        let x = tensor_from(config.data.sample(b, &mut data_rng), [b, 1, 2], &ad);
+        let diagnostics = trainer.step(x, cond.clone())?;
+        if step % 100 == 0 || step == config.train_steps {
+            progress(name, step, diagnostics.loss);
+        }
+    }
+    Ok(trainer.into_model().valid())
+}
