@@ -7,9 +7,9 @@
 //! Sampling from `z ~ N(0, I)` at level `K`:
 //! - [`DdpmSampler::Ancestral`]: all `K` reverse steps of DDPM with the posterior variance
 //!   (diffusers' `fixed_small`), NoMaD's deployment (`K = 10`, 10 network passes);
-//! - [`DdpmSampler::Ddim`]: deterministic DDIM jumps (η = 0) over `S <= K` levels
-//!   ([`NoiseSchedule::levels`]); the teacher of progressive distillation and the
-//!   few-step reference.
+//! - [`DdpmSampler::Ddim`]: deterministic DDIM jumps (η = 0) over `S <= K` evenly spaced
+//!   levels ([`NoiseSchedule::levels`]), the few-step reference, or over given levels
+//!   ([`DdpmSampler::DdimLevels`]: the nested grids of progressive distillation).
 //!
 //! Each step estimates the clean sample `x̂ = (z - √(1 - ᾱ) ε̂) / √ᾱ` and, as NoMaD sets
 //! `clip_sample = True`, clips it to `[-clip, clip]` (its actions are normalized to
@@ -25,7 +25,7 @@ use crate::error::{BaselineError, Result};
 use crate::schedule::NoiseSchedule;
 
 /// How a [`Ddpm`] samples.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DdpmSampler {
     /// Every reverse step of the training schedule, with noise (NoMaD).
@@ -35,6 +35,34 @@ pub enum DdpmSampler {
         /// Network passes, `1 ..= K`.
         steps: usize,
     },
+    /// Deterministic DDIM through these levels: strictly decreasing from `K` to 0.
+    DdimLevels(Vec<usize>),
+}
+
+impl DdpmSampler {
+    /// The levels this sampler visits on `schedule`, from `K` to 0 (every level for the
+    /// ancestral sampler); an error for a grid that does not fit the schedule.
+    pub fn levels(&self, schedule: &NoiseSchedule) -> Result<Vec<usize>> {
+        match self {
+            Self::Ancestral => schedule.levels(schedule.steps()),
+            Self::Ddim { steps } => schedule.levels(*steps),
+            Self::DdimLevels(levels) => {
+                let k = schedule.steps();
+                let ok = levels.len() >= 2
+                    && levels.first() == Some(&k)
+                    && levels.last() == Some(&0)
+                    && levels.windows(2).all(|w| w[0] > w[1]);
+                if ok {
+                    Ok(levels.clone())
+                } else {
+                    Err(BaselineError::config(
+                        "sampler.levels",
+                        format!("must fall strictly from {k} to 0, got {levels:?}"),
+                    ))
+                }
+            }
+        }
+    }
 }
 
 /// Settings of NoMaD's DDPM.
@@ -80,9 +108,7 @@ impl Ddpm {
                 format!("must be positive and finite, got {c}"),
             ));
         }
-        if let DdpmSampler::Ddim { steps } = config.sampler {
-            schedule.levels(steps)?;
-        }
+        config.sampler.levels(&schedule)?;
         Ok(Self { config, schedule })
     }
 
@@ -106,9 +132,10 @@ impl Ddpm {
 
     /// Network passes per sample.
     pub fn network_passes(&self) -> usize {
-        match self.config.sampler {
+        match &self.config.sampler {
             DdpmSampler::Ancestral => self.schedule.steps(),
-            DdpmSampler::Ddim { steps } => steps,
+            DdpmSampler::Ddim { steps } => *steps,
+            DdpmSampler::DdimLevels(levels) => levels.len() - 1,
         }
     }
 
@@ -192,7 +219,7 @@ impl Ddpm {
         candidates: usize,
         rng: &mut impl Rng,
     ) -> Result<Tensor<3>> {
-        match self.config.sampler {
+        match &self.config.sampler {
             DdpmSampler::Ancestral => {
                 for level in (1..=self.schedule.steps()).rev() {
                     let noise = if level > 1 {
@@ -203,8 +230,8 @@ impl Ddpm {
                     z = self.ancestral_step(model, z, level, cond.clone(), candidates, noise);
                 }
             }
-            DdpmSampler::Ddim { steps } => {
-                let levels = self.schedule.levels(steps)?;
+            sampler => {
+                let levels = sampler.levels(&self.schedule)?;
                 for w in levels.windows(2) {
                     z = self.ddim_step(model, z, w[0], w[1], cond.clone(), candidates);
                 }

@@ -9,7 +9,11 @@
 //!   with 10 timesteps ([`NoiseSchedule`]), 10 ancestral steps at inference, or DDIM over
 //!   fewer ([`DdpmSampler`]);
 //! - [`FlowMatching`]: FlowNav's conditional flow matching on straight paths, 9 Euler steps;
-//! - [`MeanFlowGenerator`]: RoamFlow's MeanFlow, one step, behind the same trait.
+//! - [`MeanFlowGenerator`]: RoamFlow's MeanFlow, one step, behind the same trait;
+//! - the distilled students ([`distill`]): [`ProgressiveDistillation`] of a DDPM teacher
+//!   (NoMaD + distillation, nested DDIM grids 10 → 5 → 3 → 2 → 1) and
+//!   [`OneStepDistillation`] of a flow-matching teacher (FlowNav + distillation; a
+//!   regression onto the teacher's ODE solution, not the paper's score distillation).
 //!
 //! Every generator is a training [`Objective`](roamflow_meanflow::Objective) (so
 //! [`roamflow_meanflow::Trainer`] trains any of them) and a sampler ([`Generator`]).
@@ -18,9 +22,8 @@
 //! (data at `t = 0`, noise at `t = 1`); DDPM's timestep `k` enters the network as
 //! `t = r = k / K`.
 //!
-//! Not built yet (the baselines issue): the distilled students, NaviDiffusor's cost
-//! guidance, NaviBridger's bridge and NavDP's critic, and the policy, trainer and harness
-//! wiring in the root package.
+//! Not built yet (the baselines issue): NaviDiffusor's cost guidance, NaviBridger's bridge
+//! and NavDP's critic, and the policy, trainer and harness wiring in the root package.
 //!
 //! ## Example
 //!
@@ -57,6 +60,7 @@
 #![warn(missing_docs)]
 
 pub mod ddpm;
+pub mod distill;
 pub mod error;
 pub mod flow_matching;
 pub mod generator;
@@ -64,6 +68,7 @@ pub mod schedule;
 pub mod toy;
 
 pub use ddpm::{Ddpm, DdpmConfig, DdpmSampler};
+pub use distill::{OneStepDistillation, ProgressiveDistillation, halve_levels, progressive_rounds};
 pub use error::{BaselineError, Result};
 pub use flow_matching::{FlowMatching, FlowMatchingConfig};
 pub use generator::{AnyGenerator, Generator, GeneratorConfig, GeneratorKind, MeanFlowGenerator};

@@ -1,7 +1,9 @@
 //! Every generator on eight Gaussians, at the same training budget: the toy problem of
 //! `roamflow_meanflow::toy` (the same data, the same network, the same optimizer and data
 //! batches), with NoMaD's DDPM and FlowNav's flow matching beside MeanFlow, each sampled
-//! at its own step count and at one step.
+//! at its own step count and at one step, and the distilled students of the two baselines
+//! (progressive distillation of DDPM down to one step, one-step distillation of flow
+//! matching; [`crate::distill`]) beside their teachers at the students' step counts.
 //!
 //! Quality is the sliced Wasserstein-2 distance to held-out data; two independent data
 //! sets of the same size give the floor.
@@ -10,6 +12,7 @@ use burn::module::Module as _;
 use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use roamflow_meanflow::Objective;
 use roamflow_meanflow::toy::{EightGaussians, check_setup};
 use roamflow_meanflow::util::{tensor_from, to_vec};
 use roamflow_meanflow::{
@@ -18,7 +21,8 @@ use roamflow_meanflow::{
 use serde::{Deserialize, Serialize};
 
 use crate::ddpm::{DdpmConfig, DdpmSampler};
-use crate::error::Result;
+use crate::distill::{OneStepDistillation, ProgressiveDistillation, progressive_rounds};
+use crate::error::{BaselineError, Result};
 use crate::flow_matching::{FlowMatching, FlowMatchingConfig};
 use crate::generator::{AnyGenerator, Generator, GeneratorConfig, MeanFlowGenerator};
 
@@ -34,6 +38,11 @@ pub struct GeneratorToyConfig {
     pub trainer: TrainerConfig,
     /// Training steps of each generator.
     pub train_steps: usize,
+    /// Training steps of each distillation round (each student).
+    pub distill_steps: usize,
+    /// Network passes of the last progressive-distillation student (the rounds halve the
+    /// teacher's 10 down to this).
+    pub distill_to: usize,
     /// Batch size.
     pub batch_size: usize,
     /// Samples drawn for each evaluation (and held-out data points).
@@ -54,6 +63,8 @@ impl Default for GeneratorToyConfig {
                 ..TrainerConfig::default()
             },
             train_steps: 3000,
+            distill_steps: 1500,
+            distill_to: 1,
             batch_size: 256,
             eval_samples: 5000,
             projections: 128,
@@ -71,6 +82,7 @@ impl GeneratorToyConfig {
                 ..MlpVelocityConfig::default()
             },
             train_steps: 800,
+            distill_steps: 400,
             batch_size: 128,
             eval_samples: 1000,
             projections: 64,
@@ -87,6 +99,9 @@ impl GeneratorToyConfig {
             self.batch_size,
             self.eval_samples,
         )?;
+        if self.distill_steps == 0 {
+            return Err(BaselineError::config("distill_steps", "must be >= 1"));
+        }
         Ok(self.trainer.validate()?)
     }
 
@@ -185,28 +200,97 @@ pub fn compare_generators(
 
     let mut rows = Vec::new();
     let mut train_seconds = Vec::new();
+    let evaluate = |generator: &AnyGenerator, model: &MlpVelocity| -> Result<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5EED);
+        let cond = Tensor::<2>::zeros([1, 0], &device);
+        let samples = to_vec(generator.generate(model, cond, config.eval_samples, &mut rng)?)?;
+        Ok(sliced_wasserstein(
+            &samples,
+            &held_out,
+            2,
+            config.projections,
+            config.seed,
+        )?)
+    };
     for (name, generator) in GeneratorToyConfig::generators() {
         let generator = generator.build()?;
         let start = std::time::Instant::now();
-        let model = train(config, generator.clone(), name, &device, progress)?;
+        let initial = config.model.init(&device.clone().autodiff())?;
+        let trained = train(
+            config,
+            initial,
+            generator.clone(),
+            config.train_steps,
+            name,
+            progress,
+        )?;
         train_seconds.push((name.to_string(), start.elapsed().as_secs_f64()));
-        for (sampler, sampled) in samplers(&generator)? {
-            let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5EED);
-            let cond = Tensor::<2>::zeros([1, 0], &device);
-            let samples = sampled.generate(&model, cond, config.eval_samples, &mut rng)?;
-            let samples = to_vec(samples)?;
+        let model = trained.clone().valid();
+        for (sampler, sampled) in samplers(&generator, config)? {
             rows.push(GeneratorToyRow {
                 generator: name.to_string(),
                 sampler,
                 passes: sampled.network_passes(),
-                distance: sliced_wasserstein(
-                    &samples,
-                    &held_out,
-                    2,
-                    config.projections,
-                    config.seed,
-                )?,
+                distance: evaluate(&sampled, &model)?,
             });
+        }
+        // The distilled students, each from its teacher's weights.
+        match &generator {
+            AnyGenerator::Ddpm(ddpm) => {
+                let label = format!("{name} distilled");
+                let start = std::time::Instant::now();
+                let k = ddpm.schedule().steps();
+                let (mut teacher, mut teacher_levels) = (trained, ddpm.schedule().levels(k)?);
+                for levels in progressive_rounds(ddpm.schedule(), k, config.distill_to)? {
+                    let steps = levels.len() - 1;
+                    let round = ProgressiveDistillation::new(
+                        ddpm,
+                        teacher.clone().valid(),
+                        teacher_levels,
+                    )?;
+                    let student_generator = AnyGenerator::Ddpm(round.student()?);
+                    let student = train(
+                        config,
+                        teacher,
+                        round,
+                        config.distill_steps,
+                        &label,
+                        progress,
+                    )?;
+                    rows.push(GeneratorToyRow {
+                        generator: label.clone(),
+                        sampler: format!("DDIM, {steps} steps"),
+                        passes: steps,
+                        distance: evaluate(&student_generator, &student.clone().valid())?,
+                    });
+                    (teacher, teacher_levels) = (student, levels);
+                }
+                train_seconds.push((label, start.elapsed().as_secs_f64()));
+            }
+            AnyGenerator::FlowMatching(fm) => {
+                let label = format!("{name} distilled");
+                let start = std::time::Instant::now();
+                let objective = OneStepDistillation::new(fm, trained.clone().valid())?;
+                let student = train(
+                    config,
+                    trained,
+                    objective,
+                    config.distill_steps,
+                    &label,
+                    progress,
+                )?;
+                train_seconds.push((label.clone(), start.elapsed().as_secs_f64()));
+                rows.push(GeneratorToyRow {
+                    generator: label,
+                    sampler: "Euler, 1 step".into(),
+                    passes: 1,
+                    distance: evaluate(
+                        &AnyGenerator::FlowMatching(OneStepDistillation::<MlpVelocity>::student()),
+                        &student.valid(),
+                    )?,
+                });
+            }
+            AnyGenerator::MeanFlow(_) => {}
         }
     }
     Ok(GeneratorToyReport {
@@ -217,7 +301,10 @@ pub fn compare_generators(
 }
 
 /// The samplers a trained generator is evaluated with: its own, and one step.
-fn samplers(generator: &AnyGenerator) -> Result<Vec<(String, AnyGenerator)>> {
+fn samplers(
+    generator: &AnyGenerator,
+    config: &GeneratorToyConfig,
+) -> Result<Vec<(String, AnyGenerator)>> {
     Ok(match generator {
         AnyGenerator::MeanFlow(g) => vec![
             ("MeanFlow, 1 step".into(), generator.clone()),
@@ -227,18 +314,22 @@ fn samplers(generator: &AnyGenerator) -> Result<Vec<(String, AnyGenerator)>> {
             ),
         ],
         AnyGenerator::Ddpm(g) => {
+            // Its own sampler, DDIM over every step, and DDIM at each distilled student's
+            // step count (the teacher at the student's budget).
             let k = g.schedule().steps();
-            vec![
-                (format!("ancestral, {k} steps"), generator.clone()),
-                (
-                    format!("DDIM, {k} steps"),
-                    AnyGenerator::Ddpm(g.with_sampler(DdpmSampler::Ddim { steps: k })?),
-                ),
-                (
-                    "DDIM, 1 step".into(),
-                    AnyGenerator::Ddpm(g.with_sampler(DdpmSampler::Ddim { steps: 1 })?),
-                ),
-            ]
+            let mut out = vec![(format!("ancestral, {k} steps"), generator.clone())];
+            let grids = std::iter::once(g.schedule().levels(k)?).chain(progressive_rounds(
+                g.schedule(),
+                k,
+                config.distill_to,
+            )?);
+            for levels in grids {
+                out.push((
+                    format!("DDIM, {} steps", levels.len() - 1),
+                    AnyGenerator::Ddpm(g.with_sampler(DdpmSampler::DdimLevels(levels))?),
+                ));
+            }
+            out
         }
         AnyGenerator::FlowMatching(g) => vec![
             (
@@ -253,26 +344,30 @@ fn samplers(generator: &AnyGenerator) -> Result<Vec<(String, AnyGenerator)>> {
     })
 }
 
-fn train(
+fn train<O: Objective>(
     config: &GeneratorToyConfig,
-    generator: AnyGenerator,
+    model: MlpVelocity,
+    objective: O,
+    steps: usize,
     name: &str,
-    device: &Device,
     progress: &mut dyn FnMut(&str, usize, f64),
 ) -> Result<MlpVelocity> {
-    let ad = device.clone().autodiff();
-    let model = config.model.init(&ad)?;
-    let mut trainer = Trainer::new(model, generator, config.trainer.clone())?;
+    let ad = model
+        .devices()
+        .into_iter()
+        .next()
+        .ok_or_else(|| BaselineError::config("model", "has no parameters"))?;
+    let mut trainer = Trainer::new(model, objective, config.trainer.clone())?;
     // The same data stream for every generator.
     let mut data_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0xDA7A);
     let b = config.batch_size;
     let cond = Tensor::<2>::zeros([b, 0], &ad);
-    for step in 1..=config.train_steps {
+    for step in 1..=steps {
         let x = tensor_from(config.data.sample(b, &mut data_rng), [b, 1, 2], &ad);
         let diagnostics = trainer.step(x, cond.clone())?;
-        if step % 100 == 0 || step == config.train_steps {
+        if step % 100 == 0 || step == steps {
             progress(name, step, diagnostics.loss);
         }
     }
-    Ok(trainer.into_model().valid())
+    Ok(trainer.into_model())
 }

@@ -8,7 +8,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow_baselines::{
     BaselineError, Ddpm, DdpmConfig, DdpmSampler, FlowMatching, FlowMatchingConfig, Generator,
-    GeneratorConfig, GeneratorKind, NoiseSchedule,
+    GeneratorConfig, GeneratorKind, NoiseSchedule, OneStepDistillation, ProgressiveDistillation,
+    halve_levels, progressive_rounds,
 };
 use roamflow_meanflow::util::to_vec;
 use roamflow_meanflow::{
@@ -116,7 +117,7 @@ fn every_sampler_lands_on_the_point() {
         DdpmSampler::Ddim { steps: 1 },
     ] {
         let ddpm = Ddpm::new(DdpmConfig {
-            sampler,
+            sampler: sampler.clone(),
             ..DdpmConfig::default()
         })
         .unwrap();
@@ -267,4 +268,86 @@ fn training_is_deterministic_by_seed() {
         (losses, to_vec(samples).unwrap())
     };
     assert_eq!(run(), run());
+}
+
+#[test]
+fn distillation_targets_are_exact_for_an_exact_teacher() {
+    // The point mass's exact predictor is its own perfect student: every round's target
+    // is what it already predicts.
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let (x, cond) = point_batch(48);
+    let ddpm = Ddpm::new(DdpmConfig::default()).unwrap();
+    let oracle = PointOracle { ddpm_steps: 10 };
+    for teacher_levels in progressive_rounds(ddpm.schedule(), 10, 1)
+        .unwrap()
+        .into_iter()
+        .take(3)
+        .chain(std::iter::once((0..=10).rev().collect()))
+    {
+        let round = ProgressiveDistillation::new(
+            &ddpm,
+            PointOracle { ddpm_steps: 10 },
+            teacher_levels.clone(),
+        )
+        .unwrap();
+        let loss = round
+            .loss(&oracle, x.clone(), cond.clone(), &mut rng)
+            .unwrap()
+            .diagnostics()
+            .unwrap();
+        assert!(loss.mse < 1e-6, "{teacher_levels:?}: {}", loss.mse);
+        assert_eq!(round.student_levels(), halve_levels(&teacher_levels));
+    }
+    let fm = FlowMatching::new(FlowMatchingConfig::default()).unwrap();
+    let one_step = OneStepDistillation::new(&fm, PointOracle { ddpm_steps: 0 }).unwrap();
+    let loss = one_step
+        .loss(&PointOracle { ddpm_steps: 0 }, x, cond, &mut rng)
+        .unwrap()
+        .diagnostics()
+        .unwrap();
+    assert!(loss.mse < 1e-8, "one-step: {}", loss.mse);
+    // A one-step teacher has nothing to teach.
+    assert!(
+        ProgressiveDistillation::new(&ddpm, PointOracle { ddpm_steps: 10 }, vec![10, 0]).is_err()
+    );
+    assert!(
+        OneStepDistillation::new(
+            &OneStepDistillation::<PointOracle>::student(),
+            PointOracle { ddpm_steps: 0 }
+        )
+        .is_err()
+    );
+}
+
+#[test]
+fn progressive_grids_nest() {
+    let s = NoiseSchedule::squared_cosine(10).unwrap();
+    let rounds = progressive_rounds(&s, 10, 1).unwrap();
+    assert_eq!(
+        rounds,
+        vec![
+            vec![10, 8, 6, 4, 2, 0],
+            vec![10, 6, 2, 0],
+            vec![10, 2, 0],
+            vec![10, 0]
+        ]
+    );
+    // Each student's levels are a subset of its teacher's.
+    let mut teacher: Vec<usize> = (0..=10).rev().collect();
+    for student in &rounds {
+        assert!(student.iter().all(|l| teacher.contains(l)));
+        teacher = student.clone();
+    }
+    assert_eq!(
+        progressive_rounds(&s, 10, 5).unwrap(),
+        vec![vec![10, 8, 6, 4, 2, 0]]
+    );
+    assert!(progressive_rounds(&s, 10, 10).is_err() && progressive_rounds(&s, 10, 0).is_err());
+    // A grid that does not fall from K to 0 is refused.
+    for bad in [vec![9, 0], vec![10, 5], vec![10, 10, 0], vec![10]] {
+        assert!(
+            DdpmSampler::DdimLevels(bad.clone()).levels(&s).is_err(),
+            "{bad:?}"
+        );
+    }
 }

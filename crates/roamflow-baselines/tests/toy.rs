@@ -1,5 +1,6 @@
 //! Every generator on eight Gaussians at the same budget (seconds each): multi-step DDPM
-//! and flow matching beat their own one-step sampling, as their step counts should.
+//! and flow matching beat their own one-step sampling, as their step counts should, and the
+//! distilled students hold their teachers' quality at fewer steps.
 
 use burn::tensor::Device;
 use roamflow_baselines::toy::{GeneratorToyConfig, compare_generators};
@@ -29,6 +30,27 @@ fn multi_step_baselines_beat_their_one_step_versions() {
     assert!(
         mf1 < 0.6 * fm1,
         "MeanFlow 1 step {mf1} vs flow matching 1 step {fm1}"
+    );
+    // The distilled students against their teachers at the students' step counts. Measured
+    // with seeds 0 and 1: flow matching's one-step student 0.19-0.21 against the teacher's
+    // own one step 1.22-1.27 (and its 9 steps 0.18-0.21); DDPM's first round (5 steps)
+    // 0.28-0.31 against the teacher's 5-step DDIM 0.32. The later rounds are unstable at
+    // this budget (3 steps: 0.70-1.01 against the teacher's 0.39-0.43) and are not asserted.
+    let fm_student = d("FlowMatching distilled", 1);
+    assert!(
+        fm_student < 0.6 * fm1,
+        "one-step student {fm_student} vs teacher's one step {fm1}"
+    );
+    let ddim5 = report
+        .rows
+        .iter()
+        .find(|r| r.generator == "DDPM" && r.sampler == "DDIM, 5 steps")
+        .unwrap()
+        .distance;
+    let student5 = d("DDPM distilled", 5);
+    assert!(
+        student5 < 1.1 * ddim5,
+        "5-step student {student5} vs teacher's 5-step DDIM {ddim5}"
     );
     for r in &report.rows {
         assert!(
