@@ -31,6 +31,7 @@ use roamflow::cli::ScaleOrFile;
 use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
+use roamflow::policy::GeneratorMethod;
 use roamflow::stage1::{DistanceLabel, Stage1Config, Stage1Trainer};
 
 #[derive(Parser, Debug)]
@@ -97,6 +98,11 @@ struct Args {
     /// before 2026-12-19 did, instead of the pose distance that every other goal gets.
     #[arg(long)]
     temporal_distance_label: bool,
+    /// The generator to train on the policy's network: `roamflow` (MeanFlow, the
+    /// default), `nomad` (DDPM) or `flownav` (flow matching), each with its paper's
+    /// settings. With `--init` it must be the checkpoint's own.
+    #[arg(long)]
+    method: Option<GeneratorMethod>,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -149,6 +155,19 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             } else {
                 policy
             };
+            if let Some(method) = &args.method
+                && method.kind() != policy.config.method.kind()
+            {
+                return Err(format!(
+                    "--method {} asks for a {} generator, but {} holds a {} generator ({})",
+                    method.method_name(),
+                    method.kind(),
+                    path.display(),
+                    policy.config.method.kind(),
+                    policy.config.method.method_name()
+                )
+                .into());
+            }
             config.policy = policy.config.clone();
             Some(policy)
         }
@@ -157,6 +176,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 config.policy = config.policy.with_depth_scan(bins);
             }
             config.policy.encoder.goal_pose_head |= goal_pose.is_some();
+            if let Some(method) = &args.method {
+                config.policy.method = method.clone();
+            }
             None
         }
     };
@@ -184,11 +206,12 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             || args.max_goal_strides.is_some()
             || args.temporal_distance_label
             || args.init.is_some()
+            || args.method.is_some()
         {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
-                 --init, --goal-pose-weight, --final-goal-prob, --max-goal-strides and \
-                 --temporal-distance-label are ignored"
+                 --init, --method, --goal-pose-weight, --final-goal-prob, --max-goal-strides \
+                 and --temporal-distance-label are ignored"
             );
         }
         let mut t = Stage1Trainer::resume(&path, &train, val.as_ref(), &device)?;

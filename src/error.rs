@@ -12,6 +12,9 @@ pub enum Error {
     /// From the observation encoder.
     #[error(transparent)]
     Encoder(#[from] roamflow_encoder::EncoderError),
+    /// From the baselines' generators.
+    #[error(transparent)]
+    Baseline(#[from] roamflow_baselines::BaselineError),
     /// From the MeanFlow generator.
     #[error(transparent)]
     MeanFlow(#[from] roamflow_meanflow::MeanFlowError),

@@ -59,4 +59,4 @@ pub mod table;
 
 pub use device::{DeviceError, DeviceSpec};
 pub use error::{Error, Result};
-pub use policy::{Action, Observation, PolicyConfig, RoamFlowPolicy};
+pub use policy::{Action, GeneratorMethod, Observation, PolicyConfig, RoamFlowPolicy};

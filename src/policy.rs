@@ -30,10 +30,13 @@ use std::path::Path;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
+use roamflow_baselines::{
+    AnyGenerator, DdpmConfig, FlowMatchingConfig, Generator, GeneratorConfig, GeneratorKind,
+};
 use roamflow_encoder::preprocess::{depth_to_tensor, rgb_to_tensor};
 use roamflow_encoder::{EncoderConfig, EncoderInput, InferenceEncoder, ObservationEncoder};
 use roamflow_evaluator::{EvaluatorConfig, EvaluatorHead, select_best};
-use roamflow_meanflow::{ConditionalUnet1D, Sampler, UnetConfig};
+use roamflow_meanflow::{ConditionalUnet1D, MeanFlowConfig, UnetConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::actions::ActionSpace;
@@ -53,8 +56,13 @@ pub struct PolicyConfig {
     pub evaluator: EvaluatorConfig,
     /// Waypoint spacing and normalization.
     pub actions: ActionSpace,
-    /// MeanFlow steps at inference. Default 1 (one network pass).
+    /// MeanFlow steps at inference. Default 1 (one network pass). Used by
+    /// [`GeneratorMethod::MeanFlow`] only.
     pub sampler_steps: usize,
+    /// What the generator network is trained and sampled as: RoamFlow's MeanFlow (the
+    /// default, and what every checkpoint written before this field existed holds) or a
+    /// baseline's generator on the same network.
+    pub method: GeneratorMethod,
     /// Depth is divided by this many metres before the encoder (the camera's range).
     /// Default 10.
     pub max_depth_m: f32,
@@ -112,6 +120,7 @@ impl PolicyConfig {
             encoder,
             actions,
             sampler_steps: 1,
+            method: GeneratorMethod::MeanFlow,
             max_depth_m: 10.0,
             depth_scan: DepthScanConfig::default(),
         }
@@ -174,6 +183,9 @@ impl PolicyConfig {
         if self.sampler_steps == 0 {
             return Err(Error::config("sampler_steps", "must be >= 1"));
         }
+        self.method
+            .sampler(self.sampler_steps)
+            .map_err(|e| Error::config("method", e.to_string()))?;
         if !(self.max_depth_m.is_finite() && self.max_depth_m > 0.0) {
             return Err(Error::config("max_depth_m", "must be positive"));
         }
@@ -189,6 +201,88 @@ impl PolicyConfig {
             evaluator: self.evaluator.init(device)?,
             config: self.clone(),
         })
+    }
+}
+
+/// What a policy's generator network is: RoamFlow's MeanFlow, or one of the generators of
+/// the paper's baselines on the same network (`roamflow_baselines`). In a config file:
+/// `[policy.method]` with `kind = "mean-flow"`, `"ddpm"` or `"flow-matching"` and the
+/// generator's own settings.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum GeneratorMethod {
+    /// MeanFlow, [`PolicyConfig::sampler_steps`] jumps, trained with Stage I's MeanFlow
+    /// objective (RoamFlow).
+    #[default]
+    MeanFlow,
+    /// NoMaD's DDPM (noise prediction, 10 ancestral steps by default).
+    Ddpm(DdpmConfig),
+    /// FlowNav's conditional flow matching (9 Euler steps by default).
+    FlowMatching(FlowMatchingConfig),
+}
+
+impl GeneratorMethod {
+    /// The names [`FromStr`](std::str::FromStr) takes: the paper's methods.
+    pub const NAMES: &'static [&'static str] = &["roamflow", "nomad", "flownav"];
+
+    /// The generator family.
+    pub fn kind(&self) -> GeneratorKind {
+        match self {
+            Self::MeanFlow => GeneratorKind::MeanFlow,
+            Self::Ddpm(_) => GeneratorKind::Ddpm,
+            Self::FlowMatching(_) => GeneratorKind::FlowMatching,
+        }
+    }
+
+    /// The paper's name of the method whose generator this is.
+    pub fn method_name(&self) -> &'static str {
+        match self {
+            Self::MeanFlow => "roamflow",
+            Self::Ddpm(_) => "nomad",
+            Self::FlowMatching(_) => "flownav",
+        }
+    }
+
+    /// The generator as sampled at inference (MeanFlow with `meanflow_steps` jumps).
+    pub fn sampler(&self, meanflow_steps: usize) -> roamflow_baselines::Result<AnyGenerator> {
+        self.build(&MeanFlowConfig::default(), meanflow_steps)
+    }
+
+    /// The generator for training: MeanFlow's objective is `meanflow` (Stage I's).
+    pub fn build(
+        &self,
+        meanflow: &MeanFlowConfig,
+        meanflow_steps: usize,
+    ) -> roamflow_baselines::Result<AnyGenerator> {
+        match self {
+            Self::MeanFlow => GeneratorConfig::MeanFlow {
+                objective: meanflow.clone(),
+                steps: meanflow_steps,
+            },
+            Self::Ddpm(c) => GeneratorConfig::Ddpm(c.clone()),
+            Self::FlowMatching(c) => GeneratorConfig::FlowMatching(c.clone()),
+        }
+        .build()
+    }
+}
+
+impl std::str::FromStr for GeneratorMethod {
+    type Err = Error;
+
+    /// `roamflow`, `nomad` or `flownav`, each with its paper's default settings.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "roamflow" => Ok(Self::MeanFlow),
+            "nomad" => Ok(Self::Ddpm(DdpmConfig::default())),
+            "flownav" => Ok(Self::FlowMatching(FlowMatchingConfig::default())),
+            other => Err(Error::config(
+                "method",
+                format!(
+                    "unknown method `{other}`: expected one of {}",
+                    Self::NAMES.join(", ")
+                ),
+            )),
+        }
     }
 }
 
@@ -367,10 +461,8 @@ impl RoamFlowPolicy {
             return Err(Error::config("candidates", "must be >= 1"));
         }
         let context = self.context(encoder, observations, goals)?;
-        let sampler = Sampler::MeanFlow {
-            steps: self.config.sampler_steps,
-        };
-        let normalized = sampler.generate(&self.generator, context.clone(), candidates, rng)?;
+        let generator = self.config.method.sampler(self.config.sampler_steps)?;
+        let normalized = generator.generate(&self.generator, context.clone(), candidates, rng)?;
         let metres = self.config.actions.decode_tensor(normalized);
         let condition = self.evaluator_condition(context.clone(), observations)?;
         let scores = self.evaluator.forward(condition, metres.clone())?;
@@ -826,6 +918,9 @@ pub fn config_differences(a: &PolicyConfig, b: &PolicyConfig) -> Vec<&'static st
     }
     if a.sampler_steps != b.sampler_steps {
         out.push("sampler_steps");
+    }
+    if a.method != b.method {
+        out.push("method");
     }
     if a.max_depth_m != b.max_depth_m {
         out.push("max_depth_m");

@@ -884,3 +884,45 @@ fn align_before_stop_faces_where_the_goal_image_matches_best() {
     assert!(r.stopped);
     assert_eq!((r.steps, r.end), (0, e.start));
 }
+
+#[test]
+fn a_baseline_checkpoint_runs_as_its_method_and_as_another_is_an_error_naming_both() {
+    let tmp = TempDir::new("navigate-baseline");
+    let mut policy_config = PolicyConfig::tiny();
+    policy_config.method = "nomad".parse().unwrap();
+    let path = tmp.path().join("nomad.rfp");
+    policy_config
+        .init(&Device::flex())
+        .unwrap()
+        .save(&path)
+        .unwrap();
+    let config = NavigateConfig {
+        checkpoint: Some(path),
+        methods: vec![Method::Nomad],
+        benchmark: BenchmarkConfig {
+            figures: 0,
+            max_steps: 40,
+            ..config(1, GraphKind::Route)
+        },
+        agent: two_candidates(StopConfig::default()),
+        ..NavigateConfig::default()
+    };
+    let summaries = evaluate(&config, &tmp.path().join("run"), |_, _| {}).unwrap();
+    // NoMaD picks among its candidates at random, and the results say which method ran.
+    assert_eq!(summaries[0].method, "nomad_il_random_selection");
+    assert_eq!(summaries[0].episodes, 1);
+    let err = evaluate(
+        &NavigateConfig {
+            methods: vec![Method::Roamflow],
+            ..config
+        },
+        &tmp.path().join("run2"),
+        |_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("roamflow") && err.contains("mean-flow") && err.contains("ddpm"),
+        "{err}"
+    );
+}

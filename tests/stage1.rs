@@ -12,7 +12,7 @@ use common::TempDir;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow::dataset::{CollectConfig, Dataset, collect};
-use roamflow::policy::{Observation, PolicyConfig, RoamFlowPolicy};
+use roamflow::policy::{GeneratorMethod, Observation, PolicyConfig, RoamFlowPolicy};
 use roamflow::stage1::{Stage1Config, Stage1Trainer};
 use roamflow_world::{CameraConfig, Split};
 
@@ -583,4 +583,60 @@ fn meanflow_loss_alone_trains_the_goal_backbone() {
         "{moved} of {} goal-backbone weights moved",
         before.len()
     );
+}
+
+#[test]
+fn baseline_generators_train_through_stage1_and_their_checkpoints_name_them() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new("baselines");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let frame = &train.trajectories[0].frames[0];
+    let goal = &train.trajectories[0].goal_frame().unwrap().rgb;
+    let obs = Observation {
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+    };
+    for name in ["nomad", "flownav"] {
+        let method: GeneratorMethod = name.parse().unwrap();
+        let mut config = Stage1Config {
+            max_steps: Some(4),
+            ..Stage1Config::tiny()
+        };
+        config.policy.method = method.clone();
+        let device = Device::flex().autodiff();
+        let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
+        let out = tmp.path().join(name);
+        trainer.run(&out, false).unwrap();
+        // The generator's loss is the baseline's own: a regression onto the noise (DDPM)
+        // or the velocity (flow matching), of order one at the start.
+        for s in &trainer.history().steps {
+            assert!(
+                s.meanflow_mse.is_finite() && s.meanflow_mse > 0.05,
+                "{name}: generator mse {}",
+                s.meanflow_mse
+            );
+        }
+        let loaded = RoamFlowPolicy::load(out.join("policy.rfp"), &Device::flex()).unwrap();
+        assert_eq!(
+            loaded.config.method, method,
+            "{name}: the checkpoint names it"
+        );
+        let a = loaded
+            .act(&obs, goal, 4, &mut ChaCha8Rng::seed_from_u64(3))
+            .unwrap();
+        assert_eq!(a.candidates.len(), 4);
+        assert!(
+            a.candidates
+                .iter()
+                .flatten()
+                .flatten()
+                .all(|v| v.is_finite())
+        );
+    }
+    // A configuration written before the field existed is RoamFlow's MeanFlow.
+    let mut value = serde_json::to_value(PolicyConfig::tiny()).unwrap();
+    value.as_object_mut().unwrap().remove("method");
+    let old: PolicyConfig = serde_json::from_value(value).unwrap();
+    assert_eq!(old.method, GeneratorMethod::MeanFlow);
+    assert!("diffusion".parse::<GeneratorMethod>().is_err());
 }

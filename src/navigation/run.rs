@@ -8,9 +8,12 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use roamflow_baselines::GeneratorKind;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{ExpertAgent, LearnedAgent, LearnedConfig, PrivilegedAgent, StraightAgent};
+use super::agent::{
+    ExpertAgent, LearnedAgent, LearnedConfig, PrivilegedAgent, Selection, StraightAgent,
+};
 use super::benchmark::{Benchmark, BenchmarkConfig};
 use super::episode::Summary;
 use crate::device::DeviceSpec;
@@ -29,6 +32,12 @@ pub enum Method {
     Expert,
     /// Localizes by position, drives straight at the subgoal node (privileged reference).
     Straight,
+    /// The learned agent with NoMaD's generator (a DDPM checkpoint), choosing among its
+    /// candidates at random as NoMaD does.
+    Nomad,
+    /// The learned agent with FlowNav's generator (a flow-matching checkpoint), choosing at
+    /// random as FlowNav does.
+    Flownav,
 }
 
 impl Method {
@@ -39,12 +48,37 @@ impl Method {
         "roamflow-oracle",
         "expert",
         "straight",
+        "nomad",
+        "flownav",
         "policy",
     ];
 
+    /// The name on the command line and in config files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Roamflow => "roamflow",
+            Self::RoamflowOracle => "roamflow-oracle",
+            Self::Expert => "expert",
+            Self::Straight => "straight",
+            Self::Nomad => "nomad",
+            Self::Flownav => "flownav",
+        }
+    }
+
     /// Whether it runs the policy.
     pub fn needs_policy(&self) -> bool {
-        matches!(self, Self::Roamflow | Self::RoamflowOracle)
+        self.generator().is_some()
+    }
+
+    /// The generator family the policy checkpoint must hold for this method (`None` for
+    /// the privileged references, which run no policy).
+    pub fn generator(&self) -> Option<GeneratorKind> {
+        match self {
+            Self::Roamflow | Self::RoamflowOracle => Some(GeneratorKind::MeanFlow),
+            Self::Nomad => Some(GeneratorKind::Ddpm),
+            Self::Flownav => Some(GeneratorKind::FlowMatching),
+            Self::Expert | Self::Straight => None,
+        }
     }
 }
 
@@ -57,11 +91,13 @@ impl std::str::FromStr for Method {
             "roamflow-oracle" => Ok(Self::RoamflowOracle),
             "expert" => Ok(Self::Expert),
             "straight" => Ok(Self::Straight),
+            "nomad" => Ok(Self::Nomad),
+            "flownav" => Ok(Self::Flownav),
             other => Err(Error::config(
                 "methods",
                 format!(
-                    "unknown method `{other}`: expected roamflow, roamflow-oracle, expert or \
-                     straight"
+                    "unknown method `{other}`: expected one of {}",
+                    Self::NAMES.join(", ")
                 ),
             )),
         }
@@ -128,10 +164,33 @@ pub fn evaluate(
     } else {
         None
     };
-    // A Stage II policy is named as such in the results (`roamflow_rl`).
+    // Every learned method runs the one checkpoint: it must hold that method's generator.
+    if let Some((p, _)) = &policy {
+        let held = p.config.method.kind();
+        for method in config.methods.iter().filter(|m| m.needs_policy()) {
+            let wanted = method.generator().expect("a learned method");
+            if held != wanted {
+                return Err(Error::config(
+                    "methods",
+                    format!(
+                        "method {} needs a {wanted} checkpoint, but {} holds a {held} \
+                         generator ({}): name that method instead",
+                        method.name(),
+                        path_of(&config),
+                        p.config.method.method_name()
+                    ),
+                ));
+            }
+        }
+    }
+    // The method and the stage name the results (`roamflow_il`, `roamflow_rl`, `nomad_il`).
     let learned_label = match &policy {
-        Some((_, 2)) => "roamflow_rl",
-        _ => "roamflow_il",
+        Some((p, stage)) => format!(
+            "{}_{}",
+            p.config.method.method_name(),
+            if *stage == 2 { "rl" } else { "il" }
+        ),
+        None => "roamflow_il".to_string(),
     };
     let policy = policy.map(|(p, _)| p);
     let inference = match &policy {
@@ -150,14 +209,24 @@ pub fn evaluate(
                     inference.as_ref().expect("loaded above"),
                     config.agent.clone(),
                 )?
-                .with_label(learned_label),
+                .with_label(learned_label.clone()),
             ),
             Method::RoamflowOracle => Box::new(
                 LearnedAgent::oracle(
                     inference.as_ref().expect("loaded above"),
                     config.agent.clone(),
                 )?
-                .with_label(learned_label),
+                .with_label(learned_label.clone()),
+            ),
+            Method::Nomad | Method::Flownav => Box::new(
+                LearnedAgent::new(
+                    inference.as_ref().expect("loaded above"),
+                    LearnedConfig {
+                        selection: Selection::Random,
+                        ..config.agent.clone()
+                    },
+                )?
+                .with_label(learned_label.clone()),
             ),
             Method::Expert => Box::new(ExpertAgent::new(config.benchmark.route.expert.clone())),
             Method::Straight => Box::new(StraightAgent::new(
@@ -195,4 +264,12 @@ pub fn evaluate(
     crate::atomic::write_atomic(&summary_path, text.as_bytes())
         .map_err(|(p, e)| Error::io(&p, e))?;
     Ok(summaries)
+}
+
+/// The checkpoint a run loads, for messages.
+fn path_of(config: &NavigateConfig) -> String {
+    config
+        .checkpoint
+        .as_ref()
+        .map_or_else(|| "the checkpoint".into(), |p| p.display().to_string())
 }

@@ -34,8 +34,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
+use roamflow_baselines::{AnyGenerator, Generator};
 use roamflow_evaluator::target_scores;
-use roamflow_meanflow::{MeanFlow, Sampler};
+use roamflow_meanflow::Objective;
 use roamflow_world::collision::CollisionWorld;
 use roamflow_world::{DistanceField, World, distance_field::DEFAULT_CELL};
 use serde::{Deserialize, Serialize};
@@ -238,7 +239,8 @@ pub struct Stage1Trainer<'a> {
     policy: Option<RoamFlowPolicy>,
     optimizer: ModuleOptimizer,
     evaluator_optimizer: ModuleOptimizer,
-    objective: MeanFlow,
+    /// The generator's training objective (MeanFlow's, or a baseline's) and its sampler.
+    objective: AnyGenerator,
     device: Device,
     step: usize,
     history: History,
@@ -423,7 +425,10 @@ impl<'a> Stage1Trainer<'a> {
             None => (Vec::new(), Vec::new()),
         };
         Ok(Self {
-            objective: MeanFlow::new(config.meanflow.clone())?,
+            objective: config
+                .policy
+                .method
+                .build(&config.meanflow, config.policy.sampler_steps)?,
             config,
             train,
             val,
@@ -597,12 +602,12 @@ impl<'a> Stage1Trainer<'a> {
             (predicted - target).powi_scalar(2).mean()
         };
 
-        // Proposals from the current generator, without a graph.
+        // Proposals from the current generator, without a graph, sampled as the policy
+        // samples them (MeanFlow: one step; a baseline: its own sampler).
         let n = self.config.train_candidates;
         let plain_context = context.clone().detach().inner();
         let generator = policy.generator.clone().valid();
-        let proposals =
-            Sampler::MeanFlow { steps: 1 }.generate(&generator, plain_context, n, rng)?;
+        let proposals = self.objective.generate(&generator, plain_context, n, rng)?;
         let metres = to_vec(self.config.policy.actions.decode_tensor(proposals))?;
         let mut targets = Vec::with_capacity(b * n);
         for (k, s) in samples.iter().enumerate() {
