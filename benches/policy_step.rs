@@ -1,0 +1,61 @@
+//! One whole policy step for every generator the policy can hold, on Flex, batch 1: encode
+//! the observation and the goal (folded backbones, as the navigation loop runs them),
+//! generate 8 candidate trajectories, score them with the evaluator and pick one. The
+//! `small` and `paper` sizes, freshly initialised weights (the cost does not depend on
+//! their values).
+//!
+//! ```sh
+//! cargo bench --bench policy_step
+//! ```
+//!
+//! `generate_8` in `roamflow-baselines`' bench is the generator alone.
+
+#![allow(missing_docs)] // criterion_group! generates an undocumented function
+
+use std::time::Duration;
+
+use burn::tensor::Device;
+use criterion::{Criterion, criterion_group, criterion_main};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use roamflow::{GeneratorMethod, Observation, PolicyConfig};
+
+fn policy_step(c: &mut Criterion) {
+    let device = Device::flex();
+    let mut group = c.benchmark_group("policy_step_8");
+    group
+        .sample_size(20)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(5));
+    for (scale, base) in [
+        ("small", PolicyConfig::small()),
+        ("paper", PolicyConfig::paper()),
+    ] {
+        let [h, w] = base.image_size();
+        let rgb = vec![128u8; h * w * 3];
+        let depth = vec![2.0f32; h * w];
+        let goal = vec![96u8; h * w * 3];
+        for name in GeneratorMethod::NAMES {
+            let mut config = base.clone();
+            config.method = name.parse().expect("a known method");
+            let policy = config.init(&device).expect("a valid configuration");
+            let inference = policy.for_inference().expect("foldable");
+            let observation = Observation {
+                rgb: &rgb,
+                depth: &depth,
+            };
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            group.bench_function(format!("{scale}/{name}"), |b| {
+                b.iter(|| {
+                    inference
+                        .act(&observation, &goal, 8, &mut rng)
+                        .expect("valid inputs")
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, policy_step);
+criterion_main!(benches);
