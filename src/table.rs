@@ -9,15 +9,30 @@ use serde::de::DeserializeOwned;
 
 use crate::error::{Error, Result};
 
-/// Writes `rows` to `path`, one line per row after the header.
-pub fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+/// Writes `rows` to `path`, one line per row after the header (the header alone for no
+/// rows).
+pub fn write_csv<T: Serialize + Default>(path: &Path, rows: &[T]) -> Result<()> {
     let mut writer = csv::Writer::from_writer(Vec::new());
     for row in rows {
         writer.serialize(row).map_err(|e| csv_error(path, e))?;
     }
-    let bytes = writer
+    if rows.is_empty() {
+        // The csv writer takes its header from the first row: a default row gives it, and
+        // is cut off below, so an empty table still names its columns.
+        writer
+            .serialize(T::default())
+            .map_err(|e| csv_error(path, e))?;
+    }
+    let mut bytes = writer
         .into_inner()
         .map_err(|e| csv_error(path, e.into_error().into()))?;
+    if rows.is_empty() {
+        let header_end = bytes
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |i| i + 1);
+        bytes.truncate(header_end);
+    }
     crate::atomic::write_atomic(path, &bytes).map_err(|(p, e)| Error::io(&p, e))
 }
 
@@ -42,7 +57,7 @@ mod tests {
     use super::*;
     use serde::Deserialize;
 
-    #[derive(Debug, PartialEq, Serialize, Deserialize)]
+    #[derive(Debug, Default, PartialEq, Serialize, Deserialize)]
     struct Row {
         step: usize,
         loss: f64,
@@ -66,6 +81,10 @@ mod tests {
         std::fs::write(&path, "step,loss\n1,not-a-number\n").unwrap();
         let err = read_csv::<Row>(&path).unwrap_err().to_string();
         assert!(err.contains("t.csv"), "{err}");
+        // No rows: the header alone, which reads back as an empty table.
+        write_csv::<Row>(&path, &[]).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "step,loss\n");
+        assert!(read_csv::<Row>(&path).unwrap().is_empty());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

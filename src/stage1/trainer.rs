@@ -52,7 +52,7 @@ use crate::plot::{Chart, Figure};
 use crate::policy::{PolicyHeader, RoamFlowPolicy, read_policy_checkpoint, to_vec};
 
 /// The numbers of one training step.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {
     /// Step index (0-based).
     pub step: usize,
@@ -967,7 +967,7 @@ pub fn write_curves(history: &History, out: &Path) -> Result<()> {
 }
 
 /// One line of `val.csv`: an [`EpochRecord`] with its offline metrics inline.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ValRow {
     /// Epoch of the validation.
     pub epoch: usize,
