@@ -62,12 +62,15 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let generators = GeneratorToyConfig::generators();
     let steps = config.train_steps as u64;
     let bar = ProgressBar::new(generators.len() as u64 * steps);
+    // The distilled students' rounds come after their teachers: the bar shows each
+    // generator's own training, and the message names whatever is training.
     bar.set_style(ProgressStyle::with_template(
         "{bar:40} {pos}/{len} steps  {msg}  [{elapsed_precise}]",
     )?);
     let report = compare_generators(&config, &device, &mut |name, step, loss| {
-        let index = generators.iter().position(|(n, _)| *n == name).unwrap_or(0);
-        bar.set_position(index as u64 * steps + step as u64);
+        if let Some(index) = generators.iter().position(|(n, _)| *n == name) {
+            bar.set_position(index as u64 * steps + step as u64);
+        }
         bar.set_message(format!("{name} loss {loss:.4}"));
     })?;
     bar.finish_and_clear();

@@ -2,7 +2,8 @@
 //! evaluator and the temporal-distance head, composed (the paper's Section III-A).
 //!
 //! [`RoamFlowPolicy::act`] encodes the current RGB-D frame with the goal image into `C_t`,
-//! draws `N` candidate trajectories in one batched generator pass, scores them with the
+//! draws `N` candidate trajectories in one batched generator pass (MeanFlow; a baseline's
+//! generator, [`GeneratorMethod`], takes its own number of passes), scores them with the
 //! evaluator and returns them all with the chosen one (the highest score), in metres in
 //! the robot frame. [`RoamFlowPolicy::save`] writes one checkpoint file (weights and
 //! configuration, with a format version); [`RoamFlowPolicy::load`] rebuilds the policy

@@ -181,6 +181,14 @@ fn stage2_refuses_bad_input_with_errors_that_name_it() {
         .expect("a plain device is refused")
         .to_string();
     assert!(err.contains("autodiff"), "{err}");
+    // A baseline's network (here NoMaD's DDPM) is not MeanFlow's transport.
+    let mut ddpm = PolicyConfig::tiny();
+    ddpm.method = "nomad".parse().unwrap();
+    let err = Stage2Trainer::new(tiny_config(), ddpm.init(&Device::flex()).unwrap(), &train)
+        .err()
+        .expect("a DDPM policy is refused")
+        .to_string();
+    assert!(err.contains("ddpm") && err.contains("mean-flow"), "{err}");
     // A Stage I policy file is not a resumable Stage II run.
     let policy_path = dir.join("policy.rfp");
     tiny_policy().save(&policy_path).unwrap();

@@ -544,8 +544,9 @@ impl Benchmark {
                     step,
                     node,
                     correct,
-                    off_route_m: graph.distance_to_edges(pose.position()),
-                    heading_off_deg: graph.heading_off_deg(pose),
+                    off_route_m: Some(graph.distance_to_edges(pose.position()))
+                        .filter(|d| d.is_finite()),
+                    heading_off_deg: Some(graph.heading_off_deg(pose)).filter(|d| d.is_finite()),
                 }
             })
             .collect();

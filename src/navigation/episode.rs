@@ -135,11 +135,12 @@ pub struct LocalizationRecord {
     /// Whether it counts as right (the node nearest along the navmesh, or within 1 m).
     pub correct: bool,
     /// Distance from the robot to the nearest edge of the graph (a node where a node has
-    /// no edge), metres: 0 on a route graph's recorded path.
-    pub off_route_m: f32,
+    /// no edge), metres: 0 on a route graph's recorded path (`None` for a graph without
+    /// recorded poses).
+    pub off_route_m: Option<f32>,
     /// Heading difference between the robot and the recorded heading of the node nearest
-    /// in a straight line, degrees (0 to 180).
-    pub heading_off_deg: f32,
+    /// in a straight line, degrees (0 to 180; `None` without recorded poses).
+    pub heading_off_deg: Option<f32>,
 }
 
 /// One decision's estimate of the distance to the goal image, and the truth at that step.
@@ -381,10 +382,14 @@ impl OffsetBin {
             })
             .collect();
         for rec in records() {
-            // A NaN offset (no graph pose) falls into no bin.
-            if let Some(bin) = bins.iter_mut().find(|b| {
-                rec.off_route_m >= b.from_m && b.to_m.is_none_or(|to| rec.off_route_m < to)
-            }) {
+            // A record without an offset (no graph pose) falls into no bin.
+            let Some(off) = rec.off_route_m else {
+                continue;
+            };
+            if let Some(bin) = bins
+                .iter_mut()
+                .find(|b| off >= b.from_m && b.to_m.is_none_or(|to| off < to))
+            {
                 bin.localizations += 1;
                 bin.correct += usize::from(rec.correct);
             }
@@ -731,8 +736,8 @@ mod tests {
             step: 0,
             node: 0,
             correct,
-            off_route_m,
-            heading_off_deg: 0.0,
+            off_route_m: Some(off_route_m).filter(|d| d.is_finite()),
+            heading_off_deg: Some(0.0),
         };
         let mut logged = r(false, 0, Vec::new());
         logged.localization_log = vec![

@@ -183,7 +183,8 @@ pub fn evaluate(
             }
         }
     }
-    // The method and the stage name the results (`roamflow_il`, `roamflow_rl`, `nomad_il`).
+    // The method and the stage name the results (`roamflow_il`, `roamflow_rl`, `nomad_il`;
+    // the agent adds `_random_selection` where it chooses at random).
     let learned_label = match &policy {
         Some((p, stage)) => format!(
             "{}_{}",

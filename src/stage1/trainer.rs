@@ -425,10 +425,9 @@ impl<'a> Stage1Trainer<'a> {
             None => (Vec::new(), Vec::new()),
         };
         Ok(Self {
-            objective: config
-                .policy
-                .method
-                .build(&config.meanflow, config.policy.sampler_steps)?,
+            // MeanFlow's proposals take one step, as they always have (whatever the policy's
+            // `sampler_steps`); a baseline's take its own sampler.
+            objective: config.policy.method.build(&config.meanflow, 1)?,
             config,
             train,
             val,
@@ -602,8 +601,8 @@ impl<'a> Stage1Trainer<'a> {
             (predicted - target).powi_scalar(2).mean()
         };
 
-        // Proposals from the current generator, without a graph, sampled as the policy
-        // samples them (MeanFlow: one step; a baseline: its own sampler).
+        // Proposals from the current generator, without a graph (MeanFlow: one step; a
+        // baseline: its own sampler).
         let n = self.config.train_candidates;
         let plain_context = context.clone().detach().inner();
         let generator = policy.generator.clone().valid();

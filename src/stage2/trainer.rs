@@ -142,6 +142,11 @@ impl Stage2Trainer {
             ));
         }
         let policy_config = stage1.config.clone();
+        // Stage II fine-tunes MeanFlow's stochastic transport: a baseline's network is not one.
+        policy_config
+            .method
+            .kind()
+            .expect(roamflow_baselines::GeneratorKind::MeanFlow)?;
         let velocity = if config.from_scratch {
             let mut generator = policy_config.generator.clone();
             generator.seed = mix(config.seed, INIT_SALT, 0);

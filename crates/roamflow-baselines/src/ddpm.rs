@@ -12,7 +12,7 @@
 //!   ([`DdpmSampler::DdimLevels`]: the nested grids of progressive distillation).
 //!
 //! Each step estimates the clean sample `x̂ = (z - √(1 - ᾱ) ε̂) / √ᾱ` and, as NoMaD sets
-//! `clip_sample = True`, clips it to `[-clip, clip]` (its actions are normalized to
+//! `clip_sample = True`, clips it to `[-clip_range, clip_range]` (its actions are normalized to
 //! `[-1, 1]`).
 
 use burn::tensor::Tensor;
@@ -72,9 +72,11 @@ pub struct DdpmConfig {
     /// `K`, the timesteps of the squared-cosine schedule. Default 10 (NoMaD's
     /// `num_diffusion_iters`).
     pub train_steps: usize,
-    /// Clip every estimate of the clean sample to `[-clip, clip]`; `None` turns clipping
-    /// off. Default `Some(1.0)` (NoMaD's `clip_sample = True` on actions in `[-1, 1]`).
-    pub clip_sample: Option<f32>,
+    /// Clip every estimate of the clean sample to `[-clip_range, clip_range]`. Default
+    /// true (NoMaD's `clip_sample = True`).
+    pub clip_sample: bool,
+    /// The clip's bound. Default 1 (NoMaD's actions are normalized to `[-1, 1]`).
+    pub clip_range: f32,
     /// The sampler. Default [`DdpmSampler::Ancestral`].
     pub sampler: DdpmSampler,
 }
@@ -83,7 +85,8 @@ impl Default for DdpmConfig {
     fn default() -> Self {
         Self {
             train_steps: 10,
-            clip_sample: Some(1.0),
+            clip_sample: true,
+            clip_range: 1.0,
             sampler: DdpmSampler::Ancestral,
         }
     }
@@ -100,11 +103,10 @@ impl Ddpm {
     /// The generator, after checking the configuration.
     pub fn new(config: DdpmConfig) -> Result<Self> {
         let schedule = NoiseSchedule::squared_cosine(config.train_steps)?;
-        if let Some(c) = config.clip_sample
-            && !(c.is_finite() && c > 0.0)
-        {
+        let c = config.clip_range;
+        if config.clip_sample && !(c.is_finite() && c > 0.0) {
             return Err(BaselineError::config(
-                "clip_sample",
+                "clip_range",
                 format!("must be positive and finite, got {c}"),
             ));
         }
@@ -140,7 +142,7 @@ impl Ddpm {
     }
 
     /// The network's noise estimate at `level >= 1` for `z: [B * candidates, T, D]`.
-    pub fn predict_noise<M: VelocityModel>(
+    pub(crate) fn predict_noise<M: VelocityModel>(
         &self,
         model: &M,
         z: Tensor<3>,
@@ -155,17 +157,18 @@ impl Ddpm {
 
     /// The clean-sample estimate from `z` at `level` and its noise estimate, clipped as
     /// configured.
-    pub fn clean_estimate(&self, z: Tensor<3>, eps: Tensor<3>, level: usize) -> Tensor<3> {
+    pub(crate) fn clean_estimate(&self, z: Tensor<3>, eps: Tensor<3>, level: usize) -> Tensor<3> {
         let a = self.schedule.alpha_bar(level);
         let x = (z - eps.mul_scalar((1.0 - a).sqrt() as f32)).div_scalar(a.sqrt() as f32);
-        match self.config.clip_sample {
-            Some(c) => x.clamp(-c, c),
-            None => x,
+        if self.config.clip_sample {
+            x.clamp(-self.config.clip_range, self.config.clip_range)
+        } else {
+            x
         }
     }
 
     /// One deterministic DDIM jump of `z` from `level` down to `next < level`.
-    pub fn ddim_step<M: VelocityModel>(
+    pub(crate) fn ddim_step<M: VelocityModel>(
         &self,
         model: &M,
         z: Tensor<3>,
@@ -342,4 +345,65 @@ pub(crate) fn check_condition<M: VelocityModel>(
         roamflow_meanflow::model::check_condition(shape, cond, candidates)?,
         shape,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::module::Module;
+    use burn::tensor::Device;
+    use roamflow_meanflow::ModelShape;
+    use roamflow_meanflow::util::to_vec;
+
+    /// Predicts the noise 0.3 everywhere.
+    #[derive(Module, Debug)]
+    struct ConstantNoise {
+        value: f32,
+    }
+
+    impl VelocityModel for ConstantNoise {
+        fn shape(&self) -> ModelShape {
+            ModelShape {
+                horizon: 1,
+                action_dim: 1,
+                cond_dim: 1,
+            }
+        }
+
+        fn forward(&self, z: Tensor<3>, _r: Tensor<1>, _t: Tensor<1>, _c: Tensor<2>) -> Tensor<3> {
+            z.zeros_like().add_scalar(self.value)
+        }
+    }
+
+    #[test]
+    fn an_ancestral_step_is_diffusers_step() {
+        // diffusers 0.11.1 DDPMScheduler(10, "squaredcos_cap_v2", clip_sample=True).step(
+        // model_output=0.3, timestep=t, sample=0.7) with variance noise -0.5, recomputed in
+        // Python: t = 4 (level 5) gives 0.4836952386; t = 9 (level 10), where the clean
+        // estimate 81.49 is clipped to 1, gives -0.3170324831.
+        let ddpm = Ddpm::new(DdpmConfig::default()).unwrap();
+        let device = Device::flex();
+        let model = ConstantNoise { value: 0.3 };
+        let cond = Tensor::<2>::zeros([1, 1], &device);
+        for (level, expected) in [(5, 0.483_695_24_f32), (10, -0.317_032_5)] {
+            let z = Tensor::<3>::full([1, 1, 1], 0.7, &device);
+            let noise = Tensor::<3>::full([1, 1, 1], -0.5, &device);
+            let out = ddpm.ancestral_step(&model, z, level, cond.clone(), 1, noise);
+            let out = to_vec(out).unwrap()[0];
+            assert!(
+                (out - expected).abs() < 1e-5,
+                "level {level}: {out} vs {expected}"
+            );
+        }
+        // The last step adds no noise: the mean alone.
+        let z = Tensor::<3>::full([1, 1, 1], 0.7, &device);
+        let noise = Tensor::<3>::full([1, 1, 1], 100.0, &device);
+        let out = to_vec(ddpm.ancestral_step(&model, z, 1, cond, 1, noise)).unwrap()[0];
+        let a = 0.972_092_737_1_f64;
+        let expected = ((0.7 - (1.0 - a).sqrt() * 0.3) / a.sqrt()) as f32;
+        assert!(
+            (out - expected).abs() < 1e-5,
+            "level 1: {out} vs {expected}"
+        );
+    }
 }

@@ -140,6 +140,7 @@ impl<T: VelocityModel> Objective for ProgressiveDistillation<T> {
         rng: &mut impl Rng,
     ) -> roamflow_meanflow::Result<MeanFlowLoss> {
         let b = check_batch(model, &x, &cond)?;
+        check_same_shape(&self.teacher, model)?;
         let [_, h, d] = x.dims();
         let device = x.device();
         let schedule = self.ddpm.schedule();
@@ -259,6 +260,7 @@ impl<T: VelocityModel> Objective for OneStepDistillation<T> {
     ) -> roamflow_meanflow::Result<MeanFlowLoss> {
         // The data only sets the batch; the target is the teacher's solution.
         let b = check_batch(model, &x, &cond)?;
+        check_same_shape(&self.teacher, model)?;
         let [_, h, d] = x.dims();
         let device = x.device();
         let e = randn(rng, [b, h, d], &device);
@@ -269,5 +271,22 @@ impl<T: VelocityModel> Objective for OneStepDistillation<T> {
         let one = Tensor::<1>::ones([b], &device);
         let pred = model.forward(e, one.clone(), one, cond);
         Ok(regression_loss(pred, Tensor::from_inner(target)))
+    }
+}
+
+/// A teacher and its student must have the same sizes (the student starts from the
+/// teacher's weights).
+fn check_same_shape<T: VelocityModel, M: VelocityModel>(
+    teacher: &T,
+    student: &M,
+) -> roamflow_meanflow::Result<()> {
+    let (t, s) = (teacher.shape(), student.shape());
+    if t == s {
+        Ok(())
+    } else {
+        Err(roamflow_meanflow::MeanFlowError::config(
+            "teacher",
+            format!("the teacher's sizes {t:?} differ from the student's {s:?}"),
+        ))
     }
 }

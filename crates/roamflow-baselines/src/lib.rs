@@ -22,8 +22,10 @@
 //! (data at `t = 0`, noise at `t = 1`); DDPM's timestep `k` enters the network as
 //! `t = r = k / K`.
 //!
-//! Not built yet (the baselines issue): NaviDiffusor's cost guidance, NaviBridger's bridge
-//! and NavDP's critic, and the policy, trainer and harness wiring in the root package.
+//! In the root package a policy's network can be any of these generators
+//! (`PolicyConfig::method`), trained by Stage I and run by the navigation harness. Not
+//! built yet (the baselines issue): NaviDiffusor's cost guidance, NaviBridger's bridge,
+//! NavDP's critic, and the distilled students' training through Stage I.
 //!
 //! ## Example
 //!

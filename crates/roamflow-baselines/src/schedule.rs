@@ -51,13 +51,23 @@ impl NoiseSchedule {
         self.betas.len()
     }
 
-    /// `β_k` of timestep `k < K`.
-    pub fn beta(&self, k: usize) -> f64 {
+    /// `β_0 .. β_{K-1}`.
+    pub fn betas(&self) -> &[f64] {
+        &self.betas
+    }
+
+    /// `ᾱ_0 .. ᾱ_{K-1}` (diffusers' `alphas_cumprod`): the signal kept at levels `1 ..= K`.
+    pub fn alpha_bars(&self) -> &[f64] {
+        &self.alpha_bars
+    }
+
+    /// `β_k` of timestep `k < K` (callers check `k`).
+    pub(crate) fn beta(&self, k: usize) -> f64 {
         self.betas[k]
     }
 
-    /// `ᾱ` at `level` (`0 ..= K`): 1 at level 0, `ᾱ_{level - 1}` above it.
-    pub fn alpha_bar(&self, level: usize) -> f64 {
+    /// `ᾱ` at `level` (`0 ..= K`, callers check it): 1 at level 0, `ᾱ_{level - 1}` above.
+    pub(crate) fn alpha_bar(&self, level: usize) -> f64 {
         match level {
             0 => 1.0,
             l => self.alpha_bars[l - 1],
@@ -111,6 +121,31 @@ mod tests {
         assert!(s.alpha_bar(10) < 1e-3 && s.alpha_bar(10) > 0.0);
         assert!((1..=10).all(|l| s.alpha_bar(l) < s.alpha_bar(l - 1)));
         assert!(NoiseSchedule::squared_cosine(0).is_err());
+    }
+
+    #[test]
+    fn alphas_cumprod_are_diffusers_values() {
+        // diffusers 0.11.1, DDPMScheduler(10, beta_schedule="squaredcos_cap_v2").alphas_cumprod,
+        // recomputed in Python from its betas_for_alpha_bar (max_beta 0.999).
+        let expected = [
+            0.9720927371,
+            0.8987059206,
+            0.7869105112,
+            0.6474782111,
+            0.4938435904,
+            0.3408096398,
+            0.2031214741,
+            0.0940456127,
+            0.0240917241,
+            2.40917e-05,
+        ];
+        let s = NoiseSchedule::squared_cosine(10).unwrap();
+        for (k, (a, e)) in s.alpha_bars().iter().zip(expected).enumerate() {
+            assert!(
+                (a - e).abs() < 1e-9 * e.max(1e-3) / 1e-3,
+                "k {k}: {a} vs {e}"
+            );
+        }
     }
 
     #[test]

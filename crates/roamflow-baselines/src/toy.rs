@@ -40,8 +40,8 @@ pub struct GeneratorToyConfig {
     pub train_steps: usize,
     /// Training steps of each distillation round (each student).
     pub distill_steps: usize,
-    /// Network passes of the last progressive-distillation student (the rounds halve the
-    /// teacher's 10 down to this).
+    /// Network passes of the last progressive-distillation student: the rounds halve the
+    /// teacher's 10, rounding up (10, 5, 3, 2, 1), until at most this many remain.
     pub distill_to: usize,
     /// Batch size.
     pub batch_size: usize,
@@ -49,7 +49,9 @@ pub struct GeneratorToyConfig {
     pub eval_samples: usize,
     /// Random projections of the sliced Wasserstein distance.
     pub projections: usize,
-    /// Seed of the data, the noise and the projections.
+    /// Seed of the data stream, the evaluation noise and the projections (the weights and
+    /// the training noise take `model.seed` and `trainer.seed`; `baselines_toy --seed` sets
+    /// all three).
     pub seed: u64,
 }
 
@@ -102,6 +104,12 @@ impl GeneratorToyConfig {
         if self.distill_steps == 0 {
             return Err(BaselineError::config("distill_steps", "must be >= 1"));
         }
+        // Checked before any training (the rounds halve, rounding up: 4 gives 5 then 3).
+        progressive_rounds(
+            &crate::schedule::NoiseSchedule::squared_cosine(10)?,
+            10,
+            self.distill_to,
+        )?;
         Ok(self.trainer.validate()?)
     }
 
@@ -120,7 +128,7 @@ impl GeneratorToyConfig {
             (
                 "DDPM",
                 GeneratorConfig::Ddpm(DdpmConfig {
-                    clip_sample: Some(2.5),
+                    clip_range: 2.5,
                     ..DdpmConfig::default()
                 }),
             ),

@@ -49,7 +49,7 @@ impl VelocityModel for PointOracle {
                 .iter()
                 .map(|&t| {
                     let k = (t * self.ddpm_steps as f32).round() as usize;
-                    let a = s.alpha_bar(k + 1);
+                    let a = s.alpha_bars()[k];
                     let n = (1.0 - a).sqrt();
                     ((1.0 / n) as f32, (a.sqrt() * POINT as f64 / n) as f32)
                 })
@@ -142,7 +142,7 @@ fn every_sampler_lands_on_the_point() {
 fn clipping_bounds_the_clean_estimate() {
     // The oracle of a point at 0.4 clipped at 0.25 can only reach 0.25.
     let ddpm = Ddpm::new(DdpmConfig {
-        clip_sample: Some(0.25),
+        clip_range: 0.25,
         sampler: DdpmSampler::Ddim { steps: 1 },
         ..DdpmConfig::default()
     })
@@ -164,7 +164,7 @@ fn bad_settings_and_inputs_are_errors() {
             ..DdpmConfig::default()
         },
         DdpmConfig {
-            clip_sample: Some(f32::NAN),
+            clip_range: f32::NAN,
             ..DdpmConfig::default()
         },
         DdpmConfig {
