@@ -220,6 +220,11 @@ pub enum GeneratorMethod {
     Ddpm(DdpmConfig),
     /// FlowNav's conditional flow matching (9 Euler steps by default).
     FlowMatching(FlowMatchingConfig),
+    /// NoMaD + distillation: a DDPM student of progressive distillation, sampled by DDIM
+    /// through its levels (`stage1::distill`).
+    DdpmDistilled(DdpmConfig),
+    /// FlowNav + distillation: a one-step flow-matching student (`stage1::distill`).
+    FlowMatchingDistilled(FlowMatchingConfig),
 }
 
 impl GeneratorMethod {
@@ -230,8 +235,8 @@ impl GeneratorMethod {
     pub fn kind(&self) -> GeneratorKind {
         match self {
             Self::MeanFlow => GeneratorKind::MeanFlow,
-            Self::Ddpm(_) => GeneratorKind::Ddpm,
-            Self::FlowMatching(_) => GeneratorKind::FlowMatching,
+            Self::Ddpm(_) | Self::DdpmDistilled(_) => GeneratorKind::Ddpm,
+            Self::FlowMatching(_) | Self::FlowMatchingDistilled(_) => GeneratorKind::FlowMatching,
         }
     }
 
@@ -241,7 +246,18 @@ impl GeneratorMethod {
             Self::MeanFlow => "roamflow",
             Self::Ddpm(_) => "nomad",
             Self::FlowMatching(_) => "flownav",
+            Self::DdpmDistilled(_) => "nomad-distilled",
+            Self::FlowMatchingDistilled(_) => "flownav-distilled",
         }
+    }
+
+    /// Whether this is a distilled student (trained by `stage1::distill`, not by Stage I's
+    /// objective).
+    pub fn is_distilled(&self) -> bool {
+        matches!(
+            self,
+            Self::DdpmDistilled(_) | Self::FlowMatchingDistilled(_)
+        )
     }
 
     /// The generator as sampled at inference (MeanFlow with `meanflow_steps` jumps).
@@ -260,8 +276,10 @@ impl GeneratorMethod {
                 objective: meanflow.clone(),
                 steps: meanflow_steps,
             },
-            Self::Ddpm(c) => GeneratorConfig::Ddpm(c.clone()),
-            Self::FlowMatching(c) => GeneratorConfig::FlowMatching(c.clone()),
+            Self::Ddpm(c) | Self::DdpmDistilled(c) => GeneratorConfig::Ddpm(c.clone()),
+            Self::FlowMatching(c) | Self::FlowMatchingDistilled(c) => {
+                GeneratorConfig::FlowMatching(c.clone())
+            }
         }
         .build()
     }

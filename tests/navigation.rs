@@ -922,7 +922,7 @@ fn a_baseline_checkpoint_runs_as_its_method_and_as_another_is_an_error_naming_bo
     .unwrap_err()
     .to_string();
     assert!(
-        err.contains("roamflow") && err.contains("mean-flow") && err.contains("ddpm"),
+        err.contains("roamflow") && err.contains("nomad") && err.contains("ddpm"),
         "{err}"
     );
 }

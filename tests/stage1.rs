@@ -13,7 +13,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow::dataset::{CollectConfig, Dataset, collect};
 use roamflow::policy::{GeneratorMethod, Observation, PolicyConfig, RoamFlowPolicy};
-use roamflow::stage1::{Stage1Config, Stage1Trainer};
+use roamflow::stage1::{DistillConfig, Stage1Config, Stage1Trainer, distill};
+use roamflow_baselines::{DdpmConfig, DdpmSampler, FlowMatchingConfig};
 use roamflow_world::{CameraConfig, Split};
 
 fn collect_tiny(dir: &Path, split: Split, episodes: usize) -> Dataset {
@@ -632,7 +633,66 @@ fn baseline_generators_train_through_stage1_and_their_checkpoints_name_them() {
                 .flatten()
                 .all(|v| v.is_finite())
         );
+
+        // One distillation round from it: the student's method, deterministic by seed.
+        let config = DistillConfig {
+            steps: 2,
+            batch_size: 4,
+            ..DistillConfig::default()
+        };
+        let device = Device::flex().autodiff();
+        let (student, records) = distill(&loaded, &train, &config, &device, |_| {}).unwrap();
+        assert_eq!(records.len(), 2);
+        assert!(records.iter().all(|r| r.loss.is_finite()));
+        let expected = match name {
+            "nomad" => GeneratorMethod::DdpmDistilled(DdpmConfig {
+                sampler: DdpmSampler::DdimLevels(vec![10, 8, 6, 4, 2, 0]),
+                ..DdpmConfig::default()
+            }),
+            _ => GeneratorMethod::FlowMatchingDistilled(FlowMatchingConfig { steps: 1 }),
+        };
+        assert_eq!(student.config.method, expected, "{name}'s student");
+        let (again, _) = distill(&loaded, &train, &config, &device, |_| {}).unwrap();
+        let act = |p: &RoamFlowPolicy| {
+            p.act(&obs, goal, 4, &mut ChaCha8Rng::seed_from_u64(3))
+                .unwrap()
+        };
+        let b = act(&student);
+        assert_eq!(
+            b,
+            act(&again),
+            "{name}: the same seed gives the same student"
+        );
+        assert!(
+            b.candidates
+                .iter()
+                .flatten()
+                .flatten()
+                .all(|v| v.is_finite())
+        );
+        // Only the generator trains: the encoder's distance head reads the same.
+        assert_eq!(
+            b.distance, a.distance,
+            "{name}: the encoder is the teacher's"
+        );
+        // A student is not trained by Stage I's objective.
+        let mut stage1 = Stage1Config::tiny();
+        stage1.policy = student.config.clone();
+        assert!(stage1.validate().is_err());
     }
+    // MeanFlow has nothing to distill.
+    let meanflow = PolicyConfig::tiny().init(&Device::flex()).unwrap();
+    let err = distill(
+        &meanflow,
+        &train,
+        &DistillConfig::default(),
+        &Device::flex().autodiff(),
+        |_| {},
+    )
+    .map(|_| ())
+    .expect_err("a one-step generator is refused")
+    .to_string();
+    assert!(err.contains("nothing to distill"), "{err}");
     // A configuration written before the field existed is RoamFlow's MeanFlow.
     let mut value = serde_json::to_value(PolicyConfig::tiny()).unwrap();
     value.as_object_mut().unwrap().remove("method");

@@ -8,7 +8,6 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use roamflow_baselines::GeneratorKind;
 use serde::{Deserialize, Serialize};
 
 use super::agent::{
@@ -38,6 +37,10 @@ pub enum Method {
     /// The learned agent with FlowNav's generator (a flow-matching checkpoint), choosing at
     /// random as FlowNav does.
     Flownav,
+    /// NoMaD's generator after progressive distillation, choosing at random.
+    NomadDistilled,
+    /// FlowNav's generator after one-step distillation, choosing at random.
+    FlownavDistilled,
 }
 
 impl Method {
@@ -50,6 +53,8 @@ impl Method {
         "straight",
         "nomad",
         "flownav",
+        "nomad-distilled",
+        "flownav-distilled",
         "policy",
     ];
 
@@ -62,22 +67,24 @@ impl Method {
             Self::Straight => "straight",
             Self::Nomad => "nomad",
             Self::Flownav => "flownav",
+            Self::NomadDistilled => "nomad-distilled",
+            Self::FlownavDistilled => "flownav-distilled",
         }
     }
 
     /// Whether it runs the policy.
     pub fn needs_policy(&self) -> bool {
-        self.generator().is_some()
+        self.policy_method().is_some()
     }
 
-    /// The generator family the policy checkpoint must hold for this method (`None` for
-    /// the privileged references, which run no policy).
-    pub fn generator(&self) -> Option<GeneratorKind> {
+    /// The method the policy checkpoint must hold (its
+    /// [`GeneratorMethod::method_name`](crate::policy::GeneratorMethod::method_name);
+    /// `None` for the privileged references, which run no policy).
+    pub fn policy_method(&self) -> Option<&'static str> {
         match self {
-            Self::Roamflow | Self::RoamflowOracle => Some(GeneratorKind::MeanFlow),
-            Self::Nomad => Some(GeneratorKind::Ddpm),
-            Self::Flownav => Some(GeneratorKind::FlowMatching),
+            Self::Roamflow | Self::RoamflowOracle => Some("roamflow"),
             Self::Expert | Self::Straight => None,
+            other => Some(other.name()),
         }
     }
 }
@@ -93,6 +100,8 @@ impl std::str::FromStr for Method {
             "straight" => Ok(Self::Straight),
             "nomad" => Ok(Self::Nomad),
             "flownav" => Ok(Self::Flownav),
+            "nomad-distilled" => Ok(Self::NomadDistilled),
+            "flownav-distilled" => Ok(Self::FlownavDistilled),
             other => Err(Error::config(
                 "methods",
                 format!(
@@ -166,18 +175,18 @@ pub fn evaluate(
     };
     // Every learned method runs the one checkpoint: it must hold that method's generator.
     if let Some((p, _)) = &policy {
-        let held = p.config.method.kind();
+        let held = p.config.method.method_name();
         for method in config.methods.iter().filter(|m| m.needs_policy()) {
-            let wanted = method.generator().expect("a learned method");
+            let wanted = method.policy_method().expect("a learned method");
             if held != wanted {
                 return Err(Error::config(
                     "methods",
                     format!(
-                        "method {} needs a {wanted} checkpoint, but {} holds a {held} \
-                         generator ({}): name that method instead",
+                        "method {} needs a {wanted} checkpoint, but {} holds a {} generator \
+                         ({held}): name that method instead",
                         method.name(),
                         path_of(&config),
-                        p.config.method.method_name()
+                        p.config.method.kind(),
                     ),
                 ));
             }
@@ -219,16 +228,18 @@ pub fn evaluate(
                 )?
                 .with_label(learned_label.clone()),
             ),
-            Method::Nomad | Method::Flownav => Box::new(
-                LearnedAgent::new(
-                    inference.as_ref().expect("loaded above"),
-                    LearnedConfig {
-                        selection: Selection::Random,
-                        ..config.agent.clone()
-                    },
-                )?
-                .with_label(learned_label.clone()),
-            ),
+            Method::Nomad | Method::Flownav | Method::NomadDistilled | Method::FlownavDistilled => {
+                Box::new(
+                    LearnedAgent::new(
+                        inference.as_ref().expect("loaded above"),
+                        LearnedConfig {
+                            selection: Selection::Random,
+                            ..config.agent.clone()
+                        },
+                    )?
+                    .with_label(learned_label.clone()),
+                )
+            }
             Method::Expert => Box::new(ExpertAgent::new(config.benchmark.route.expert.clone())),
             Method::Straight => Box::new(StraightAgent::new(
                 config.agent.navigator,

@@ -157,6 +157,16 @@ impl Stage1Config {
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
         self.policy.validate()?;
+        if self.policy.method.is_distilled() {
+            return Err(Error::config(
+                "policy.method",
+                format!(
+                    "{} is a distilled student: it is trained from its teacher by \
+                     `stage1::distill` (the `distill_il` example), not by Stage I's objective",
+                    self.policy.method.method_name()
+                ),
+            ));
+        }
         self.samples.validate()?;
         self.target.validate()?;
         self.meanflow.validate()?;

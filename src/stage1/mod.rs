@@ -26,12 +26,14 @@
 
 pub mod clip;
 pub mod config;
+pub mod distill;
 pub mod localization;
 pub mod metrics;
 pub mod samples;
 pub mod trainer;
 
 pub use config::Stage1Config;
+pub use distill::{DistillConfig, DistillRecord, distill, student_method};
 pub use localization::{LocalizationConfig, LocalizationMetrics, route_localization};
 pub use metrics::{OfflineMetrics, evaluate};
 pub use samples::{

@@ -23,9 +23,9 @@
 //! `t = r = k / K`.
 //!
 //! In the root package a policy's network can be any of these generators
-//! (`PolicyConfig::method`), trained by Stage I and run by the navigation harness. Not
-//! built yet (the baselines issue): NaviDiffusor's cost guidance, NaviBridger's bridge,
-//! NavDP's critic, and the distilled students' training through Stage I.
+//! (`PolicyConfig::method`), trained by Stage I (the distilled students by
+//! `stage1::distill`) and run by the navigation harness. Not built yet (the baselines
+//! issue): NaviDiffusor's cost guidance, NaviBridger's bridge and NavDP's critic.
 //!
 //! ## Example
 //!
