@@ -131,37 +131,25 @@ impl<T: VelocityModel> ProgressiveDistillation<T> {
     }
 }
 
-impl<T: VelocityModel> Objective for ProgressiveDistillation<T> {
-    fn loss<M: VelocityModel>(
-        &self,
-        model: &M,
-        x: Tensor<3>,
-        cond: Tensor<2>,
-        rng: &mut impl Rng,
-    ) -> roamflow_meanflow::Result<MeanFlowLoss> {
-        let b = check_batch(model, &x, &cond)?;
-        check_same_shape(&self.teacher, model)?;
-        let [_, h, d] = x.dims();
-        let device = x.device();
+impl<T: VelocityModel> ProgressiveDistillation<T> {
+    /// The student's noise target for `z: [B, T, D]` (untracked) whose row `r` sits at the
+    /// start of student interval `interval[r]`: the teacher walks each row down its
+    /// interval, and the target is the noise from which one DDIM jump lands there.
+    fn noise_target(&self, z: Tensor<3>, cond: Tensor<2>, interval: &[usize]) -> Tensor<3> {
+        let b = interval.len();
+        let device = z.device();
         let schedule = self.ddpm.schedule();
         let steps = self.student_levels.len() - 1;
-        let interval: Vec<usize> = (0..b).map(|_| rng.random_range(0..steps)).collect();
         let from = |row: usize| self.student_levels[interval[row]];
         let to = |row: usize| self.student_levels[interval[row] + 1];
-        let column = |f: &dyn Fn(usize) -> f64| {
-            let v: Vec<f32> = (0..b).map(|row| f(row) as f32).collect();
-            tensor_from(v, [b], &device)
-        };
         let alpha = |level: usize| schedule.alpha_bar(level).sqrt();
         let sigma = |level: usize| (1.0 - schedule.alpha_bar(level)).sqrt();
-        let eps = randn(rng, [b, h, d], &device);
-        let z = x * column(&|r| alpha(from(r))).reshape([b, 1, 1])
-            + eps * column(&|r| sigma(from(r))).reshape([b, 1, 1]);
+        let column = |f: &dyn Fn(usize) -> f64| {
+            let v: Vec<f32> = (0..b).map(|row| f(row) as f32).collect();
+            tensor_from(v, [b], &device).reshape([b, 1, 1])
+        };
 
-        // The teacher's landing point, per interval (rows grouped so that each group walks
-        // one path), untracked.
-        let z_in = z.clone().inner();
-        let cond_in = cond.clone().inner();
+        // The teacher's landing point, rows grouped so that each group walks one path.
         let mut order = Vec::with_capacity(b);
         let mut landed = Vec::new();
         for i in 0..steps {
@@ -172,12 +160,10 @@ impl<T: VelocityModel> Objective for ProgressiveDistillation<T> {
             if rows.is_empty() {
                 continue;
             }
-            let idx = Tensor::<1, Int>::from_data(
-                TensorData::new(rows.clone(), [rows.len()]),
-                &z_in.device(),
-            );
-            let mut zg = z_in.clone().select(0, idx.clone());
-            let cg = cond_in.clone().select(0, idx);
+            let idx =
+                Tensor::<1, Int>::from_data(TensorData::new(rows.clone(), [rows.len()]), &device);
+            let mut zg = z.clone().select(0, idx.clone());
+            let cg = cond.clone().select(0, idx);
             let path = self.teacher_path(self.student_levels[i], self.student_levels[i + 1]);
             for w in path.windows(2) {
                 zg = self
@@ -192,7 +178,7 @@ impl<T: VelocityModel> Objective for ProgressiveDistillation<T> {
         for (pos, &row) in order.iter().enumerate() {
             inverse[row] = pos as i64;
         }
-        let inverse = Tensor::<1, Int>::from_data(TensorData::new(inverse, [b]), &z_in.device());
+        let inverse = Tensor::<1, Int>::from_data(TensorData::new(inverse, [b]), &device);
         let z_target = Tensor::cat(landed, 0).select(0, inverse);
 
         // x̃ from the landing point, then the noise target; at b = 0 the landing point is x̃.
@@ -210,11 +196,38 @@ impl<T: VelocityModel> Objective for ProgressiveDistillation<T> {
                 alpha(to(r)) - ratio(r) * alpha(from(r))
             }
         };
-        let col_in = |f: &dyn Fn(usize) -> f64| column(f).inner().reshape([b, 1, 1]);
-        let x_target = (z_target - z_in.clone() * col_in(&ratio)) / col_in(&denominator);
-        let eps_target =
-            (z_in - x_target * col_in(&|r| alpha(from(r)))) / col_in(&|r| sigma(from(r)));
+        let x_target = (z_target - z.clone() * column(&ratio)) / column(&denominator);
+        (z - x_target * column(&|r| alpha(from(r)))) / column(&|r| sigma(from(r)))
+    }
+}
 
+impl<T: VelocityModel> Objective for ProgressiveDistillation<T> {
+    fn loss<M: VelocityModel>(
+        &self,
+        model: &M,
+        x: Tensor<3>,
+        cond: Tensor<2>,
+        rng: &mut impl Rng,
+    ) -> roamflow_meanflow::Result<MeanFlowLoss> {
+        let b = check_batch(model, &x, &cond)?;
+        check_same_shape(&self.teacher, model)?;
+        let [_, h, d] = x.dims();
+        let device = x.device();
+        let schedule = self.ddpm.schedule();
+        let steps = self.student_levels.len() - 1;
+        let interval: Vec<usize> = (0..b).map(|_| rng.random_range(0..steps)).collect();
+        let from = |row: usize| self.student_levels[interval[row]];
+        let column = |f: &dyn Fn(usize) -> f64| {
+            let v: Vec<f32> = (0..b).map(|row| f(row) as f32).collect();
+            tensor_from(v, [b], &device)
+        };
+        let alpha = |level: usize| schedule.alpha_bar(level).sqrt();
+        let sigma = |level: usize| (1.0 - schedule.alpha_bar(level)).sqrt();
+        let eps = randn(rng, [b, h, d], &device);
+        let z = x * column(&|r| alpha(from(r))).reshape([b, 1, 1])
+            + eps * column(&|r| sigma(from(r))).reshape([b, 1, 1]);
+
+        let eps_target = self.noise_target(z.clone().inner(), cond.clone().inner(), &interval);
         let t = column(&|r| schedule.time_input(from(r) - 1) as f64);
         let pred = model.forward(z, t.clone(), t, cond);
         Ok(regression_loss(pred, Tensor::from_inner(eps_target)))
@@ -288,5 +301,94 @@ fn check_same_shape<T: VelocityModel, M: VelocityModel>(
             "teacher",
             format!("the teacher's sizes {t:?} differ from the student's {s:?}"),
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ddpm::DdpmConfig;
+    use burn::module::Module;
+    use burn::tensor::Device;
+    use roamflow_meanflow::ModelShape;
+    use roamflow_meanflow::util::to_vec;
+
+    /// A deliberately inexact teacher whose estimate depends on the level, so that the
+    /// path matters: the noise `value + t` (`t = k / K`, the timestep's time input).
+    #[derive(Module, Debug)]
+    struct LevelNoise {
+        value: f32,
+    }
+
+    impl VelocityModel for LevelNoise {
+        fn shape(&self) -> ModelShape {
+            ModelShape {
+                horizon: 1,
+                action_dim: 1,
+                cond_dim: 1,
+            }
+        }
+
+        fn forward(&self, z: Tensor<3>, _r: Tensor<1>, t: Tensor<1>, _c: Tensor<2>) -> Tensor<3> {
+            let b = z.dims()[0];
+            z.zeros_like() + t.reshape([b, 1, 1]).add_scalar(self.value)
+        }
+    }
+
+    /// The same target worked out on scalars: the teacher's DDIM steps along `path`
+    /// (clipped clean estimates, the teacher's noise `0.3 + (level - 1) / 10`), then the
+    /// one-jump inversion.
+    fn by_hand(ddpm: &Ddpm, z: f64, path: &[usize]) -> f64 {
+        let s = ddpm.schedule();
+        let alpha = |l: usize| s.alpha_bar(l).sqrt();
+        let sigma = |l: usize| (1.0 - s.alpha_bar(l)).sqrt();
+        let noise = |l: usize| 0.3 + (l - 1) as f64 / 10.0;
+        let mut zt = z;
+        for w in path.windows(2) {
+            let eps = noise(w[0]);
+            let x = ((zt - sigma(w[0]) * eps) / alpha(w[0])).clamp(-1.0, 1.0);
+            zt = if w[1] == 0 {
+                x
+            } else {
+                alpha(w[1]) * x + sigma(w[1]) * eps
+            };
+        }
+        let (a, b) = (path[0], path[path.len() - 1]);
+        let x_target = if b == 0 {
+            zt
+        } else {
+            let ratio = sigma(b) / sigma(a);
+            (zt - ratio * z) / (alpha(b) - ratio * alpha(a))
+        };
+        (z - alpha(a) * x_target) / sigma(a)
+    }
+
+    #[test]
+    fn targets_follow_the_teachers_own_path() {
+        let device = Device::flex();
+        let ddpm = Ddpm::new(DdpmConfig::default()).unwrap();
+        // Teacher levels [10, 6, 2, 0]; student [10, 2, 0]: interval 0 walks 10 -> 6 -> 2,
+        // interval 1 is the single step 2 -> 0.
+        let round =
+            ProgressiveDistillation::new(&ddpm, LevelNoise { value: 0.3 }, vec![10, 6, 2, 0])
+                .unwrap();
+        assert_eq!(round.student_levels(), [10, 2, 0]);
+        let zs = [0.7f32, -0.2, 0.1];
+        let interval = [0usize, 1, 0];
+        let z = Tensor::<3>::from_data(TensorData::new(zs.to_vec(), [3, 1, 1]), &device);
+        let cond = Tensor::<2>::zeros([3, 1], &device);
+        let got = to_vec(round.noise_target(z, cond, &interval)).unwrap();
+        for (r, (&zr, &i)) in zs.iter().zip(&interval).enumerate() {
+            let path: &[usize] = if i == 0 { &[10, 6, 2] } else { &[2, 0] };
+            let expected = by_hand(&ddpm, zr as f64, path) as f32;
+            assert!(
+                (got[r] - expected).abs() < 1e-4 * expected.abs().max(1.0),
+                "row {r}: {} vs {expected}",
+                got[r]
+            );
+        }
+        // A path that skipped the teacher's level 6 gives another target: the test sees it.
+        let skipped = by_hand(&ddpm, 0.7, &[10, 2]) as f32;
+        assert!((got[0] - skipped).abs() > 1e-3, "{} vs {skipped}", got[0]);
     }
 }

@@ -1,6 +1,8 @@
 //! The generators' objectives and samplers against closed forms: on a point mass the exact
-//! noise (or velocity) predictor has zero loss and every sampler lands on the point, which
-//! pins the schedules, the time inputs and the signs of every step.
+//! noise (or velocity) predictor has zero loss and every sampler lands on the point (which
+//! pins the time inputs, the clean estimate and the last step; the intermediate ancestral
+//! steps and the distillation targets are checked against hand-computed numbers in the
+//! crate's unit tests).
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
