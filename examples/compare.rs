@@ -12,7 +12,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use roamflow::navigation::{EpisodeResult, paired_difference, read_episodes};
+use roamflow::navigation::{
+    DEPARTURE_M, EpisodeResult, RouteDepartures, paired_difference, read_episodes,
+};
 
 #[derive(Parser, Debug)]
 #[command(about = "Compare two navigate runs on identical episodes")]
@@ -80,6 +82,24 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             d.only_a,
             d.only_b
         );
+    }
+    // Where the runs logged their localizations: when and how episodes left their route.
+    for (name, run) in [("a", &a), ("b", &b)] {
+        if let Some(d) = RouteDepartures::of(run) {
+            println!(
+                "{name}: {} of {} episodes left the route by more than {DEPARTURE_M} m (median \
+                 step {}); before leaving {:.1}% of {} localizations right; heading off at the \
+                 last one before: median {:.0} deg; {} departures with a wrong pick among the \
+                 three before",
+                d.left,
+                d.episodes,
+                d.median_step.map_or("-".into(), |s| s.to_string()),
+                100.0 * d.correct_before as f64 / d.localizations_before.max(1) as f64,
+                d.localizations_before,
+                d.median_heading_off_deg.unwrap_or(f32::NAN),
+                d.with_wrong_pick_before
+            );
+        }
     }
     Ok(())
 }

@@ -345,6 +345,80 @@ pub struct Summary {
     /// [`EpisodeResult::localization_log`]; empty where no episode has one).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub localization_by_offset: Vec<OffsetBin>,
+    /// When and how the episodes left their route (from the localization logs; `None`
+    /// where no episode has one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_departures: Option<RouteDepartures>,
+}
+
+/// How far from the route an episode must get to count as having left it, metres.
+pub const DEPARTURE_M: f32 = 1.0;
+
+/// Episodes that left their route: the first localization made more than
+/// [`DEPARTURE_M`] from the graph's edges marks the departure.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RouteDepartures {
+    /// Episodes with a localization log.
+    pub episodes: usize,
+    /// Of those, the ones that left their route.
+    pub left: usize,
+    /// Median control step of the departure (of the episodes that left).
+    pub median_step: Option<usize>,
+    /// Localizations made before the departure (every one, for an episode that stayed).
+    pub localizations_before: usize,
+    /// Of those, right ones.
+    pub correct_before: usize,
+    /// Median heading difference to the nearest node at the last localization before the
+    /// departure, degrees.
+    pub median_heading_off_deg: Option<f32>,
+    /// Departures with a wrong pick among the three localizations before them.
+    pub with_wrong_pick_before: usize,
+}
+
+impl RouteDepartures {
+    /// The departures of `results`; `None` when no result has a localization log.
+    pub fn of(results: &[EpisodeResult]) -> Option<Self> {
+        let logged: Vec<&EpisodeResult> = results
+            .iter()
+            .filter(|r| !r.localization_log.is_empty())
+            .collect();
+        if logged.is_empty() {
+            return None;
+        }
+        let mut out = Self {
+            episodes: logged.len(),
+            left: 0,
+            median_step: None,
+            localizations_before: 0,
+            correct_before: 0,
+            median_heading_off_deg: None,
+            with_wrong_pick_before: 0,
+        };
+        let (mut steps, mut headings) = (Vec::new(), Vec::new());
+        for r in logged {
+            let log = &r.localization_log;
+            let first = log
+                .iter()
+                .position(|l| l.off_route_m.is_some_and(|d| d > DEPARTURE_M));
+            let before = &log[..first.unwrap_or(log.len())];
+            out.localizations_before += before.len();
+            out.correct_before += before.iter().filter(|l| l.correct).count();
+            if let Some(i) = first {
+                out.left += 1;
+                steps.push(log[i].step);
+                if let Some(h) = before.last().and_then(|l| l.heading_off_deg) {
+                    headings.push(h);
+                }
+                let window = &before[before.len().saturating_sub(3)..];
+                out.with_wrong_pick_before += usize::from(window.iter().any(|l| !l.correct));
+            }
+        }
+        steps.sort_unstable();
+        headings.sort_by(f32::total_cmp);
+        out.median_step = steps.get(steps.len() / 2).copied();
+        out.median_heading_off_deg = headings.get(headings.len() / 2).copied();
+        Some(out)
+    }
 }
 
 /// Localizations made at a distance from the graph in `[from_m, to_m)`.
@@ -599,6 +673,7 @@ impl Summary {
                 / n,
             losses: LossBreakdown::of(results, success_m),
             localization_by_offset: OffsetBin::of(results),
+            route_departures: RouteDepartures::of(results),
         }
     }
 }
@@ -748,7 +823,21 @@ mod tests {
             record(7.0, false),
             record(f32::NAN, true),
         ];
-        let bins = Summary::of("m", &[logged], 1.0).localization_by_offset;
+        let summary = Summary::of("m", std::slice::from_ref(&logged), 1.0);
+        // It leaves at the record 1.5 m out (the fourth); one of the three before was wrong.
+        let d = summary.route_departures.expect("a logged episode");
+        assert_eq!(
+            (d.episodes, d.left, d.localizations_before, d.correct_before),
+            (1, 1, 3, 2)
+        );
+        assert_eq!(d.with_wrong_pick_before, 1);
+        assert_eq!(d.median_heading_off_deg, Some(0.0));
+        assert!(
+            Summary::of("m", &[r(true, 0, Vec::new())], 1.0)
+                .route_departures
+                .is_none()
+        );
+        let bins = summary.localization_by_offset;
         let counts: Vec<(usize, usize)> =
             bins.iter().map(|b| (b.localizations, b.correct)).collect();
         assert_eq!(counts, [(2, 1), (1, 1), (0, 0), (1, 1), (1, 0)]);

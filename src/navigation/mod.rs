@@ -52,9 +52,10 @@ pub use benchmark::{
     SceneStream,
 };
 pub use episode::{
-    EpisodeResult, GoalEstimate, LocalizationRecord, LossBreakdown, OFFSET_BIN_EDGES_M, OffsetBin,
-    PairedDifference, StopReplay, SuccessCriterion, Summary, paired_difference, read_episodes,
-    read_visited_starts, replay_stop_rule, spl, wilson95,
+    DEPARTURE_M, EpisodeResult, GoalEstimate, LocalizationRecord, LossBreakdown,
+    OFFSET_BIN_EDGES_M, OffsetBin, PairedDifference, RouteDepartures, StopReplay, SuccessCriterion,
+    Summary, paired_difference, read_episodes, read_visited_starts, replay_stop_rule, spl,
+    wilson95,
 };
 pub use graph::{GraphConfig, NavGraph, NodeViews, RecordedGraph, build_graph};
 pub use route::{

@@ -13,10 +13,10 @@ use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow_meanflow::Objective;
-use roamflow_meanflow::toy::{EightGaussians, check_setup};
-use roamflow_meanflow::util::{tensor_from, to_vec};
+use roamflow_meanflow::toy::{EightGaussians, check_setup, train_toy};
+use roamflow_meanflow::util::to_vec;
 use roamflow_meanflow::{
-    MeanFlowConfig, MlpVelocity, MlpVelocityConfig, Trainer, TrainerConfig, sliced_wasserstein,
+    MeanFlowConfig, MlpVelocity, MlpVelocityConfig, TrainerConfig, sliced_wasserstein,
 };
 use serde::{Deserialize, Serialize};
 
@@ -267,7 +267,7 @@ pub fn compare_generators(
                     )?;
                     rows.push(GeneratorToyRow {
                         generator: label.clone(),
-                        sampler: format!("DDIM, {steps} steps"),
+                        sampler: ddim_label(steps),
                         passes: steps,
                         distance: evaluate(&student_generator, &student.clone().valid())?,
                     });
@@ -333,7 +333,7 @@ fn samplers(
             )?);
             for levels in grids {
                 out.push((
-                    format!("DDIM, {} steps", levels.len() - 1),
+                    ddim_label(levels.len() - 1),
                     AnyGenerator::Ddpm(g.with_sampler(DdpmSampler::DdimLevels(levels))?),
                 ));
             }
@@ -352,6 +352,8 @@ fn samplers(
     })
 }
 
+/// The toy's shared training loop (`roamflow_meanflow::toy::train_toy`: the same data
+/// stream for every generator) at `steps`, reporting the loss under `name`.
 fn train<O: Objective>(
     config: &GeneratorToyConfig,
     model: MlpVelocity,
@@ -360,22 +362,19 @@ fn train<O: Objective>(
     name: &str,
     progress: &mut dyn FnMut(&str, usize, f64),
 ) -> Result<MlpVelocity> {
-    let ad = model
-        .devices()
-        .into_iter()
-        .next()
-        .ok_or_else(|| BaselineError::config("model", "has no parameters"))?;
-    let mut trainer = Trainer::new(model, objective, config.trainer.clone())?;
-    // The same data stream for every generator.
-    let mut data_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0xDA7A);
-    let b = config.batch_size;
-    let cond = Tensor::<2>::zeros([b, 0], &ad);
-    for step in 1..=steps {
-        let x = tensor_from(config.data.sample(b, &mut data_rng), [b, 1, 2], &ad);
-        let diagnostics = trainer.step(x, cond.clone())?;
-        if step % 100 == 0 || step == steps {
-            progress(name, step, diagnostics.loss);
-        }
-    }
-    Ok(trainer.into_model())
+    let (model, _) = train_toy(
+        model,
+        objective,
+        &config.trainer,
+        &config.data,
+        (steps, config.batch_size),
+        config.seed,
+        &mut |step, diag| progress(name, step, diag.loss),
+    )?;
+    Ok(model)
+}
+
+/// "DDIM, 1 step" / "DDIM, N steps".
+fn ddim_label(steps: usize) -> String {
+    format!("DDIM, {steps} step{}", if steps == 1 { "" } else { "s" })
 }

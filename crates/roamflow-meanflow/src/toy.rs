@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{MeanFlowError, Result};
 use crate::metrics::sliced_wasserstein;
 use crate::mlp::{MlpVelocity, MlpVelocityConfig};
-use crate::objective::{Diagnostics, MeanFlow, MeanFlowConfig};
+use crate::objective::{Diagnostics, MeanFlow, MeanFlowConfig, Objective};
 use crate::sampler::Sampler;
 use crate::train::{Trainer, TrainerConfig};
 use crate::util::{randn, tensor_from, to_vec};
@@ -243,25 +243,54 @@ fn train(
     device: &Device,
     progress: &mut dyn FnMut(&str, usize, &Diagnostics),
 ) -> Result<Trained> {
-    let ad = device.clone().autodiff();
-    let model = config.model.init(&ad)?;
-    let mut trainer = Trainer::new(model, MeanFlow::new(objective)?, config.trainer.clone())?;
-    // The same data stream for both objectives.
-    let mut data_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0xDA7A);
-    let b = config.batch_size;
+    let model = config.model.init(&device.clone().autodiff())?;
+    let start = Instant::now();
+    let (model, curve) = train_toy(
+        model,
+        MeanFlow::new(objective)?,
+        &config.trainer,
+        &config.data,
+        (config.train_steps, config.batch_size),
+        config.seed,
+        &mut |step, diag| progress(name, step, diag),
+    )?;
+    let seconds = start.elapsed().as_secs_f64();
+    Ok((model.valid(), curve, seconds))
+}
+
+/// Trains a toy `model` (on an autodiff device) with any `objective` on `data`:
+/// `budget = (steps, batch_size)`, the data stream seeded by `seed` alone, so that every
+/// objective trained with the same seed sees the same batches. `progress(step,
+/// diagnostics)` runs every 50 steps and at the last, whose diagnostics are also returned.
+/// The model comes back on the autodiff device (for a student to start from).
+pub fn train_toy<O: Objective>(
+    model: MlpVelocity,
+    objective: O,
+    trainer: &TrainerConfig,
+    data: &EightGaussians,
+    budget: (usize, usize),
+    seed: u64,
+    progress: &mut dyn FnMut(usize, &Diagnostics),
+) -> Result<(MlpVelocity, Vec<(usize, Diagnostics)>)> {
+    let (steps, b) = budget;
+    let ad = model
+        .devices()
+        .into_iter()
+        .next()
+        .ok_or_else(|| MeanFlowError::config("model", "has no parameters"))?;
+    let mut trainer = Trainer::new(model, objective, trainer.clone())?;
+    let mut data_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xDA7A);
     let cond = Tensor::<2>::zeros([b, 0], &ad);
     let mut curve = Vec::new();
-    let start = Instant::now();
-    for step in 1..=config.train_steps {
-        let x = tensor_from(config.data.sample(b, &mut data_rng), [b, 1, 2], &ad);
+    for step in 1..=steps {
+        let x = tensor_from(data.sample(b, &mut data_rng), [b, 1, 2], &ad);
         let diag = trainer.step(x, cond.clone())?;
-        if step % 50 == 0 || step == config.train_steps {
-            progress(name, step, &diag);
+        if step % 50 == 0 || step == steps {
+            progress(step, &diag);
             curve.push((step, diag));
         }
     }
-    let seconds = start.elapsed().as_secs_f64();
-    Ok((trainer.into_model().valid(), curve, seconds))
+    Ok((trainer.into_model(), curve))
 }
 
 fn evaluate(
