@@ -7,7 +7,9 @@
 //!
 //! With `--starts out/navigate/episodes.jsonl` (a `navigate --visit-every N` run on the
 //! same family and split) the expert demonstrates from the states the policy visited
-//! instead of drawing episodes (DAgger-style relabelling, not in the paper).
+//! instead of drawing episodes (DAgger-style relabelling, not in the paper); with
+//! `--toward route` (a run on route graphs) it demonstrates toward the route nodes ahead
+//! of each state instead of the episode's goal.
 //!
 //! With `--nearby-goals-from out/data/train64x6` the expert demonstrates from states of
 //! that dataset to goals drawn nearby in several directions, so that one view has several
@@ -25,7 +27,7 @@ use clap::Parser;
 use roamflow::cli::choice;
 use roamflow::config_file;
 use roamflow::dataset::{CollectConfig, Dataset, NearbyGoalConfig, collect, nearby_goal_starts};
-use roamflow::navigation::read_visited_starts;
+use roamflow::navigation::{RelabelGoal, read_visited_starts};
 use roamflow_world::{SceneFamily, Split};
 
 #[derive(Parser, Debug)]
@@ -64,6 +66,10 @@ struct Args {
     /// `episodes.jsonl`) instead of drawing episodes.
     #[arg(long)]
     starts: Option<PathBuf>,
+    /// With `--starts`: demonstrate toward the episode's goal, or toward the route nodes
+    /// ahead of each state (a run on route graphs; the subgoals the agent is handed there).
+    #[arg(long, default_value = "episode", value_parser = choice::<RelabelGoal>(RelabelGoal::NAMES))]
+    toward: RelabelGoal,
     /// Demonstrate from states of this collected dataset to goals drawn nearby in several
     /// directions (goal-dependent imitation targets; not in the paper), instead of drawing
     /// episodes. Family and split come from the dataset.
@@ -108,7 +114,12 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         config.recovery_starts = v;
     }
     if let Some(path) = &args.starts {
-        config.starts = read_visited_starts(path, config.family)?;
+        config.starts = read_visited_starts(path, config.family, args.toward)?;
+        eprintln!(
+            "{} visited states toward the {}",
+            config.starts.len(),
+            args.toward.name()
+        );
     }
     if let Some(path) = &args.nearby_goals_from {
         // Only the poses and scenes are needed: tiny frames keep the load light.

@@ -724,7 +724,7 @@ fn configuration_files_are_strict_and_the_written_one_reruns_the_same() {
 #[test]
 fn visited_states_relabel_into_expert_demonstrations() {
     use roamflow::dataset::{CollectConfig, Dataset, collect};
-    use roamflow::navigation::read_visited_starts;
+    use roamflow::navigation::{RelabelGoal, read_visited_starts};
     use roamflow_world::{CameraConfig, SceneFamily, expert};
 
     let bench = Benchmark::new(BenchmarkConfig {
@@ -762,15 +762,20 @@ fn visited_states_relabel_into_expert_demonstrations() {
         .collect();
     std::fs::write(&path, lines.join("\n") + "\n\n").unwrap();
     assert_eq!(
-        read_visited_starts(&path, bench.config.family).unwrap(),
+        read_visited_starts(&path, bench.config.family, RelabelGoal::Episode).unwrap(),
         starts
     );
-    let err = read_visited_starts(&path, SceneFamily::Office).unwrap_err();
+    let err = read_visited_starts(&path, SceneFamily::Office, RelabelGoal::Episode).unwrap_err();
     assert!(err.to_string().contains("line 1"), "{err}");
     let mut bare = results[0].clone();
     bare.visited.clear();
     std::fs::write(&path, serde_json::to_string(&bare).unwrap()).unwrap();
-    assert!(read_visited_starts(&path, bench.config.family).is_err());
+    assert!(read_visited_starts(&path, bench.config.family, RelabelGoal::Episode).is_err());
+    // Coverage graphs write no route: relabelling toward it is refused.
+    assert!(results.iter().all(|r| r.route.is_empty()));
+    std::fs::write(&path, serde_json::to_string(&results[0]).unwrap()).unwrap();
+    let err = read_visited_starts(&path, bench.config.family, RelabelGoal::Route).unwrap_err();
+    assert!(err.to_string().contains("route graphs"), "{err}");
 
     let config = CollectConfig {
         split: bench.config.split,
@@ -810,6 +815,67 @@ fn visited_states_relabel_into_expert_demonstrations() {
         let (replayed, collisions) = expert::replay(&world, first, &t.commands).unwrap();
         assert_eq!(collisions, 0, "{}", t.name);
         assert!(replayed.last().unwrap().distance(&t.goal) <= tolerance + 1e-3);
+    }
+}
+
+#[test]
+fn visited_states_relabel_toward_the_route_nodes_ahead() {
+    use roamflow::dataset::{CollectConfig, Dataset, collect};
+    use roamflow::navigation::{ROUTE_NODES_AHEAD, RelabelGoal, route_nodes_ahead};
+    use roamflow_world::CameraConfig;
+
+    let bench = Benchmark::new(BenchmarkConfig {
+        figures: 0,
+        max_steps: 120,
+        visit_every: 30,
+        ..config(2, GraphKind::Route)
+    })
+    .unwrap();
+    let scenes = bench.prepare_all().unwrap();
+    let results = run(&bench, &scenes, &mut straight());
+    let mut starts = Vec::new();
+    for r in &results {
+        // The route's node poses are written beside the visited states, one per node.
+        assert_eq!(r.route.len(), r.graph_nodes, "{r:?}");
+        assert_eq!(
+            *r.route.last().unwrap(),
+            r.goal,
+            "the route ends at the goal"
+        );
+        let toward = r.visited_starts_toward(RelabelGoal::Route).unwrap();
+        for s in &toward {
+            let node = r.route.iter().position(|p| *p == s.goal).unwrap();
+            assert!(
+                route_nodes_ahead(&r.route, s.start.position(), ROUTE_NODES_AHEAD).contains(&node),
+                "{s:?} aims at node {node}, not a node ahead of it"
+            );
+        }
+        starts.extend(toward);
+    }
+    assert!(!starts.is_empty());
+    starts.truncate(6);
+    let config = CollectConfig {
+        split: bench.config.split,
+        camera: CameraConfig {
+            width: 32,
+            height: 32,
+            ..CameraConfig::default()
+        },
+        starts: starts.clone(),
+        threads: 2,
+        ..CollectConfig::default()
+    };
+    let dir = TempDir::new("relabel-route");
+    let summary = collect(&config, dir.path()).unwrap();
+    assert_eq!(
+        summary.trajectories + summary.rejected_episodes,
+        starts.len()
+    );
+    assert!(summary.trajectories > 0, "{summary:?}");
+    // Each demonstration ends at the route node its state aimed at.
+    let dataset = Dataset::load(dir.path()).unwrap();
+    for t in &dataset.trajectories {
+        assert!(starts.iter().any(|s| s.goal == t.goal), "{}", t.name);
     }
 }
 

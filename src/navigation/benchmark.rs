@@ -109,7 +109,8 @@ pub struct BenchmarkConfig {
     pub figures: usize,
     /// Record the robot's pose every this many steps in [`EpisodeResult::visited`] (0:
     /// none, the default). The states a policy visits, for the expert to relabel
-    /// (`collect --starts`; DAgger-style, not in the paper).
+    /// (`collect --starts`; DAgger-style, not in the paper). On route graphs the route's
+    /// node poses go beside them ([`EpisodeResult::route`]).
     pub visit_every: usize,
 }
 
@@ -581,6 +582,10 @@ impl Benchmark {
             visited: match self.config.visit_every {
                 0 => Vec::new(),
                 n => trace.poses.iter().step_by(n).copied().collect(),
+            },
+            route: match (self.config.visit_every, self.config.graph) {
+                (1.., GraphKind::Route) => graph.poses.clone(),
+                _ => Vec::new(),
             },
             look_arounds: log.look_arounds,
             goal_estimates: log

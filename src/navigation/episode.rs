@@ -112,6 +112,11 @@ pub struct EpisodeResult {
     /// steps, from the start (empty unless asked for).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub visited: Vec<Pose2>,
+    /// The route graph's node poses in route order, written beside [`Self::visited`] on
+    /// route graphs (empty otherwise): what relabelling toward the route
+    /// ([`RelabelGoal::Route`]) aims at.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub route: Vec<Pose2>,
     /// The learned agent's estimate of its distance to the goal image at each decision
     /// that made one, with the truth beside it: what a Stop rule sees, and what it should
     /// have seen (empty for the reference agents).
@@ -156,6 +161,75 @@ pub struct GoalEstimate {
     pub heading_error_deg: f32,
 }
 
+/// Which goal the expert demonstrates toward from a visited state (`collect --starts
+/// --toward`; DAgger-style relabelling, not in the paper).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RelabelGoal {
+    /// The episode's goal: the expert plans its own way there, which need not be the
+    /// recorded route (the relabelling of session 6).
+    #[default]
+    Episode,
+    /// The next [`ROUTE_NODES_AHEAD`] nodes of the episode's route graph ahead of the
+    /// state: the subgoals a route-graph agent is handed there, so that the
+    /// demonstrations lead back onto the route from where the policy left it, with the
+    /// goal image the agent would see.
+    Route,
+}
+
+/// How many route nodes ahead of a visited state [`RelabelGoal::Route`] demonstrates
+/// toward, one demonstration each: the agent's subgoal is the node it localizes at or the
+/// next one once that is close (nodes are 1 m apart, 4 strides, within the action
+/// horizon of 8).
+pub const ROUTE_NODES_AHEAD: usize = 2;
+
+impl RelabelGoal {
+    /// The names [`FromStr`](std::str::FromStr) takes.
+    pub const NAMES: &'static [&'static str] = &["episode", "route"];
+
+    /// The name (one of [`Self::NAMES`]).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Episode => "episode",
+            Self::Route => "route",
+        }
+    }
+}
+
+impl std::str::FromStr for RelabelGoal {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "episode" => Ok(Self::Episode),
+            "route" => Ok(Self::Route),
+            other => Err(Error::Input {
+                what: "relabel goal",
+                reason: format!("unknown `{other}`: expected episode or route"),
+            }),
+        }
+    }
+}
+
+/// The route nodes ahead of `p`: the end node of the route segment nearest to `p` in a
+/// straight line and the `count - 1` after it, clamped to the last node (deduplicated, in
+/// route order). A one-node route gives that node; an empty one, nothing.
+pub fn route_nodes_ahead(route: &[Pose2], p: roamflow_world::Vec2, count: usize) -> Vec<usize> {
+    let Some(last) = route.len().checked_sub(1) else {
+        return Vec::new();
+    };
+    let next = (0..last)
+        .map(|i| {
+            let (a, b) = (route[i].position(), route[i + 1].position());
+            (i + 1, super::graph::segment_distance(p, a, b))
+        })
+        .min_by(|x, y| x.1.total_cmp(&y.1))
+        .map_or(0, |(end, _)| end);
+    let mut nodes: Vec<usize> = (0..count).map(|k| (next + k).min(last)).collect();
+    nodes.dedup();
+    nodes
+}
+
 impl EpisodeResult {
     /// The visited states after the start ([`EpisodeResult::visited`] without its first
     /// pose, the episode's own start), each with the episode's goal: what
@@ -172,14 +246,56 @@ impl EpisodeResult {
             })
             .collect()
     }
+
+    /// The visited states after the start, each with the goals `toward` names: the
+    /// episode's goal ([`Self::visited_starts`]), or the route nodes ahead of it
+    /// ([`route_nodes_ahead`] with [`ROUTE_NODES_AHEAD`], one state per node). A route
+    /// target within 0.1 m and 10° of the state is left out (nothing to demonstrate).
+    /// Relabelling toward the route needs [`Self::route`]: an episode without it (not run
+    /// on a route graph, or without visited states) is an error.
+    pub fn visited_starts_toward(&self, toward: RelabelGoal) -> Result<Vec<StartState>> {
+        if toward == RelabelGoal::Episode {
+            return Ok(self.visited_starts());
+        }
+        if self.route.is_empty() && !self.visited.is_empty() {
+            return Err(Error::Input {
+                what: "visited states",
+                reason: format!(
+                    "episode {} has no route poses (relabelling toward the route needs a \
+                     navigate run on route graphs)",
+                    self.episode
+                ),
+            });
+        }
+        let mut starts = Vec::new();
+        for &start in self.visited.iter().skip(1) {
+            for node in route_nodes_ahead(&self.route, start.position(), ROUTE_NODES_AHEAD) {
+                let goal = self.route[node];
+                let turn = wrap_angle(goal.yaw - start.yaw).abs().to_degrees();
+                if start.distance(&goal) < 0.1 && turn < 10.0 {
+                    continue;
+                }
+                starts.push(StartState {
+                    scene_seed: self.scene_seed,
+                    start,
+                    goal,
+                });
+            }
+        }
+        Ok(starts)
+    }
 }
 
 /// The visited states of every episode in a `navigate` run's `episodes.jsonl` (written
-/// with [`BenchmarkConfig::visit_every`](super::BenchmarkConfig::visit_every)), as
-/// [`EpisodeResult::visited_starts`] gives them. A state carries only its scene's seed, so
-/// the run must be of `family`: an episode from another family's scene is an error, and so
-/// is a file without any visited state.
-pub fn read_visited_starts(path: &Path, family: SceneFamily) -> Result<Vec<StartState>> {
+/// with [`BenchmarkConfig::visit_every`](super::BenchmarkConfig::visit_every)), with the
+/// goals `toward` names, as [`EpisodeResult::visited_starts_toward`] gives them. A state
+/// carries only its scene's seed, so the run must be of `family`: an episode from another
+/// family's scene is an error, and so is a file without any visited state.
+pub fn read_visited_starts(
+    path: &Path,
+    family: SceneFamily,
+    toward: RelabelGoal,
+) -> Result<Vec<StartState>> {
     let mut starts = Vec::new();
     for (line, result) in read_episode_lines(path, "visited states")? {
         // Generated scenes are named `<family>-<split>-<seed>`.
@@ -194,7 +310,14 @@ pub fn read_visited_starts(path: &Path, family: SceneFamily) -> Result<Vec<Start
                 ),
             });
         }
-        starts.extend(result.visited_starts());
+        starts.extend(
+            result
+                .visited_starts_toward(toward)
+                .map_err(|e| Error::Input {
+                    what: "visited states",
+                    reason: format!("{} line {line}: {e}", path.display()),
+                })?,
+        );
     }
     if starts.is_empty() {
         return Err(Error::Input {
@@ -680,6 +803,56 @@ impl Summary {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn route_nodes_ahead_are_the_nearest_segments_end_and_the_next() {
+        use roamflow_world::Vec2;
+        let route: Vec<Pose2> = (0..4).map(|i| Pose2::new(i as f32, 0.0, 0.0)).collect();
+        let ahead = |x: f32, y: f32, n: usize| route_nodes_ahead(&route, Vec2::new(x, y), n);
+        assert_eq!(ahead(0.4, 0.3, 2), vec![1, 2]);
+        // Off the route to the side of the second segment.
+        assert_eq!(ahead(1.5, -0.8, 2), vec![2, 3]);
+        // Near the end the last node is the only target, however many are asked for.
+        assert_eq!(ahead(2.9, 0.0, 2), vec![3]);
+        assert_eq!(ahead(5.0, 1.0, 3), vec![3]);
+        assert_eq!(ahead(-1.0, 0.0, 1), vec![1]);
+        assert_eq!(
+            route_nodes_ahead(&route[..1], Vec2::new(3.0, 0.0), 2),
+            vec![0]
+        );
+        assert!(route_nodes_ahead(&[], Vec2::ZERO, 2).is_empty());
+    }
+
+    #[test]
+    fn relabelling_toward_the_route_needs_the_route() {
+        let route: Vec<Pose2> = (0..3).map(|i| Pose2::new(i as f32, 0.0, 0.0)).collect();
+        let mut r = EpisodeResult {
+            goal: route[2],
+            visited: vec![
+                Pose2::new(0.0, 0.0, 0.0),
+                Pose2::new(0.5, 0.6, 1.0),
+                // On node 2, facing its way: nothing to demonstrate toward it.
+                Pose2::new(2.0, 0.0, 0.0),
+            ],
+            route: route.clone(),
+            ..EpisodeResult::default()
+        };
+        let goals: Vec<Pose2> = r
+            .visited_starts_toward(RelabelGoal::Route)
+            .unwrap()
+            .iter()
+            .map(|s| s.goal)
+            .collect();
+        assert_eq!(goals, vec![route[1], route[2]]);
+        assert_eq!(
+            r.visited_starts_toward(RelabelGoal::Episode).unwrap(),
+            r.visited_starts()
+        );
+        r.route.clear();
+        let err = r.visited_starts_toward(RelabelGoal::Route).unwrap_err();
+        assert!(err.to_string().contains("route graphs"), "{err}");
+        assert_eq!("route".parse::<RelabelGoal>().unwrap(), RelabelGoal::Route);
+        assert!("graph".parse::<RelabelGoal>().is_err());
+    }
     use super::*;
 
     #[test]
@@ -780,6 +953,7 @@ mod tests {
             localization_log: Vec::new(),
             graph_nodes: 3,
             visited: Vec::new(),
+            route: Vec::new(),
             goal_estimates: Vec::new(),
             look_arounds: 0,
         };

@@ -220,22 +220,13 @@ impl RecordedGraph {
     /// has no edge; NaN for a graph without nodes). On a route graph this is how far the
     /// robot has left the recorded route.
     pub fn distance_to_edges(&self, p: Vec2) -> f32 {
-        let segment = |a: Vec2, b: Vec2| {
-            let ab = b - a;
-            let len2 = ab.length_squared();
-            let s = if len2 > 0.0 {
-                ((p - a).dot(ab) / len2).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            p.distance(a + ab * s)
-        };
         let by_edges = self
             .graph
             .map
             .edges()
             .filter_map(|e| {
-                Some(segment(
+                Some(segment_distance(
+                    p,
                     self.poses.get(e.a)?.position(),
                     self.poses.get(e.b)?.position(),
                 ))
@@ -295,6 +286,18 @@ pub(crate) fn nearest_view(yaw: f32, views: usize) -> usize {
 }
 
 /// The heading (world frame) of view `k` of `views`.
+/// Straight-line distance from `p` to the segment `a`–`b` (to `a` when they coincide).
+pub(crate) fn segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f32 {
+    let ab = b - a;
+    let len2 = ab.length_squared();
+    let s = if len2 > 0.0 {
+        ((p - a).dot(ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    p.distance(a + ab * s)
+}
+
 fn view_yaw(k: usize, views: usize) -> f32 {
     std::f32::consts::TAU * k as f32 / views as f32
 }

@@ -53,9 +53,9 @@ pub use benchmark::{
 };
 pub use episode::{
     DEPARTURE_M, EpisodeResult, GoalEstimate, LocalizationRecord, LossBreakdown,
-    OFFSET_BIN_EDGES_M, OffsetBin, PairedDifference, RouteDepartures, StopReplay, SuccessCriterion,
-    Summary, paired_difference, read_episodes, read_visited_starts, replay_stop_rule, spl,
-    wilson95,
+    OFFSET_BIN_EDGES_M, OffsetBin, PairedDifference, ROUTE_NODES_AHEAD, RelabelGoal,
+    RouteDepartures, StopReplay, SuccessCriterion, Summary, paired_difference, read_episodes,
+    read_visited_starts, replay_stop_rule, route_nodes_ahead, spl, wilson95,
 };
 pub use graph::{GraphConfig, NavGraph, NodeViews, RecordedGraph, build_graph};
 pub use route::{
