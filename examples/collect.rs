@@ -27,7 +27,7 @@ use clap::Parser;
 use roamflow::cli::choice;
 use roamflow::config_file;
 use roamflow::dataset::{CollectConfig, Dataset, NearbyGoalConfig, collect, nearby_goal_starts};
-use roamflow::navigation::{RelabelGoal, read_visited_starts};
+use roamflow::navigation::{Relabel, RelabelGoal, read_visited_starts};
 use roamflow_world::{SceneFamily, Split};
 
 #[derive(Parser, Debug)]
@@ -70,6 +70,10 @@ struct Args {
     /// ahead of each state (a run on route graphs; the subgoals the agent is handed there).
     #[arg(long, default_value = "episode", value_parser = choice::<RelabelGoal>(RelabelGoal::NAMES))]
     toward: RelabelGoal,
+    /// With `--starts`: leave out states whose goal is farther than this, metres in a
+    /// straight line (default: keep all).
+    #[arg(long)]
+    max_target_m: Option<f32>,
     /// Demonstrate from states of this collected dataset to goals drawn nearby in several
     /// directions (goal-dependent imitation targets; not in the paper), instead of drawing
     /// episodes. Family and split come from the dataset.
@@ -114,7 +118,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         config.recovery_starts = v;
     }
     if let Some(path) = &args.starts {
-        config.starts = read_visited_starts(path, config.family, args.toward)?;
+        let relabel = Relabel {
+            toward: args.toward,
+            max_target_m: args.max_target_m,
+        };
+        config.starts = read_visited_starts(path, config.family, relabel)?;
         eprintln!(
             "{} visited states toward the {}",
             config.starts.len(),

@@ -49,6 +49,7 @@ pub mod config_file;
 pub mod dataset;
 pub mod device;
 pub mod error;
+pub mod guidance;
 pub mod navigation;
 pub mod plot;
 pub mod policy;

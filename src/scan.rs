@@ -100,8 +100,54 @@ impl DepthScanConfig {
                 ),
             });
         }
-        let f = (width as f32 / 2.0) / (self.hfov_deg.to_radians() / 2.0).tan();
         let mut scan = vec![1.0f32; self.bins];
+        for (i, nearest) in self.columns(depth, height, width)?.into_iter().enumerate() {
+            if let Some((range, _)) = nearest {
+                let bin = i * self.bins / width;
+                scan[bin] = scan[bin].min((range / self.max_range_m).min(1.0));
+            }
+        }
+        Ok(scan)
+    }
+
+    /// The nearest obstacle point of each image column within [`Self::max_range_m`], in
+    /// the robot frame (x forward, y left; `None` where the column sees none): the local
+    /// obstacle map of one depth image, what NaviDiffusor's guidance cost reads
+    /// ([`crate::guidance`]). Floor and ceiling are dropped as in [`Self::scan`]; a NaN
+    /// depth or a wrong size is an error.
+    pub fn obstacle_points(
+        &self,
+        depth: &[f32],
+        height: usize,
+        width: usize,
+    ) -> Result<Vec<[f32; 2]>> {
+        if depth.len() != height * width || width == 0 {
+            return Err(Error::Input {
+                what: "depth image",
+                reason: format!("{} depths for a {height}x{width} image", depth.len()),
+            });
+        }
+        Ok(self
+            .columns(depth, height, width)?
+            .into_iter()
+            .flatten()
+            .filter(|(range, _)| *range <= self.max_range_m)
+            .map(|(_, p)| p)
+            .collect())
+    }
+
+    /// Per column, the point of smallest horizontal range that is neither floor nor
+    /// ceiling: that range and the point in the robot frame. The sizes are the caller's
+    /// to check.
+    #[allow(clippy::type_complexity)]
+    fn columns(
+        &self,
+        depth: &[f32],
+        height: usize,
+        width: usize,
+    ) -> Result<Vec<Option<(f32, [f32; 2])>>> {
+        let f = (width as f32 / 2.0) / (self.hfov_deg.to_radians() / 2.0).tan();
+        let mut nearest: Vec<Option<(f32, [f32; 2])>> = vec![None; width];
         for (j, row) in depth.chunks_exact(width).enumerate() {
             let dy = j as f32 + 0.5 - height as f32 / 2.0;
             for (i, &z) in row.iter().enumerate() {
@@ -118,13 +164,15 @@ impl DepthScanConfig {
                 if h < self.min_height_m || h > self.max_height_m {
                     continue;
                 }
+                // Columns grow to the right; the robot frame's y to the left.
                 let lateral = (i as f32 + 0.5 - width as f32 / 2.0) * z / f;
-                let range = (z * z + lateral * lateral).sqrt() / self.max_range_m;
-                let bin = i * self.bins / width;
-                scan[bin] = scan[bin].min(range.min(1.0));
+                let range = (z * z + lateral * lateral).sqrt();
+                if nearest[i].is_none_or(|(r, _)| range < r) {
+                    nearest[i] = Some((range, [z, -lateral]));
+                }
             }
         }
-        Ok(scan)
+        Ok(nearest)
     }
 }
 

@@ -177,6 +177,26 @@ pub enum RelabelGoal {
     Route,
 }
 
+/// How visited states are relabelled: toward which goals, and how far at most.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Relabel {
+    /// The goals.
+    pub toward: RelabelGoal,
+    /// Leave out a state whose goal is farther than this in a straight line, metres
+    /// (`None`: keep all). A state far off the route is lost to the agent anyway (its
+    /// localization fails there), and its long way back costs memory in training.
+    pub max_target_m: Option<f32>,
+}
+
+impl From<RelabelGoal> for Relabel {
+    fn from(toward: RelabelGoal) -> Self {
+        Self {
+            toward,
+            max_target_m: None,
+        }
+    }
+}
+
 /// How many route nodes ahead of a visited state [`RelabelGoal::Route`] demonstrates
 /// toward, one demonstration each: the agent's subgoal is the node it localizes at or the
 /// next one once that is close (nodes are 1 m apart, 4 strides, within the action
@@ -247,15 +267,22 @@ impl EpisodeResult {
             .collect()
     }
 
-    /// The visited states after the start, each with the goals `toward` names: the
+    /// The visited states after the start, each with the goals `relabel` names: the
     /// episode's goal ([`Self::visited_starts`]), or the route nodes ahead of it
-    /// ([`route_nodes_ahead`] with [`ROUTE_NODES_AHEAD`], one state per node). A route
-    /// target within 0.1 m and 10° of the state is left out (nothing to demonstrate).
-    /// Relabelling toward the route needs [`Self::route`]: an episode without it (not run
-    /// on a route graph, or without visited states) is an error.
-    pub fn visited_starts_toward(&self, toward: RelabelGoal) -> Result<Vec<StartState>> {
-        if toward == RelabelGoal::Episode {
-            return Ok(self.visited_starts());
+    /// ([`route_nodes_ahead`] with [`ROUTE_NODES_AHEAD`], one state per node), without
+    /// those farther than [`Relabel::max_target_m`]. A route target within 0.1 m and 10°
+    /// of the state is left out (nothing to demonstrate). Relabelling toward the route
+    /// needs [`Self::route`]: an episode without it (not run on a route graph, or without
+    /// visited states) is an error.
+    pub fn visited_starts_toward(&self, relabel: impl Into<Relabel>) -> Result<Vec<StartState>> {
+        let relabel = relabel.into();
+        let near = |s: &StartState| {
+            relabel
+                .max_target_m
+                .is_none_or(|m| s.start.distance(&s.goal) <= m)
+        };
+        if relabel.toward == RelabelGoal::Episode {
+            return Ok(self.visited_starts().into_iter().filter(near).collect());
         }
         if self.route.is_empty() && !self.visited.is_empty() {
             return Err(Error::Input {
@@ -275,11 +302,14 @@ impl EpisodeResult {
                 if start.distance(&goal) < 0.1 && turn < 10.0 {
                     continue;
                 }
-                starts.push(StartState {
+                let state = StartState {
                     scene_seed: self.scene_seed,
                     start,
                     goal,
-                });
+                };
+                if near(&state) {
+                    starts.push(state);
+                }
             }
         }
         Ok(starts)
@@ -288,14 +318,15 @@ impl EpisodeResult {
 
 /// The visited states of every episode in a `navigate` run's `episodes.jsonl` (written
 /// with [`BenchmarkConfig::visit_every`](super::BenchmarkConfig::visit_every)), with the
-/// goals `toward` names, as [`EpisodeResult::visited_starts_toward`] gives them. A state
+/// goals `relabel` names, as [`EpisodeResult::visited_starts_toward`] gives them. A state
 /// carries only its scene's seed, so the run must be of `family`: an episode from another
 /// family's scene is an error, and so is a file without any visited state.
 pub fn read_visited_starts(
     path: &Path,
     family: SceneFamily,
-    toward: RelabelGoal,
+    relabel: impl Into<Relabel>,
 ) -> Result<Vec<StartState>> {
+    let relabel = relabel.into();
     let mut starts = Vec::new();
     for (line, result) in read_episode_lines(path, "visited states")? {
         // Generated scenes are named `<family>-<split>-<seed>`.
@@ -312,7 +343,7 @@ pub fn read_visited_starts(
         }
         starts.extend(
             result
-                .visited_starts_toward(toward)
+                .visited_starts_toward(relabel)
                 .map_err(|e| Error::Input {
                     what: "visited states",
                     reason: format!("{} line {line}: {e}", path.display()),
@@ -843,6 +874,15 @@ mod tests {
             .map(|s| s.goal)
             .collect();
         assert_eq!(goals, vec![route[1], route[2]]);
+        // Node 2 is 1.6 m from the visited state: a 1 m limit leaves node 1 only.
+        let near = r
+            .visited_starts_toward(Relabel {
+                toward: RelabelGoal::Route,
+                max_target_m: Some(1.0),
+            })
+            .unwrap();
+        assert_eq!(near.len(), 1);
+        assert_eq!(near[0].goal, route[1]);
         assert_eq!(
             r.visited_starts_toward(RelabelGoal::Episode).unwrap(),
             r.visited_starts()

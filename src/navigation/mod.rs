@@ -53,7 +53,7 @@ pub use benchmark::{
 };
 pub use episode::{
     DEPARTURE_M, EpisodeResult, GoalEstimate, LocalizationRecord, LossBreakdown,
-    OFFSET_BIN_EDGES_M, OffsetBin, PairedDifference, ROUTE_NODES_AHEAD, RelabelGoal,
+    OFFSET_BIN_EDGES_M, OffsetBin, PairedDifference, ROUTE_NODES_AHEAD, Relabel, RelabelGoal,
     RouteDepartures, StopReplay, SuccessCriterion, Summary, paired_difference, read_episodes,
     read_visited_starts, replay_stop_rule, route_nodes_ahead, spl, wilson95,
 };

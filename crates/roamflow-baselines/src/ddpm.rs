@@ -22,6 +22,7 @@ use roamflow_meanflow::{MeanFlowError, MeanFlowLoss, Objective, VelocityModel};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{BaselineError, Result};
+use crate::guidance::Guidance;
 use crate::schedule::NoiseSchedule;
 
 /// How a [`Ddpm`] samples.
@@ -160,10 +161,29 @@ impl Ddpm {
     pub(crate) fn clean_estimate(&self, z: Tensor<3>, eps: Tensor<3>, level: usize) -> Tensor<3> {
         let a = self.schedule.alpha_bar(level);
         let x = (z - eps.mul_scalar((1.0 - a).sqrt() as f32)).div_scalar(a.sqrt() as f32);
+        self.clip(x)
+    }
+
+    fn clip(&self, x: Tensor<3>) -> Tensor<3> {
         if self.config.clip_sample {
             x.clamp(-self.config.clip_range, self.config.clip_range)
         } else {
             x
+        }
+    }
+
+    /// [`Self::clean_estimate`], then steered by `guidance` (and clipped again).
+    fn guided_estimate(
+        &self,
+        z: Tensor<3>,
+        eps: Tensor<3>,
+        level: usize,
+        guidance: Option<&Guidance<'_>>,
+    ) -> Result<Tensor<3>> {
+        let x = self.clean_estimate(z, eps, level);
+        match guidance {
+            Some(g) => Ok(self.clip(g.apply(x)?)),
+            None => Ok(x),
         }
     }
 
@@ -186,6 +206,34 @@ impl Ddpm {
         x.mul_scalar(a_next.sqrt() as f32) + eps.mul_scalar((1.0 - a_next).sqrt() as f32)
     }
 
+    /// [`Self::ddim_step`] with the clean-sample estimate steered by `guidance`; the noise
+    /// estimate is re-derived from the guided estimate, so that the jump stays on the
+    /// DDIM path through it.
+    #[allow(clippy::too_many_arguments)]
+    fn guided_ddim_step<M: VelocityModel>(
+        &self,
+        model: &M,
+        z: Tensor<3>,
+        level: usize,
+        next: usize,
+        cond: Tensor<2>,
+        candidates: usize,
+        guidance: Option<&Guidance<'_>>,
+    ) -> Result<Tensor<3>> {
+        let Some(guidance) = guidance else {
+            return Ok(self.ddim_step(model, z, level, next, cond, candidates));
+        };
+        let eps = self.predict_noise(model, z.clone(), level, cond, candidates);
+        let x = self.guided_estimate(z.clone(), eps, level, Some(guidance))?;
+        if next == 0 {
+            return Ok(x);
+        }
+        let a = self.schedule.alpha_bar(level);
+        let eps = (z - x.clone().mul_scalar(a.sqrt() as f32)).div_scalar((1.0 - a).sqrt() as f32);
+        let a_next = self.schedule.alpha_bar(next);
+        Ok(x.mul_scalar(a_next.sqrt() as f32) + eps.mul_scalar((1.0 - a_next).sqrt() as f32))
+    }
+
     /// One ancestral DDPM step of `z` from `level` to `level - 1`, with the posterior
     /// variance; `noise` is the fresh Gaussian draw (unused at the last step).
     #[allow(clippy::too_many_arguments)]
@@ -197,9 +245,10 @@ impl Ddpm {
         cond: Tensor<2>,
         candidates: usize,
         noise: Tensor<3>,
-    ) -> Tensor<3> {
+        guidance: Option<&Guidance<'_>>,
+    ) -> Result<Tensor<3>> {
         let eps = self.predict_noise(model, z.clone(), level, cond, candidates);
-        let x = self.clean_estimate(z.clone(), eps, level);
+        let x = self.guided_estimate(z.clone(), eps, level, guidance)?;
         let s = &self.schedule;
         let (a, a_prev) = (s.alpha_bar(level), s.alpha_bar(level - 1));
         let beta = s.beta(level - 1);
@@ -207,10 +256,10 @@ impl Ddpm {
         let z_coeff = (1.0 - beta).sqrt() * (1.0 - a_prev) / (1.0 - a);
         let mean = x.mul_scalar(x_coeff as f32) + z.mul_scalar(z_coeff as f32);
         if level == 1 {
-            return mean;
+            return Ok(mean);
         }
         let variance = (beta * (1.0 - a_prev) / (1.0 - a)).max(1e-20);
-        mean + noise.mul_scalar(variance.sqrt() as f32)
+        Ok(mean + noise.mul_scalar(variance.sqrt() as f32))
     }
 
     /// Transports `z: [B * candidates, T, D]` at level `K` to samples under `cond: [B, C]`.
@@ -221,6 +270,7 @@ impl Ddpm {
         cond: Tensor<2>,
         candidates: usize,
         rng: &mut impl Rng,
+        guidance: Option<&Guidance<'_>>,
     ) -> Result<Tensor<3>> {
         match &self.config.sampler {
             DdpmSampler::Ancestral => {
@@ -230,13 +280,29 @@ impl Ddpm {
                     } else {
                         z.zeros_like()
                     };
-                    z = self.ancestral_step(model, z, level, cond.clone(), candidates, noise);
+                    z = self.ancestral_step(
+                        model,
+                        z,
+                        level,
+                        cond.clone(),
+                        candidates,
+                        noise,
+                        guidance,
+                    )?;
                 }
             }
             sampler => {
                 let levels = sampler.levels(&self.schedule)?;
                 for w in levels.windows(2) {
-                    z = self.ddim_step(model, z, w[0], w[1], cond.clone(), candidates);
+                    z = self.guided_ddim_step(
+                        model,
+                        z,
+                        w[0],
+                        w[1],
+                        cond.clone(),
+                        candidates,
+                        guidance,
+                    )?;
                 }
             }
         }
@@ -258,7 +324,31 @@ impl Ddpm {
             [b * candidates, shape.horizon, shape.action_dim],
             &cond.device(),
         );
-        let out = self.run(model, noise, cond, candidates, rng)?;
+        let out = self.run(model, noise, cond, candidates, rng, None)?;
+        Ok(out.reshape([b, candidates, shape.horizon, shape.action_dim]))
+    }
+
+    /// [`Self::generate`] with every denoising step steered by `guidance` (NaviDiffusor's
+    /// cost guidance, see [`crate::guidance`]). With the same `rng` state the draws are
+    /// the same as unguided, so a zero gradient gives [`Self::generate`]'s samples (up to
+    /// rounding on a DDIM path, which re-derives the noise estimate from the guided
+    /// clean estimate).
+    pub fn generate_guided<M: VelocityModel>(
+        &self,
+        model: &M,
+        cond: Tensor<2>,
+        candidates: usize,
+        guidance: &Guidance<'_>,
+        rng: &mut impl Rng,
+    ) -> Result<Tensor<4>> {
+        guidance.config.validate()?;
+        let (b, shape) = check_condition(model, &cond, candidates)?;
+        let noise = randn(
+            rng,
+            [b * candidates, shape.horizon, shape.action_dim],
+            &cond.device(),
+        );
+        let out = self.run(model, noise, cond, candidates, rng, Some(guidance))?;
         Ok(out.reshape([b, candidates, shape.horizon, shape.action_dim]))
     }
 }
@@ -388,7 +478,9 @@ mod tests {
         for (level, expected) in [(5, 0.483_695_24_f32), (10, -0.317_032_5)] {
             let z = Tensor::<3>::full([1, 1, 1], 0.7, &device);
             let noise = Tensor::<3>::full([1, 1, 1], -0.5, &device);
-            let out = ddpm.ancestral_step(&model, z, level, cond.clone(), 1, noise);
+            let out = ddpm
+                .ancestral_step(&model, z, level, cond.clone(), 1, noise, None)
+                .unwrap();
             let out = to_vec(out).unwrap()[0];
             assert!(
                 (out - expected).abs() < 1e-5,
@@ -398,7 +490,11 @@ mod tests {
         // The last step adds no noise: the mean alone.
         let z = Tensor::<3>::full([1, 1, 1], 0.7, &device);
         let noise = Tensor::<3>::full([1, 1, 1], 100.0, &device);
-        let out = to_vec(ddpm.ancestral_step(&model, z, 1, cond, 1, noise)).unwrap()[0];
+        let out = to_vec(
+            ddpm.ancestral_step(&model, z, 1, cond, 1, noise, None)
+                .unwrap(),
+        )
+        .unwrap()[0];
         let a = 0.972_092_737_1_f64;
         let expected = ((0.7 - (1.0 - a).sqrt() * 0.3) / a.sqrt()) as f32;
         assert!(

@@ -23,6 +23,12 @@ pub enum BaselineError {
         /// The method the input was written for.
         found: String,
     },
+    /// A guidance cost failed or answered with the wrong shape.
+    #[error("guidance cost: {reason}")]
+    Cost {
+        /// What went wrong.
+        reason: String,
+    },
     /// An error of the shared network, objective or samplers.
     #[error(transparent)]
     MeanFlow(#[from] MeanFlowError),

@@ -10,6 +10,8 @@
 //!   fewer ([`DdpmSampler`]);
 //! - [`FlowMatching`]: FlowNav's conditional flow matching on straight paths, 9 Euler steps;
 //! - [`MeanFlowGenerator`]: RoamFlow's MeanFlow, one step, behind the same trait;
+//! - [`guidance`]: NaviDiffusor's cost guidance, a differentiable cost's gradient
+//!   steering every denoising step of [`Ddpm::generate_guided`];
 //! - the distilled students ([`distill`]): [`ProgressiveDistillation`] of a DDPM teacher
 //!   (NoMaD + distillation, nested DDIM grids 10 → 5 → 3 → 2 → 1) and
 //!   [`OneStepDistillation`] of a flow-matching teacher (FlowNav + distillation; a
@@ -25,7 +27,7 @@
 //! In the root package a policy's network can be any of these generators
 //! (`PolicyConfig::method`), trained by Stage I (the distilled students by
 //! `stage1::distill`) and run by the navigation harness. Not built yet (the baselines
-//! issue): NaviDiffusor's cost guidance, NaviBridger's bridge and NavDP's critic.
+//! issue): NaviBridger's bridge and NavDP's critic.
 //!
 //! ## Example
 //!
@@ -66,6 +68,7 @@ pub mod distill;
 pub mod error;
 pub mod flow_matching;
 pub mod generator;
+pub mod guidance;
 pub mod schedule;
 pub mod toy;
 
@@ -74,4 +77,5 @@ pub use distill::{OneStepDistillation, ProgressiveDistillation, halve_levels, pr
 pub use error::{BaselineError, Result};
 pub use flow_matching::{FlowMatching, FlowMatchingConfig};
 pub use generator::{AnyGenerator, Generator, GeneratorConfig, GeneratorKind, MeanFlowGenerator};
+pub use guidance::{Guidance, GuidanceConfig, SampleCost};
 pub use schedule::NoiseSchedule;

@@ -353,3 +353,144 @@ fn progressive_grids_nest() {
         );
     }
 }
+
+/// `Σ (x - target)²` per sample, and its gradient; `rows` changes the answer's length to
+/// test the shape check.
+struct Quadratic {
+    target: f32,
+    rows: Option<usize>,
+}
+
+impl roamflow_baselines::SampleCost for Quadratic {
+    fn cost_and_gradient(&self, x: Tensor<3>) -> roamflow_baselines::Result<(Vec<f32>, Tensor<3>)> {
+        let [n, _, _] = x.dims();
+        let diff = x.sub_scalar(self.target);
+        let costs = to_vec(diff.clone().powi_scalar(2).sum_dim(2).sum_dim(1)).unwrap();
+        let grad = diff.mul_scalar(2.0);
+        Ok((costs[..self.rows.unwrap_or(n).min(n)].to_vec(), grad))
+    }
+}
+
+#[test]
+fn cost_guidance_moves_samples_down_the_cost_and_leaves_a_flat_cost_alone() {
+    use roamflow_baselines::{Guidance, GuidanceConfig, SampleCost};
+    let (_, cond) = point_batch(2);
+    let model = PointOracle { ddpm_steps: 10 };
+    let pull = Quadratic {
+        target: -0.2,
+        rows: None,
+    };
+    let flat = Quadratic {
+        target: 0.0,
+        rows: None,
+    };
+    let cost_of = |samples: Tensor<4>| {
+        let [b, n, t, d] = samples.dims();
+        let (costs, _) = pull
+            .cost_and_gradient(samples.reshape([b * n, t, d]))
+            .unwrap();
+        costs.iter().sum::<f32>() / costs.len() as f32
+    };
+    for sampler in [DdpmSampler::Ancestral, DdpmSampler::Ddim { steps: 5 }] {
+        let ddpm = Ddpm::new(DdpmConfig {
+            sampler: sampler.clone(),
+            ..DdpmConfig::default()
+        })
+        .unwrap();
+        let plain = ddpm
+            .generate(&model, cond.clone(), 4, &mut ChaCha8Rng::seed_from_u64(5))
+            .unwrap();
+        // Unguided samples land on the point (cost 6 · 0.6² = 2.16). The oracle knows the
+        // point, so each step's guided estimate is replaced by the point at the next step
+        // and only the last step's guidance survives: `steps` moves of `scale` along the
+        // unit gradient, `steps · 0.1 / √6` per element toward -0.2.
+        assert!((cost_of(plain.clone()) - 2.16).abs() < 1e-3, "{sampler:?}");
+        for steps in [1usize, 3] {
+            let config = GuidanceConfig {
+                scale: 0.1,
+                steps_per_level: steps,
+            };
+            let guided = ddpm
+                .generate_guided(
+                    &model,
+                    cond.clone(),
+                    4,
+                    &Guidance {
+                        cost: &pull,
+                        config: &config,
+                    },
+                    &mut ChaCha8Rng::seed_from_u64(5),
+                )
+                .unwrap();
+            let expected = 6.0 * (0.6 - steps as f32 * 0.1 / 6f32.sqrt()).powi(2);
+            let after = cost_of(guided);
+            assert!(
+                (after - expected).abs() < 1e-3,
+                "{sampler:?}, {steps} steps: {after} against {expected}"
+            );
+        }
+        // A cost whose gradient is zero leaves every sample as it was.
+        let zero = GuidanceConfig {
+            scale: 0.0,
+            ..GuidanceConfig::default()
+        };
+        let same = ddpm
+            .generate_guided(
+                &model,
+                cond.clone(),
+                4,
+                &Guidance {
+                    cost: &flat,
+                    config: &zero,
+                },
+                &mut ChaCha8Rng::seed_from_u64(5),
+            )
+            .unwrap();
+        // (Up to rounding: the DDIM path re-derives the noise from the guided estimate.)
+        let gap = to_vec(same)
+            .unwrap()
+            .iter()
+            .zip(to_vec(plain).unwrap())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(gap < 1e-5, "{sampler:?}: {gap}");
+    }
+    // A cost that answers with the wrong length is an error, and so is a negative scale.
+    let ddpm = Ddpm::new(DdpmConfig::default()).unwrap();
+    let short = Quadratic {
+        target: 0.0,
+        rows: Some(1),
+    };
+    let config = GuidanceConfig::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let err = ddpm
+        .generate_guided(
+            &model,
+            cond.clone(),
+            4,
+            &Guidance {
+                cost: &short,
+                config: &config,
+            },
+            &mut rng,
+        )
+        .unwrap_err();
+    assert!(matches!(err, BaselineError::Cost { .. }), "{err}");
+    let bad = GuidanceConfig {
+        scale: -1.0,
+        ..GuidanceConfig::default()
+    };
+    let err = ddpm
+        .generate_guided(
+            &model,
+            cond,
+            4,
+            &Guidance {
+                cost: &pull,
+                config: &bad,
+            },
+            &mut rng,
+        )
+        .unwrap_err();
+    assert!(err.to_string().contains("guidance.scale"), "{err}");
+}

@@ -1,0 +1,317 @@
+//! NaviDiffusor's obstacle cost, from the current depth image only (no map, nothing
+//! privileged), for [`roamflow_baselines::guidance`].
+//!
+//! The local obstacle map is the nearest obstacle point of every image column
+//! ([`DepthScanConfig::obstacle_points`], robot frame). A candidate's cost is
+//! `Σ_k Σ_i max(0, m - |w_k - o_i|)²` over its decoded waypoints `w_k` (metres) and the
+//! points `o_i`, with `m` the [`ObstacleCostConfig::margin_m`]; its gradient is taken in
+//! metres and carried back through the decoding of [`ActionSpace`] (a waypoint is the sum
+//! of the scaled deltas before it, so `∂F/∂n_j = span / 2 · Σ_{k ≥ j} ∂F/∂w_k`, inside the
+//! clip). NaviDiffusor's own cost terms are not public; this is the obstacle term it
+//! describes, and it has no goal term (our goal is an image).
+//!
+//! ```
+//! use roamflow::actions::ActionSpace;
+//! use roamflow::guidance::{DepthObstacleCost, ObstacleCostConfig};
+//! use roamflow_baselines::SampleCost;
+//!
+//! // One obstacle point 1 m straight ahead; a straight candidate passes through it.
+//! let space = ActionSpace::default();
+//! let straight: Vec<[f32; 2]> = (1..=8).map(|k| [0.2 * k as f32, 0.0]).collect();
+//! let cost = DepthObstacleCost::new(vec![vec![[1.0, 0.0]]], 1, &space, &ObstacleCostConfig::default())?;
+//! let x = burn::tensor::Tensor::<1>::from_floats(space.encode(&straight)?.as_slice(), &Default::default())
+//!     .reshape([1, 8, 2]);
+//! let (costs, gradient) = cost.cost_and_gradient(x)?;
+//! assert!(costs[0] > 0.0);
+//! assert_eq!(gradient.dims(), [1, 8, 2]);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use burn::tensor::{Tensor, TensorData};
+use roamflow_baselines::{BaselineError, SampleCost};
+use serde::{Deserialize, Serialize};
+
+use crate::actions::ActionSpace;
+use crate::error::{Error, Result};
+
+/// The obstacle cost's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ObstacleCostConfig {
+    /// A waypoint closer than this to an obstacle point costs `(margin - d)²`. Default
+    /// 0.3 m: the robot's radius (0.18 m) and 12 cm of clearance.
+    pub margin_m: f32,
+}
+
+impl Default for ObstacleCostConfig {
+    fn default() -> Self {
+        Self { margin_m: 0.3 }
+    }
+}
+
+/// The obstacle cost of candidates: `candidates` rows per condition, each condition with
+/// its own obstacle points (see the [module docs](self)).
+#[derive(Clone, Debug)]
+pub struct DepthObstacleCost {
+    obstacles: Vec<Vec<[f32; 2]>>,
+    candidates: usize,
+    space: ActionSpace,
+    margin: f32,
+}
+
+impl DepthObstacleCost {
+    /// The cost of `candidates` samples for each of the conditions whose obstacle points
+    /// (robot frame, metres) are `obstacles`, decoded by `space`.
+    pub fn new(
+        obstacles: Vec<Vec<[f32; 2]>>,
+        candidates: usize,
+        space: &ActionSpace,
+        config: &ObstacleCostConfig,
+    ) -> Result<Self> {
+        space.validate()?;
+        if !(config.margin_m.is_finite() && config.margin_m > 0.0) {
+            return Err(Error::config(
+                "guidance.margin_m",
+                format!("must be positive, got {}", config.margin_m),
+            ));
+        }
+        if candidates == 0 || obstacles.is_empty() {
+            return Err(Error::config(
+                "guidance",
+                "needs at least one condition and one candidate",
+            ));
+        }
+        Ok(Self {
+            obstacles,
+            candidates,
+            space: space.clone(),
+            margin: config.margin_m,
+        })
+    }
+
+    /// The cost of one normalized trajectory (`T * 2` values) against `points`, and its
+    /// gradient with respect to the normalized values.
+    fn one(&self, normalized: &[f32], points: &[[f32; 2]]) -> (f32, Vec<f32>) {
+        let t = self.space.horizon;
+        let span = [
+            (self.space.delta_max[0] - self.space.delta_min[0]) * self.space.spacing_m,
+            (self.space.delta_max[1] - self.space.delta_min[1]) * self.space.spacing_m,
+        ];
+        // Decode as `ActionSpace::decode` does (clip, un-scale, sum the deltas).
+        let mut w = vec![[0.0f32; 2]; t];
+        let mut position = [0.0f32; 2];
+        for k in 0..t {
+            for d in 0..2 {
+                let unit = (normalized[2 * k + d].clamp(-1.0, 1.0) + 1.0) * 0.5;
+                position[d] += (self.space.delta_min[d] * self.space.spacing_m) + unit * span[d];
+            }
+            w[k] = position;
+        }
+        let mut cost = 0.0f32;
+        let mut grad_w = vec![[0.0f32; 2]; t];
+        for (k, wk) in w.iter().enumerate() {
+            for o in points {
+                let (dx, dy) = (wk[0] - o[0], wk[1] - o[1]);
+                let dist = dx.hypot(dy);
+                let gap = self.margin - dist;
+                if gap <= 0.0 {
+                    continue;
+                }
+                cost += gap * gap;
+                if dist > 1e-6 {
+                    // d/dw (m - |w - o|)² = -2 (m - |w - o|) (w - o) / |w - o|
+                    let s = -2.0 * gap / dist;
+                    grad_w[k][0] += s * dx;
+                    grad_w[k][1] += s * dy;
+                }
+            }
+        }
+        // Back through the cumulative sum: delta j moves every waypoint k >= j.
+        let mut grad = vec![0.0f32; 2 * t];
+        let mut tail = [0.0f32; 2];
+        for j in (0..t).rev() {
+            for d in 0..2 {
+                tail[d] += grad_w[j][d];
+                grad[2 * j + d] = tail[d] * span[d] * 0.5;
+            }
+        }
+        (cost, grad)
+    }
+}
+
+impl SampleCost for DepthObstacleCost {
+    fn cost_and_gradient(&self, x: Tensor<3>) -> roamflow_baselines::Result<(Vec<f32>, Tensor<3>)> {
+        let [n, t, d] = x.dims();
+        let fail = |reason: String| BaselineError::Cost { reason };
+        if t != self.space.horizon || d != 2 || n != self.obstacles.len() * self.candidates {
+            return Err(fail(format!(
+                "samples of {:?} for {} conditions of {} candidates, horizon {}",
+                [n, t, d],
+                self.obstacles.len(),
+                self.candidates,
+                self.space.horizon
+            )));
+        }
+        let device = x.device();
+        let values = x
+            .into_data()
+            .try_into_vec::<f32>()
+            .map_err(|e| fail(format!("{e:?}")))?;
+        let mut costs = Vec::with_capacity(n);
+        let mut grad = Vec::with_capacity(values.len());
+        for (row, sample) in values.chunks_exact(t * d).enumerate() {
+            let (c, g) = self.one(sample, &self.obstacles[row / self.candidates]);
+            costs.push(c);
+            grad.extend(g);
+        }
+        Ok((
+            costs,
+            Tensor::from_data(TensorData::new(grad, [n, t, d]), &device),
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scan::DepthScanConfig;
+
+    fn cost(points: Vec<[f32; 2]>, candidates: usize) -> DepthObstacleCost {
+        DepthObstacleCost::new(
+            vec![points],
+            candidates,
+            &ActionSpace::default(),
+            &ObstacleCostConfig::default(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_gradient_matches_finite_differences() {
+        let c = cost(vec![[0.9, 0.05], [1.0, -0.1], [0.5, 0.3]], 1);
+        // Interior values (away from the clip), a trajectory that grazes the points.
+        let x: Vec<f32> = (0..16)
+            .map(|i| {
+                if i % 2 == 0 {
+                    0.1 + 0.03 * i as f32
+                } else {
+                    -0.05 * (i as f32 - 8.0) / 8.0
+                }
+            })
+            .collect();
+        let (c0, g) = c.one(&x, &c.obstacles[0]);
+        assert!(c0 > 0.0, "the test trajectory must touch an obstacle");
+        let h = 1e-3f32;
+        for i in 0..16 {
+            let mut up = x.clone();
+            up[i] += h;
+            let mut down = x.clone();
+            down[i] -= h;
+            let fd = (c.one(&up, &c.obstacles[0]).0 - c.one(&down, &c.obstacles[0]).0) / (2.0 * h);
+            assert!(
+                (fd - g[i]).abs() < 2e-3 + 1e-2 * fd.abs(),
+                "{i}: {fd} against {}",
+                g[i]
+            );
+        }
+    }
+
+    #[test]
+    fn a_wall_ahead_in_the_depth_image_becomes_points_ahead() {
+        // 64x64, 90° hfov: a surface 1 m ahead in columns 24..40 (0.25 m either side),
+        // nothing elsewhere.
+        let (h, w) = (64usize, 64usize);
+        let mut depth = vec![0.0f32; h * w];
+        for j in 0..h {
+            for i in 24..40 {
+                depth[j * w + i] = 1.0;
+            }
+        }
+        let scan = DepthScanConfig::default();
+        let points = scan.obstacle_points(&depth, h, w).unwrap();
+        assert_eq!(points.len(), 16);
+        assert!(
+            points.iter().all(|p| p[0] == 1.0 && p[1].abs() <= 0.25),
+            "{points:?}"
+        );
+        // Column 24 is left of the centre: positive y.
+        assert!(points[0][1] > 0.0);
+        // A NaN is refused; an empty view has no points.
+        depth[5] = f32::NAN;
+        assert!(scan.obstacle_points(&depth, h, w).is_err());
+        assert!(
+            scan.obstacle_points(&vec![0.0; h * w], h, w)
+                .unwrap()
+                .is_empty()
+        );
+        assert!(scan.obstacle_points(&[0.0; 3], h, w).is_err());
+    }
+
+    #[test]
+    fn guidance_lowers_the_cost_of_ddpm_samples_facing_an_obstacle() {
+        use burn::tensor::Device;
+        use rand::SeedableRng;
+        use roamflow_baselines::{Ddpm, DdpmConfig, Guidance, GuidanceConfig};
+
+        // A box 0.8 m ahead, 0.5 m wide: the hand-made depth image of the test above.
+        let (h, w) = (64usize, 64usize);
+        let mut depth = vec![0.0f32; h * w];
+        for j in 0..h {
+            for i in 22..42 {
+                depth[j * w + i] = 0.8;
+            }
+        }
+        let points = DepthScanConfig::default()
+            .obstacle_points(&depth, h, w)
+            .unwrap();
+        let n = 32;
+        let c = cost(points, n);
+        let device = Device::flex();
+        // An untrained network: its samples spread, and some run into the box.
+        let model = roamflow_meanflow::UnetConfig::tiny().init(&device).unwrap();
+        let cond = Tensor::<2>::ones([1, 16], &device);
+        let ddpm = Ddpm::new(DdpmConfig::default()).unwrap();
+        let mean_cost = |samples: Tensor<4>| {
+            let (costs, _) = c.cost_and_gradient(samples.reshape([n, 8, 2])).unwrap();
+            (
+                costs.iter().sum::<f32>() / n as f32,
+                costs.iter().filter(|&&v| v > 0.0).count(),
+            )
+        };
+        let seed = || rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let plain = ddpm.generate(&model, cond.clone(), n, &mut seed()).unwrap();
+        let guided = |scale: f32| {
+            let config = GuidanceConfig {
+                scale,
+                ..GuidanceConfig::default()
+            };
+            let samples = ddpm
+                .generate_guided(
+                    &model,
+                    cond.clone(),
+                    n,
+                    &Guidance {
+                        cost: &c,
+                        config: &config,
+                    },
+                    &mut seed(),
+                )
+                .unwrap();
+            mean_cost(samples)
+        };
+        let (before, hit_before) = mean_cost(plain);
+        let (after, hit_after) = guided(0.1);
+        let (stronger, _) = guided(0.3);
+        assert!(hit_before > 0, "no unguided sample reaches the box");
+        // Lower with the default strength, lower still with a stronger one.
+        assert!(
+            after < 0.8 * before,
+            "guided {after} against unguided {before}"
+        );
+        assert!(
+            stronger < after,
+            "scale 0.3: {stronger} against 0.1: {after}"
+        );
+        assert!(hit_after <= hit_before, "{hit_after} against {hit_before}");
+    }
+}
