@@ -706,7 +706,7 @@ mod tests {
     #[test]
     #[ignore = "writes topdown_check.png to the temp folder"]
     fn topdown_snapshot() {
-        let s = crate::camera::tests::apartment();
+        let s = crate::camera::fixtures::apartment();
         let navmesh = NavMesh::build(s.bounds, &s.solids(), 0.18).unwrap();
         let mut top = TopDown::new(&s, 60.0);
         top.draw_navmesh(&navmesh, [80, 200, 255]);
