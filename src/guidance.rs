@@ -314,4 +314,80 @@ mod tests {
         );
         assert!(hit_after <= hit_before, "{hit_after} against {hit_before}");
     }
+
+    #[test]
+    fn navidiffusor_chooses_its_lowest_cost_candidate_and_refuses_a_nan_depth() {
+        use crate::policy::{GeneratorMethod, Observation, PolicyConfig};
+        use burn::tensor::Device;
+        use rand::SeedableRng;
+
+        let mut config = PolicyConfig::tiny();
+        config.method = "navidiffusor".parse().unwrap();
+        let mut policy = config.init(&Device::flex()).unwrap();
+        let [h, w] = policy.config.image_size();
+        // A surface 0.6 m ahead across the middle half of the view.
+        let mut depth = vec![0.0f32; h * w];
+        for j in 0..h {
+            for i in w / 4..3 * w / 4 {
+                depth[j * w + i] = 0.6;
+            }
+        }
+        let rgb = vec![90u8; h * w * 3];
+        let observation = Observation {
+            rgb: &rgb,
+            depth: &depth,
+        };
+        let seed = || rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let guided = policy.act(&observation, &rgb, 16, &mut seed()).unwrap();
+        let costs = guided
+            .costs
+            .clone()
+            .expect("NaviDiffusor reports its costs");
+        assert_eq!(costs.len(), 16);
+        let lowest = costs.iter().copied().fold(f32::INFINITY, f32::min);
+        assert_eq!(costs[guided.chosen], lowest);
+        assert!(
+            costs.iter().take(guided.chosen).all(|&c| c > lowest),
+            "the first of equals"
+        );
+        // The same network as NoMaD (unguided, random selection downstream): no costs, and
+        // its candidates cost more on average under the same obstacle.
+        let GeneratorMethod::NaviDiffusor(nd) = policy.config.method.clone() else {
+            unreachable!()
+        };
+        policy.config.method = GeneratorMethod::Ddpm(nd.ddpm.clone());
+        let plain = policy.act(&observation, &rgb, 16, &mut seed()).unwrap();
+        assert!(plain.costs.is_none());
+        let points = policy
+            .config
+            .depth_scan
+            .obstacle_points(&depth, h, w)
+            .unwrap();
+        let c = DepthObstacleCost::new(vec![points], 1, &policy.config.actions, &nd.obstacle_cost)
+            .unwrap();
+        let mean = |a: &crate::policy::Action| {
+            a.candidates
+                .iter()
+                .map(|wp| {
+                    let n = policy.config.actions.encode(wp).unwrap();
+                    c.one(&n, &c.obstacles[0]).0
+                })
+                .sum::<f32>()
+                / a.candidates.len() as f32
+        };
+        assert!(
+            mean(&guided) < mean(&plain),
+            "{} against {}",
+            mean(&guided),
+            mean(&plain)
+        );
+        // Bad input is an error, not a panic.
+        policy.config.method = GeneratorMethod::NaviDiffusor(nd);
+        depth[3] = f32::NAN;
+        let bad = Observation {
+            rgb: &rgb,
+            depth: &depth,
+        };
+        assert!(policy.act(&bad, &rgb, 4, &mut seed()).is_err());
+    }
 }

@@ -32,7 +32,8 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use roamflow_baselines::{
-    AnyGenerator, DdpmConfig, FlowMatchingConfig, Generator, GeneratorConfig, GeneratorKind,
+    AnyGenerator, Ddpm, DdpmConfig, FlowMatchingConfig, Generator, GeneratorConfig, GeneratorKind,
+    Guidance, GuidanceConfig,
 };
 use roamflow_encoder::preprocess::{depth_to_tensor, rgb_to_tensor};
 use roamflow_encoder::{EncoderConfig, EncoderInput, InferenceEncoder, ObservationEncoder};
@@ -43,6 +44,7 @@ use serde::{Deserialize, Serialize};
 use crate::actions::ActionSpace;
 use crate::checkpoint::{self, CHECKPOINT_VERSION};
 use crate::error::{Error, Result};
+use crate::guidance::{DepthObstacleCost, ObstacleCostConfig};
 use crate::scan::DepthScanConfig;
 
 /// Everything that fixes a policy's architecture and its action representation.
@@ -225,17 +227,33 @@ pub enum GeneratorMethod {
     DdpmDistilled(DdpmConfig),
     /// FlowNav + distillation: a one-step flow-matching student (`stage1::distill`).
     FlowMatchingDistilled(FlowMatchingConfig),
+    /// NaviDiffusor: NoMaD's DDPM, trained as NoMaD's, whose every denoising step is
+    /// steered by an obstacle cost from the current depth image; the candidate of lowest
+    /// cost is chosen ([`crate::guidance`]).
+    NaviDiffusor(NaviDiffusorConfig),
+}
+
+/// NaviDiffusor's settings: its DDPM, the guidance's strength and the obstacle cost.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NaviDiffusorConfig {
+    /// The diffusion model (NoMaD's defaults).
+    pub ddpm: DdpmConfig,
+    /// How strongly the cost steers each step.
+    pub guidance: GuidanceConfig,
+    /// The cost.
+    pub obstacle_cost: ObstacleCostConfig,
 }
 
 impl GeneratorMethod {
     /// The names [`FromStr`](std::str::FromStr) takes: the paper's methods.
-    pub const NAMES: &'static [&'static str] = &["roamflow", "nomad", "flownav"];
+    pub const NAMES: &'static [&'static str] = &["roamflow", "nomad", "flownav", "navidiffusor"];
 
     /// The generator family.
     pub fn kind(&self) -> GeneratorKind {
         match self {
             Self::MeanFlow => GeneratorKind::MeanFlow,
-            Self::Ddpm(_) | Self::DdpmDistilled(_) => GeneratorKind::Ddpm,
+            Self::Ddpm(_) | Self::DdpmDistilled(_) | Self::NaviDiffusor(_) => GeneratorKind::Ddpm,
             Self::FlowMatching(_) | Self::FlowMatchingDistilled(_) => GeneratorKind::FlowMatching,
         }
     }
@@ -248,6 +266,7 @@ impl GeneratorMethod {
             Self::FlowMatching(_) => "flownav",
             Self::DdpmDistilled(_) => "nomad-distilled",
             Self::FlowMatchingDistilled(_) => "flownav-distilled",
+            Self::NaviDiffusor(_) => "navidiffusor",
         }
     }
 
@@ -277,6 +296,9 @@ impl GeneratorMethod {
                 steps: meanflow_steps,
             },
             Self::Ddpm(c) | Self::DdpmDistilled(c) => GeneratorConfig::Ddpm(c.clone()),
+            // Trained and, unguided, sampled as NoMaD's DDPM; the guidance is applied at
+            // inference only (`act`).
+            Self::NaviDiffusor(c) => GeneratorConfig::Ddpm(c.ddpm.clone()),
             Self::FlowMatching(c) | Self::FlowMatchingDistilled(c) => {
                 GeneratorConfig::FlowMatching(c.clone())
             }
@@ -288,12 +310,14 @@ impl GeneratorMethod {
 impl std::str::FromStr for GeneratorMethod {
     type Err = Error;
 
-    /// `roamflow`, `nomad` or `flownav`, each with its paper's default settings.
+    /// `roamflow`, `nomad`, `flownav` or `navidiffusor`, each with its paper's default
+    /// settings.
     fn from_str(s: &str) -> Result<Self> {
         match s {
             "roamflow" => Ok(Self::MeanFlow),
             "nomad" => Ok(Self::Ddpm(DdpmConfig::default())),
             "flownav" => Ok(Self::FlowMatching(FlowMatchingConfig::default())),
+            "navidiffusor" => Ok(Self::NaviDiffusor(NaviDiffusorConfig::default())),
             other => Err(Error::config(
                 "method",
                 format!(
@@ -331,7 +355,11 @@ pub struct Action {
     pub candidates: Vec<Vec<[f32; 2]>>,
     /// The evaluator's score of each candidate (higher is better).
     pub scores: Vec<f32>,
-    /// Index of the chosen candidate (the highest score).
+    /// The guidance cost of each candidate (NaviDiffusor's; `None` for the other
+    /// methods).
+    pub costs: Option<Vec<f32>>,
+    /// Index of the chosen candidate: the highest score, or for NaviDiffusor the lowest
+    /// cost (the first of equals).
     pub chosen: usize,
     /// The distance head's estimate of the steps to the goal (in waypoint strides).
     pub distance: f32,
@@ -480,8 +508,18 @@ impl RoamFlowPolicy {
             return Err(Error::config("candidates", "must be >= 1"));
         }
         let context = self.context(encoder, observations, goals)?;
-        let generator = self.config.method.sampler(self.config.sampler_steps)?;
-        let normalized = generator.generate(&self.generator, context.clone(), candidates, rng)?;
+        let (normalized, costs) = match &self.config.method {
+            GeneratorMethod::NaviDiffusor(c) => {
+                let (x, costs) =
+                    self.guided_candidates(c, context.clone(), observations, candidates, rng)?;
+                (x, Some(costs))
+            }
+            method => {
+                let generator = method.sampler(self.config.sampler_steps)?;
+                let x = generator.generate(&self.generator, context.clone(), candidates, rng)?;
+                (x, None)
+            }
+        };
         let metres = self.config.actions.decode_tensor(normalized);
         let condition = self.evaluator_condition(context.clone(), observations)?;
         let scores = self.evaluator.forward(condition, metres.clone())?;
@@ -501,15 +539,60 @@ impl RoamFlowPolicy {
                 })
                 .collect();
             let s = scores[b * candidates..(b + 1) * candidates].to_vec();
-            let chosen = select_best(&s)?.index;
+            let own_costs = costs
+                .as_ref()
+                .map(|c| c[b * candidates..(b + 1) * candidates].to_vec());
+            let chosen = match &own_costs {
+                // The first of the lowest: candidates are exchangeable draws.
+                Some(c) => (0..c.len())
+                    .min_by(|&i, &j| c[i].total_cmp(&c[j]).then(i.cmp(&j)))
+                    .expect("candidates >= 1"),
+                None => select_best(&s)?.index,
+            };
             out.push(Action {
                 candidates: proposals,
                 scores: s,
+                costs: own_costs,
                 chosen,
                 distance: distance[b],
             });
         }
         Ok(out)
+    }
+
+    /// NaviDiffusor's candidates (normalized, `[B, N, T, 2]`) under the obstacle cost of
+    /// each observation's depth image, and the cost of each (`B * N`, row by row).
+    fn guided_candidates(
+        &self,
+        config: &NaviDiffusorConfig,
+        context: Tensor<2>,
+        observations: &[Observation<'_>],
+        candidates: usize,
+        rng: &mut impl Rng,
+    ) -> Result<(Tensor<4>, Vec<f32>)> {
+        let [h, w] = self.config.image_size();
+        let obstacles = observations
+            .iter()
+            .map(|o| self.config.depth_scan.obstacle_points(o.depth, h, w))
+            .collect::<Result<Vec<_>>>()?;
+        let cost = DepthObstacleCost::new(
+            obstacles,
+            candidates,
+            &self.config.actions,
+            &config.obstacle_cost,
+        )?;
+        let ddpm = Ddpm::new(config.ddpm.clone())?;
+        let guidance = Guidance {
+            cost: &cost,
+            config: &config.guidance,
+        };
+        let x = ddpm.generate_guided(&self.generator, context, candidates, &guidance, rng)?;
+        let [b, n, t, d] = x.dims();
+        let (costs, _) = roamflow_baselines::SampleCost::cost_and_gradient(
+            &cost,
+            x.clone().reshape([b * n, t, d]),
+        )?;
+        Ok((x, costs))
     }
 
     /// `C_t` of each observation with its goal, through `encoder`.

@@ -980,7 +980,7 @@ fn a_baseline_checkpoint_runs_as_its_method_and_as_another_is_an_error_naming_bo
     let err = evaluate(
         &NavigateConfig {
             methods: vec![Method::Roamflow],
-            ..config
+            ..config.clone()
         },
         &tmp.path().join("run2"),
         |_, _| {},
@@ -991,4 +991,38 @@ fn a_baseline_checkpoint_runs_as_its_method_and_as_another_is_an_error_naming_bo
         err.contains("roamflow") && err.contains("nomad") && err.contains("ddpm"),
         "{err}"
     );
+    // NaviDiffusor's network is a DDPM too, but its checkpoint says so: a nomad
+    // checkpoint run as navidiffusor is refused, naming both; its own runs.
+    let err = evaluate(
+        &NavigateConfig {
+            methods: vec![Method::Navidiffusor],
+            ..config.clone()
+        },
+        &tmp.path().join("run3"),
+        |_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("navidiffusor") && err.contains("nomad"),
+        "{err}"
+    );
+    policy_config.method = "navidiffusor".parse().unwrap();
+    let path = tmp.path().join("navidiffusor.rfp");
+    policy_config
+        .init(&Device::flex())
+        .unwrap()
+        .save(&path)
+        .unwrap();
+    let summaries = evaluate(
+        &NavigateConfig {
+            checkpoint: Some(path),
+            methods: vec![Method::Navidiffusor],
+            ..config
+        },
+        &tmp.path().join("run4"),
+        |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(summaries[0].method, "navidiffusor_il");
 }

@@ -41,6 +41,9 @@ pub enum Method {
     NomadDistilled,
     /// FlowNav's generator after one-step distillation, choosing at random.
     FlownavDistilled,
+    /// NaviDiffusor: NoMaD's generator steered by an obstacle cost from the current depth
+    /// image, choosing the candidate of lowest cost (a NaviDiffusor checkpoint).
+    Navidiffusor,
 }
 
 impl Method {
@@ -55,6 +58,7 @@ impl Method {
         "flownav",
         "nomad-distilled",
         "flownav-distilled",
+        "navidiffusor",
         "policy",
     ];
 
@@ -69,6 +73,7 @@ impl Method {
             Self::Flownav => "flownav",
             Self::NomadDistilled => "nomad-distilled",
             Self::FlownavDistilled => "flownav-distilled",
+            Self::Navidiffusor => "navidiffusor",
         }
     }
 
@@ -102,6 +107,7 @@ impl std::str::FromStr for Method {
             "flownav" => Ok(Self::Flownav),
             "nomad-distilled" => Ok(Self::NomadDistilled),
             "flownav-distilled" => Ok(Self::FlownavDistilled),
+            "navidiffusor" => Ok(Self::Navidiffusor),
             other => Err(Error::config(
                 "methods",
                 format!(
@@ -240,6 +246,17 @@ pub fn evaluate(
                     .with_label(learned_label.clone()),
                 )
             }
+            // The policy's own choice is NaviDiffusor's (the lowest guidance cost).
+            Method::Navidiffusor => Box::new(
+                LearnedAgent::new(
+                    inference.as_ref().expect("loaded above"),
+                    LearnedConfig {
+                        selection: Selection::Evaluator,
+                        ..config.agent.clone()
+                    },
+                )?
+                .with_label(learned_label.clone()),
+            ),
             Method::Expert => Box::new(ExpertAgent::new(config.benchmark.route.expert.clone())),
             Method::Straight => Box::new(StraightAgent::new(
                 config.agent.navigator,

@@ -124,6 +124,7 @@ impl Propose for StochasticProposer {
         Ok(Action {
             candidates,
             scores,
+            costs: None,
             chosen,
             distance,
         })

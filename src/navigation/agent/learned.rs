@@ -32,7 +32,8 @@ use crate::policy::{Action, InferencePolicy, Observation};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Selection {
-    /// The evaluator's best (the paper's method).
+    /// The policy's own choice ([`Action::chosen`]): the evaluator's best (the paper's
+    /// method), or for NaviDiffusor the candidate of lowest guidance cost.
     #[default]
     Evaluator,
     /// A uniformly random candidate (the paper's ablation).
