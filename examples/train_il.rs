@@ -177,7 +177,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             config.policy.encoder.goal_pose_head |= goal_pose.is_some();
             if let Some(method) = &args.method {
-                config.policy.method = method.clone();
+                config.policy = config.policy.clone().with_method(method.clone());
             }
             None
         }

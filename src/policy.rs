@@ -37,7 +37,7 @@ use roamflow_baselines::{
 };
 use roamflow_encoder::preprocess::{depth_to_tensor, rgb_to_tensor};
 use roamflow_encoder::{EncoderConfig, EncoderInput, InferenceEncoder, ObservationEncoder};
-use roamflow_evaluator::{EvaluatorConfig, EvaluatorHead, select_best};
+use roamflow_evaluator::{EvaluatorConfig, EvaluatorHead, NavDpLabelConfig, select_best};
 use roamflow_meanflow::{ConditionalUnet1D, MeanFlowConfig, UnetConfig};
 use serde::{Deserialize, Serialize};
 
@@ -130,11 +130,36 @@ impl PolicyConfig {
     }
 
     /// The same with the evaluator conditioned on `C_t` and a depth scan of `bins`
-    /// bearings (its input width grows by `bins`).
+    /// bearings (its input width grows by `bins`; NavDP's critic sees the scan only).
     pub fn with_depth_scan(mut self, bins: usize) -> Self {
         self.depth_scan.bins = bins;
-        self.evaluator.cond_dim = self.encoder.d_model + bins;
+        self.evaluator.cond_dim = self.evaluator_context_dim() + bins;
         self
+    }
+
+    /// The same holding `method`'s generator, the evaluator's input fitted to it: NavDP's
+    /// critic sees no `C_t` (which carries the goal) and needs a depth scan, 32 bins
+    /// where the configuration has none.
+    pub fn with_method(mut self, method: GeneratorMethod) -> Self {
+        self.method = method;
+        let bins = match (&self.method, self.depth_scan.bins) {
+            (GeneratorMethod::NavDp(_), 0) => 32,
+            (_, bins) => bins,
+        };
+        self.with_depth_scan(bins)
+    }
+
+    /// Whether the evaluator is conditioned on `C_t` (all but NavDP's critic).
+    pub fn evaluator_sees_context(&self) -> bool {
+        !matches!(self.method, GeneratorMethod::NavDp(_))
+    }
+
+    fn evaluator_context_dim(&self) -> usize {
+        if self.evaluator_sees_context() {
+            self.encoder.d_model
+        } else {
+            0
+        }
     }
 
     /// The input image size `[height, width]`.
@@ -160,8 +185,14 @@ impl PolicyConfig {
         check(
             "evaluator.cond_dim",
             self.evaluator.cond_dim,
-            d + self.depth_scan.bins,
+            self.evaluator_context_dim() + self.depth_scan.bins,
         )?;
+        if !self.evaluator_sees_context() && self.depth_scan.bins == 0 {
+            return Err(Error::config(
+                "depth_scan.bins",
+                "NavDP's critic sees only the depth scan: it needs at least one bin",
+            ));
+        }
         if self.depth_scan.bins > 0 {
             self.depth_scan.validate()?;
             if self.depth_scan.bins > self.encoder.image_size[1] {
@@ -231,6 +262,35 @@ pub enum GeneratorMethod {
     /// steered by an obstacle cost from the current depth image; the candidate of lowest
     /// cost is chosen ([`crate::guidance`]).
     NaviDiffusor(NaviDiffusorConfig),
+    /// NavDP: NoMaD's DDPM (NavDP's own generator is a DDPM too), its candidates scored
+    /// by a critic that sees the depth scan and the trajectory but not the goal, trained
+    /// on NavDP's labels ([`roamflow_evaluator::navdp`]); the policy's evaluator head is
+    /// that critic, and the best-scored candidate is chosen.
+    NavDp(NavDpConfig),
+}
+
+/// NavDP's settings: its DDPM, its critic's labels and the negatives they are fitted on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NavDpConfig {
+    /// The diffusion model (NoMaD's defaults, which are NavDP's: 10 steps, squared
+    /// cosine, clipped, ε-prediction).
+    pub ddpm: DdpmConfig,
+    /// The critic's labels.
+    pub labels: NavDpLabelConfig,
+    /// The negative of each sample is the expert's trajectory rotated about the start by
+    /// a yaw drawn uniformly within this many degrees. Default 60 (NavDP's π/3).
+    pub negative_max_yaw_deg: f32,
+}
+
+impl Default for NavDpConfig {
+    fn default() -> Self {
+        Self {
+            ddpm: DdpmConfig::default(),
+            labels: NavDpLabelConfig::default(),
+            negative_max_yaw_deg: 60.0,
+        }
+    }
 }
 
 /// NaviDiffusor's settings: its DDPM, the guidance's strength and the obstacle cost.
@@ -247,13 +307,16 @@ pub struct NaviDiffusorConfig {
 
 impl GeneratorMethod {
     /// The names [`FromStr`](std::str::FromStr) takes: the paper's methods.
-    pub const NAMES: &'static [&'static str] = &["roamflow", "nomad", "flownav", "navidiffusor"];
+    pub const NAMES: &'static [&'static str] =
+        &["roamflow", "nomad", "flownav", "navidiffusor", "navdp"];
 
     /// The generator family.
     pub fn kind(&self) -> GeneratorKind {
         match self {
             Self::MeanFlow => GeneratorKind::MeanFlow,
-            Self::Ddpm(_) | Self::DdpmDistilled(_) | Self::NaviDiffusor(_) => GeneratorKind::Ddpm,
+            Self::Ddpm(_) | Self::DdpmDistilled(_) | Self::NaviDiffusor(_) | Self::NavDp(_) => {
+                GeneratorKind::Ddpm
+            }
             Self::FlowMatching(_) | Self::FlowMatchingDistilled(_) => GeneratorKind::FlowMatching,
         }
     }
@@ -267,6 +330,7 @@ impl GeneratorMethod {
             Self::DdpmDistilled(_) => "nomad-distilled",
             Self::FlowMatchingDistilled(_) => "flownav-distilled",
             Self::NaviDiffusor(_) => "navidiffusor",
+            Self::NavDp(_) => "navdp",
         }
     }
 
@@ -299,6 +363,7 @@ impl GeneratorMethod {
             // Trained and, unguided, sampled as NoMaD's DDPM; the guidance is applied at
             // inference only (`act`).
             Self::NaviDiffusor(c) => GeneratorConfig::Ddpm(c.ddpm.clone()),
+            Self::NavDp(c) => GeneratorConfig::Ddpm(c.ddpm.clone()),
             Self::FlowMatching(c) | Self::FlowMatchingDistilled(c) => {
                 GeneratorConfig::FlowMatching(c.clone())
             }
@@ -310,14 +375,15 @@ impl GeneratorMethod {
 impl std::str::FromStr for GeneratorMethod {
     type Err = Error;
 
-    /// `roamflow`, `nomad`, `flownav` or `navidiffusor`, each with its paper's default
-    /// settings.
+    /// `roamflow`, `nomad`, `flownav`, `navidiffusor` or `navdp`, each with its paper's
+    /// default settings.
     fn from_str(s: &str) -> Result<Self> {
         match s {
             "roamflow" => Ok(Self::MeanFlow),
             "nomad" => Ok(Self::Ddpm(DdpmConfig::default())),
             "flownav" => Ok(Self::FlowMatching(FlowMatchingConfig::default())),
             "navidiffusor" => Ok(Self::NaviDiffusor(NaviDiffusorConfig::default())),
+            "navdp" => Ok(Self::NavDp(NavDpConfig::default())),
             other => Err(Error::config(
                 "method",
                 format!(
@@ -607,7 +673,8 @@ impl RoamFlowPolicy {
     }
 
     /// What the evaluator is conditioned on: `C_t` (`[B, d]`), followed by the depth
-    /// scan of each observation when the configuration has one (`[B, d + bins]`).
+    /// scan of each observation when the configuration has one (`[B, d + bins]`); for
+    /// NavDP's critic the scan alone (`[B, bins]`).
     pub fn evaluator_condition(
         &self,
         context: Tensor<2>,
@@ -617,6 +684,7 @@ impl RoamFlowPolicy {
         if scan.bins == 0 {
             return Ok(context);
         }
+        let sees_context = self.config.evaluator_sees_context();
         let [h, w] = self.config.image_size();
         let mut values = Vec::with_capacity(observations.len() * scan.bins);
         for o in observations {
@@ -626,7 +694,11 @@ impl RoamFlowPolicy {
             TensorData::new(values, [observations.len(), scan.bins]),
             &context.device(),
         );
-        Ok(Tensor::cat(vec![context, scans], 1))
+        if sees_context {
+            Ok(Tensor::cat(vec![context, scans], 1))
+        } else {
+            Ok(scans)
+        }
     }
 
     /// The distance head's estimate (strides) for each row of `context` (`[B, d_model]`,

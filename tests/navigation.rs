@@ -1018,11 +1018,26 @@ fn a_baseline_checkpoint_runs_as_its_method_and_as_another_is_an_error_naming_bo
         &NavigateConfig {
             checkpoint: Some(path),
             methods: vec![Method::Navidiffusor],
-            ..config
+            ..config.clone()
         },
         &tmp.path().join("run4"),
         |_, _| {},
     )
     .unwrap();
     assert_eq!(summaries[0].method, "navidiffusor_il");
+    // NavDP: a goal-blind critic on the depth scan chooses among 16 candidates.
+    let navdp = PolicyConfig::tiny().with_method("navdp".parse().unwrap());
+    let path = tmp.path().join("navdp.rfp");
+    navdp.init(&Device::flex()).unwrap().save(&path).unwrap();
+    let summaries = evaluate(
+        &NavigateConfig {
+            checkpoint: Some(path),
+            methods: vec![Method::Navdp],
+            ..config
+        },
+        &tmp.path().join("run5"),
+        |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(summaries[0].method, "navdp_il");
 }

@@ -700,3 +700,63 @@ fn baseline_generators_train_through_stage1_and_their_checkpoints_name_them() {
     assert_eq!(old.method, GeneratorMethod::MeanFlow);
     assert!("diffusion".parse::<GeneratorMethod>().is_err());
 }
+
+#[test]
+fn navdp_trains_a_goal_blind_critic_on_its_own_labels() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new("navdp");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let mut config = Stage1Config {
+        max_steps: Some(3),
+        ..Stage1Config::tiny()
+    };
+    config.policy = config.policy.clone().with_method("navdp".parse().unwrap());
+    // The critic sees the depth scan (32 bins where none was asked for) and no C_t.
+    assert_eq!(config.policy.depth_scan.bins, 32);
+    assert_eq!(config.policy.evaluator.cond_dim, 32);
+    let device = Device::flex().autodiff();
+    let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
+    let out = tmp.path().join("run");
+    trainer.run(&out, false).unwrap();
+    for s in &trainer.history().steps {
+        assert!(
+            s.evaluator_loss.is_finite() && s.evaluator_loss > 0.0,
+            "{s:?}"
+        );
+        assert_eq!(
+            s.evaluator_ranking_loss, 0.0,
+            "NavDP's critic loss is the MSE alone"
+        );
+    }
+    let policy = RoamFlowPolicy::load(out.join("policy.rfp"), &Device::flex()).unwrap();
+    assert_eq!(policy.config.method.method_name(), "navdp");
+    // Goal-blind: the same observation and trajectories score the same whatever the goal.
+    let frame = &train.trajectories[0].frames[0];
+    let obs = Observation {
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+    };
+    let inference = policy.unfolded();
+    let goals = [
+        &train.trajectories[0].goal_frame().unwrap().rgb,
+        &train.trajectories[1].frames[3].rgb,
+    ];
+    let trajectories = burn::tensor::Tensor::<4>::ones([1, 3, 8, 2], &Device::flex());
+    let scores: Vec<Vec<f32>> = goals
+        .iter()
+        .map(|g| {
+            let context = inference.context(&[obs], &[g.as_slice()]).unwrap();
+            policy
+                .score_candidates(context, &[obs], trajectories.clone())
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(scores[0], scores[1]);
+    let a = policy
+        .act(&obs, goals[0], 4, &mut ChaCha8Rng::seed_from_u64(1))
+        .unwrap();
+    assert_eq!(
+        a.chosen,
+        roamflow_evaluator::select_best(&a.scores).unwrap().index
+    );
+}

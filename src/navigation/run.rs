@@ -19,6 +19,9 @@ use crate::device::DeviceSpec;
 use crate::error::{Error, Result};
 use crate::policy::{RoamFlowPolicy, policy_stage};
 
+/// Candidates NavDP samples per decision (its `sample_num`).
+pub const NAVDP_CANDIDATES: usize = 16;
+
 /// An agent `navigate` can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -44,6 +47,9 @@ pub enum Method {
     /// NaviDiffusor: NoMaD's generator steered by an obstacle cost from the current depth
     /// image, choosing the candidate of lowest cost (a NaviDiffusor checkpoint).
     Navidiffusor,
+    /// NavDP: NoMaD's generator, 16 candidates scored by NavDP's goal-blind critic, the
+    /// best one chosen (a NavDP checkpoint).
+    Navdp,
 }
 
 impl Method {
@@ -59,6 +65,7 @@ impl Method {
         "nomad-distilled",
         "flownav-distilled",
         "navidiffusor",
+        "navdp",
         "policy",
     ];
 
@@ -74,6 +81,7 @@ impl Method {
             Self::NomadDistilled => "nomad-distilled",
             Self::FlownavDistilled => "flownav-distilled",
             Self::Navidiffusor => "navidiffusor",
+            Self::Navdp => "navdp",
         }
     }
 
@@ -108,6 +116,7 @@ impl std::str::FromStr for Method {
             "nomad-distilled" => Ok(Self::NomadDistilled),
             "flownav-distilled" => Ok(Self::FlownavDistilled),
             "navidiffusor" => Ok(Self::Navidiffusor),
+            "navdp" => Ok(Self::Navdp),
             other => Err(Error::config(
                 "methods",
                 format!(
@@ -252,6 +261,18 @@ pub fn evaluate(
                     inference.as_ref().expect("loaded above"),
                     LearnedConfig {
                         selection: Selection::Evaluator,
+                        ..config.agent.clone()
+                    },
+                )?
+                .with_label(learned_label.clone()),
+            ),
+            // NavDP samples 16 candidates (its `sample_num`) and executes the critic's best.
+            Method::Navdp => Box::new(
+                LearnedAgent::new(
+                    inference.as_ref().expect("loaded above"),
+                    LearnedConfig {
+                        selection: Selection::Evaluator,
+                        candidates: NAVDP_CANDIDATES,
                         ..config.agent.clone()
                     },
                 )?

@@ -31,11 +31,11 @@ use burn::optim::record::OptimizerRecord;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use indicatif::{ProgressBar, ProgressStyle};
-use rand::SeedableRng;
 use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use roamflow_baselines::{AnyGenerator, Generator};
-use roamflow_evaluator::target_scores;
+use roamflow_evaluator::{navdp_labels, rotate_about_start, target_scores};
 use roamflow_meanflow::Objective;
 use roamflow_world::collision::CollisionWorld;
 use roamflow_world::{DistanceField, World, distance_field::DEFAULT_CELL};
@@ -49,7 +49,9 @@ use crate::checkpoint;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::plot::{Chart, Figure};
-use crate::policy::{PolicyHeader, RoamFlowPolicy, read_policy_checkpoint, to_vec};
+use crate::policy::{
+    GeneratorMethod, NavDpConfig, PolicyHeader, RoamFlowPolicy, read_policy_checkpoint, to_vec,
+};
 
 /// The numbers of one training step.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -601,34 +603,57 @@ impl<'a> Stage1Trainer<'a> {
             (predicted - target).powi_scalar(2).mean()
         };
 
-        // Proposals from the current generator, without a graph (MeanFlow: one step; a
-        // baseline: its own sampler).
-        let n = self.config.train_candidates;
-        let plain_context = context.clone().detach().inner();
-        let generator = policy.generator.clone().valid();
-        let proposals = self.objective.generate(&generator, plain_context, n, rng)?;
-        let metres = to_vec(self.config.policy.actions.decode_tensor(proposals))?;
-        let mut targets = Vec::with_capacity(b * n);
-        for (k, s) in samples.iter().enumerate() {
-            let scene = dataset.trajectories[s.index.trajectory].scene;
-            let clearance = RobotFrameClearance {
-                field: &fields[scene],
-                pose: s.pose,
-            };
-            let chunk = &metres[k * n * t * 2..(k + 1) * n * t * 2];
-            targets.extend(
-                target_scores(chunk, t, &clearance, &self.config.target)?
-                    .into_iter()
-                    .map(|v| v.max(self.config.target_floor)),
-            );
-        }
-        let target_mean = targets.iter().map(|&v| v as f64).sum::<f64>() / targets.len() as f64;
-        let trajectories = Tensor::<4>::from_data(TensorData::new(metres, [b, n, t, 2]), &device);
-        let targets = Tensor::<2>::from_data(TensorData::new(targets, [b, n]), &device);
-        let condition = policy.evaluator_condition(context.detach(), &observations)?;
-        let evaluator = policy
-            .evaluator
-            .loss_terms(condition, trajectories, targets)?;
+        let (evaluator, target_mean) = match &self.config.policy.method {
+            GeneratorMethod::NavDp(navdp) => {
+                let (trajectories, targets, mean) =
+                    navdp_critic_targets(navdp, dataset, fields, samples, t, rng)?;
+                let trajectories =
+                    Tensor::<4>::from_data(TensorData::new(trajectories, [b, 2, t, 2]), &device);
+                let targets = Tensor::<2>::from_data(TensorData::new(targets, [b, 2]), &device);
+                let condition =
+                    policy.evaluator_condition(context.clone().detach(), &observations)?;
+                let mut terms = policy
+                    .evaluator
+                    .loss_terms(condition, trajectories, targets)?;
+                // NavDP's critic loss is the MSE alone.
+                terms.ranking = terms.ranking.mul_scalar(0.0);
+                (terms, mean)
+            }
+            _ => {
+                // Proposals from the current generator, without a graph (MeanFlow: one
+                // step; a baseline: its own sampler).
+                let n = self.config.train_candidates;
+                let plain_context = context.clone().detach().inner();
+                let generator = policy.generator.clone().valid();
+                let proposals = self.objective.generate(&generator, plain_context, n, rng)?;
+                let metres = to_vec(self.config.policy.actions.decode_tensor(proposals))?;
+                let mut targets = Vec::with_capacity(b * n);
+                for (k, s) in samples.iter().enumerate() {
+                    let scene = dataset.trajectories[s.index.trajectory].scene;
+                    let clearance = RobotFrameClearance {
+                        field: &fields[scene],
+                        pose: s.pose,
+                    };
+                    let chunk = &metres[k * n * t * 2..(k + 1) * n * t * 2];
+                    targets.extend(
+                        target_scores(chunk, t, &clearance, &self.config.target)?
+                            .into_iter()
+                            .map(|v| v.max(self.config.target_floor)),
+                    );
+                }
+                let target_mean =
+                    targets.iter().map(|&v| v as f64).sum::<f64>() / targets.len() as f64;
+                let trajectories =
+                    Tensor::<4>::from_data(TensorData::new(metres, [b, n, t, 2]), &device);
+                let targets = Tensor::<2>::from_data(TensorData::new(targets, [b, n]), &device);
+                let condition =
+                    policy.evaluator_condition(context.clone().detach(), &observations)?;
+                let terms = policy
+                    .evaluator
+                    .loss_terms(condition, trajectories, targets)?;
+                (terms, target_mean)
+            }
+        };
 
         let mut total = distance.clone().mul_scalar(self.config.distance_weight)
             + goal_pose.clone().mul_scalar(self.config.goal_pose_weight)
@@ -953,6 +978,45 @@ impl<'a> Stage1Trainer<'a> {
             .map_err(|(p, e)| Error::io(&p, e))?;
         Ok(summary)
     }
+}
+
+/// NavDP's critic data for a batch: per sample the expert's trajectory and its negative
+/// (rotated about the start by a yaw within [`NavDpConfig::negative_max_yaw_deg`]), in
+/// metres, with NavDP's labels from the scene's distance field; and the mean label.
+fn navdp_critic_targets(
+    config: &NavDpConfig,
+    dataset: &Dataset,
+    fields: &[DistanceField],
+    samples: &[Sample],
+    horizon: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Vec<f32>, Vec<f32>, f64)> {
+    let max_yaw = config.negative_max_yaw_deg.to_radians();
+    let mut trajectories = Vec::with_capacity(samples.len() * 2 * horizon * 2);
+    let mut labels = Vec::with_capacity(samples.len() * 2);
+    for s in samples {
+        let yaw = if max_yaw > 0.0 {
+            rng.random_range(-max_yaw..=max_yaw)
+        } else {
+            0.0
+        };
+        let negative = rotate_about_start(&s.waypoints, yaw);
+        let pair: Vec<f32> = s
+            .waypoints
+            .iter()
+            .chain(&negative)
+            .flat_map(|p| [p[0], p[1]])
+            .collect();
+        let scene = dataset.trajectories[s.index.trajectory].scene;
+        let clearance = RobotFrameClearance {
+            field: &fields[scene],
+            pose: s.pose,
+        };
+        labels.extend(navdp_labels(&pair, horizon, &clearance, &config.labels)?);
+        trajectories.extend(pair);
+    }
+    let mean = labels.iter().map(|&v| v as f64).sum::<f64>() / labels.len().max(1) as f64;
+    Ok((trajectories, labels, mean))
 }
 
 /// Writes `train.csv` (the columns of [`StepRecord`]), `val.csv` (of [`ValRow`]) and
