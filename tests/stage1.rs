@@ -760,3 +760,30 @@ fn navdp_trains_a_goal_blind_critic_on_its_own_labels() {
         roamflow_evaluator::select_best(&a.scores).unwrap().index
     );
 }
+
+#[test]
+fn navidiffusor_trains_exactly_as_nomad() {
+    // Its guidance acts at inference only: the same data and seed give the same run.
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new("navidiffusor");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let losses = |name: &str| {
+        let mut config = Stage1Config {
+            max_steps: Some(3),
+            ..Stage1Config::tiny()
+        };
+        config.policy = config.policy.clone().with_method(name.parse().unwrap());
+        let device = Device::flex().autodiff();
+        let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
+        trainer.run(tmp.path().join(name), false).unwrap();
+        trainer
+            .history()
+            .steps
+            .iter()
+            .map(|s| (s.loss, s.meanflow_mse, s.evaluator_loss))
+            .collect::<Vec<_>>()
+    };
+    let nomad = losses("nomad");
+    assert_eq!(nomad.len(), 3);
+    assert_eq!(losses("navidiffusor"), nomad);
+}
