@@ -36,6 +36,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    roamflow::cli::init_logging();
     let args = Args::parse();
     let source = match args.scene {
         Some(path) => SceneSource::File(path),

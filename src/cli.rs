@@ -29,6 +29,19 @@ where
     PossibleValuesParser::new(names).try_map(|s| s.parse::<T>().map_err(|e| e.to_string()))
 }
 
+/// Sends the library's log lines ([`tracing`] events at `info` and above) to stdout as
+/// plain lines, without time or level, as the examples print them: what a training log
+/// file holds. Call it once at the start of a binary; a second call does nothing.
+pub fn init_logging() {
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stdout)
+        .with_target(false)
+        .with_level(false)
+        .without_time()
+        .with_max_level(tracing::Level::INFO)
+        .try_init();
+}
+
 /// A named scale (`tiny`, `small`, `paper`) or a configuration file (TOML or JSON) in its
 /// place: what `train_il --config` takes.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -927,9 +927,10 @@ impl<'a> Stage1Trainer<'a> {
                 record.evaluator_loss
             );
             if log_lines && (self.step.is_multiple_of(50) || self.step == total) {
-                println!(
+                tracing::info!(
                     "step {}/{total} ({:.2} s/step): {message}",
-                    self.step, record.seconds
+                    self.step,
+                    record.seconds
                 );
             }
             bar.set_message(message);
@@ -951,7 +952,7 @@ impl<'a> Stage1Trainer<'a> {
                     100.0 * e.metrics.chosen_close_share
                 );
                 if log_lines {
-                    println!("{line}");
+                    tracing::info!("{line}");
                 } else if progress {
                     bar.println(line);
                 }
