@@ -1,4 +1,4 @@
-//! One whole policy step for every generator the policy can hold, on Flex, batch 1: encode
+//! One whole policy step for every method the policy can hold, on Flex, batch 1: encode
 //! the observation and the goal (folded backbones, as the navigation loop runs them),
 //! generate 8 candidate trajectories, score them with the evaluator and pick one. The
 //! `small` and `paper` sizes, freshly initialised weights (the cost does not depend on
@@ -36,8 +36,10 @@ fn policy_step(c: &mut Criterion) {
         let depth = vec![2.0f32; h * w];
         let goal = vec![96u8; h * w * 3];
         for name in GeneratorMethod::NAMES {
-            let mut config = base.clone();
-            config.method = name.parse().expect("a known method");
+            // Each method with its own encoder (NoMaD without depth) and evaluator.
+            let config = base
+                .clone()
+                .with_method(name.parse().expect("a known method"));
             let policy = config.init(&device).expect("a valid configuration");
             let inference = policy.for_inference().expect("foldable");
             let observation = Observation {

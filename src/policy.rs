@@ -137,10 +137,12 @@ impl PolicyConfig {
         self
     }
 
-    /// The same holding `method`'s generator, the evaluator's input fitted to it: NavDP's
-    /// critic sees no `C_t` (which carries the goal) and needs a depth scan, 32 bins
-    /// where the configuration has none.
+    /// The same holding `method`'s generator, with the encoder and evaluator the method
+    /// has: no depth backbone for the methods the paper runs without depth (NoMaD and
+    /// its student, [`GeneratorMethod::uses_depth`]); NavDP's critic sees no `C_t` (which
+    /// carries the goal) and needs a depth scan, 32 bins where the configuration has none.
     pub fn with_method(mut self, method: GeneratorMethod) -> Self {
+        self.encoder.depth = method.uses_depth();
         self.method = method;
         let bins = match (&self.method, self.depth_scan.bins) {
             (GeneratorMethod::NavDp(_), 0) => 32,
@@ -332,6 +334,12 @@ impl GeneratorMethod {
             Self::NaviDiffusor(_) => "navidiffusor",
             Self::NavDp(_) => "navdp",
         }
+    }
+
+    /// Whether the method's encoder has a depth backbone: all but NoMaD and its distilled
+    /// student, which the paper's Table I runs on RGB only.
+    pub fn uses_depth(&self) -> bool {
+        !matches!(self, Self::Ddpm(_) | Self::DdpmDistilled(_))
     }
 
     /// Whether this is a distilled student (trained by `stage1::distill`, not by Stage I's

@@ -787,3 +787,52 @@ fn navidiffusor_trains_exactly_as_nomad() {
     assert_eq!(nomad.len(), 3);
     assert_eq!(losses("navidiffusor"), nomad);
 }
+
+#[test]
+fn nomad_runs_on_rgb_only_and_older_checkpoints_keep_their_depth_backbone() {
+    let tmp = TempDir::new("no-depth");
+    let config = PolicyConfig::tiny().with_method("nomad".parse().unwrap());
+    assert!(!config.encoder.depth);
+    assert!(
+        PolicyConfig::tiny()
+            .with_method("flownav".parse().unwrap())
+            .encoder
+            .depth
+    );
+    let policy = config.init(&Device::flex()).unwrap();
+    let counts = policy.encoder.param_counts();
+    assert_eq!(counts.depth_backbone, 0);
+    assert!(counts.rgb_backbone > 0);
+    let [h, w] = config.image_size();
+    let rgb = vec![120u8; h * w * 3];
+    let goal = vec![60u8; h * w * 3];
+    let near = vec![0.5f32; h * w];
+    let far = vec![4.0f32; h * w];
+    // The depth image changes nothing: on burn's ops and on the folded backbones alike.
+    for inference in [policy.unfolded(), policy.for_inference().unwrap()] {
+        let context = |depth: &[f32]| {
+            let obs = Observation { rgb: &rgb, depth };
+            roamflow_meanflow::util::to_vec(inference.context(&[obs], &[&goal]).unwrap()).unwrap()
+        };
+        assert_eq!(context(&near), context(&far));
+    }
+    // The RGB-D encoder does see it.
+    let rgbd = PolicyConfig::tiny().init(&Device::flex()).unwrap();
+    let context = |depth: &[f32]| {
+        let obs = Observation { rgb: &rgb, depth };
+        roamflow_meanflow::util::to_vec(rgbd.unfolded().context(&[obs], &[&goal]).unwrap()).unwrap()
+    };
+    assert_ne!(context(&near), context(&far));
+    // It round-trips, and the shipped checkpoint (written before the field existed) loads
+    // with its depth backbone.
+    let path = tmp.path().join("nomad.rfp");
+    policy.save(&path).unwrap();
+    let back = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
+    assert!(!back.config.encoder.depth && back.encoder.depth.is_none());
+    let shipped = RoamFlowPolicy::load(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/roamflow-small-il.rfp"),
+        &Device::flex(),
+    )
+    .unwrap();
+    assert!(shipped.config.encoder.depth && shipped.encoder.depth.is_some());
+}

@@ -39,6 +39,11 @@ pub struct EncoderConfig {
     pub dropout: f64,
     /// Past RGB-D frames given besides the current one. Default 0 (the paper).
     pub context_frames: usize,
+    /// Whether the observation token has a depth backbone (RGB-D, the paper's). Default
+    /// true; false for the baselines the paper runs without depth (NoMaD, NaviBridger),
+    /// whose observation token is the RGB features alone (the input still carries a
+    /// depth image, which is then unused).
+    pub depth: bool,
     /// Whether the encoder has a [`GoalPoseHead`] (an auxiliary regression of where the
     /// goal was taken, which makes `C_t` carry the goal's geometry). Default false.
     pub goal_pose_head: bool,
@@ -68,6 +73,7 @@ impl EncoderConfig {
             d_ff: 1024,
             dropout: 0.1,
             context_frames: 0,
+            depth: true,
             goal_pose_head: false,
             seed: 0,
         }
@@ -142,12 +148,16 @@ impl EncoderConfig {
         self.validate()?;
         let s = self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         let rgb = self.backbone(3, s ^ 1).init(device)?;
-        let depth = self.backbone(1, s ^ 2).init(device)?;
+        let depth = if self.depth {
+            Some(self.backbone(1, s ^ 2).init(device)?)
+        } else {
+            None
+        };
         let goal = self.backbone(6, s ^ 3).init(device)?;
         let f = rgb.feature_dim;
         let d = self.d_model;
         let mut head = FusionHead {
-            obs_proj: LinearConfig::new(2 * f, d).init(device),
+            obs_proj: LinearConfig::new(if self.depth { 2 * f } else { f }, d).init(device),
             goal_proj: LinearConfig::new(f, d).init(device),
             transformer: TransformerEncoderConfig::new(d, self.d_ff, self.n_heads, self.n_layers)
                 .with_norm_first(true)

@@ -19,8 +19,8 @@ use crate::folded::FoldedEfficientNet;
 pub struct ObservationEncoder {
     /// RGB backbone (3 channels).
     pub rgb: EfficientNet,
-    /// Depth backbone (1 channel).
-    pub depth: EfficientNet,
+    /// Depth backbone (1 channel; `None` without depth, [`EncoderConfig::depth`]).
+    pub depth: Option<EfficientNet>,
     /// Observation + goal backbone (6 channels).
     pub goal: EfficientNet,
     /// Projections, Transformer, distance head.
@@ -117,9 +117,11 @@ impl ObservationEncoder {
         let rgb = Tensor::cat(frames.iter().map(|f| f.rgb.clone()).collect(), 0);
         let depth = Tensor::cat(frames.iter().map(|f| f.depth.clone()).collect(), 0);
         let stacked = Tensor::cat(vec![input.current.rgb.clone(), input.goal.clone()], 1);
-        let [rgb_f, depth_f, goal_f] = self.backbone_features(rgb, depth, stacked, folded)?;
-        let feats = Tensor::cat(vec![rgb_f, depth_f], 1);
-        let obs = self.head.obs_proj.forward(feats); // [n_obs * B, d]
+        let (rgb_f, depth_f, goal_f) = self.backbone_features(rgb, depth, stacked, folded)?;
+        let obs = self
+            .head
+            .obs_proj
+            .forward(observation_features(rgb_f, depth_f)); // [n_obs * B, d]
         let d = self.config.d_model;
         let obs = obs.reshape([n_obs, b, d]).swap_dims(0, 1); // [B, n_obs, d]
         let goal = self.head.goal_proj.forward(goal_f).reshape([b, 1, d]);
@@ -198,12 +200,12 @@ impl ObservationEncoder {
         let device = current.rgb.device();
         let d = self.config.d_model;
         let stacked = Tensor::cat(vec![current.rgb.clone().repeat_dim(0, g), goals], 1);
-        let [rgb_f, depth_f, goal_f] =
+        let (rgb_f, depth_f, goal_f) =
             self.backbone_features(current.rgb.clone(), current.depth.clone(), stacked, folded)?;
         let obs = self
             .head
             .obs_proj
-            .forward(Tensor::cat(vec![rgb_f, depth_f], 1))
+            .forward(observation_features(rgb_f, depth_f))
             .reshape([1, 1, d])
             .repeat_dim(0, g);
         let goal = self.head.goal_proj.forward(goal_f).reshape([g, 1, d]);
@@ -219,21 +221,23 @@ impl ObservationEncoder {
         })
     }
 
-    /// The pooled features of the RGB, depth and goal (6-channel) backbones: through burn's
-    /// ops, or through `folded` copies, the three at once on rayon's threads.
+    /// The pooled features of the RGB, depth (when the encoder has one) and goal
+    /// (6-channel) backbones: through burn's ops, or through `folded` copies, all at once
+    /// on rayon's threads.
+    #[allow(clippy::type_complexity)]
     fn backbone_features(
         &self,
         rgb: Tensor<4>,
         depth: Tensor<4>,
         stacked: Tensor<4>,
         folded: Option<&FoldedBackbones>,
-    ) -> Result<[Tensor<2>; 3]> {
+    ) -> Result<(Tensor<2>, Option<Tensor<2>>, Tensor<2>)> {
         let Some(f) = folded else {
-            return Ok([
+            return Ok((
                 self.rgb.forward_unchecked(rgb),
-                self.depth.forward_unchecked(depth),
+                self.depth.as_ref().map(|net| net.forward_unchecked(depth)),
                 self.goal.forward_unchecked(stacked),
-            ]);
+            ));
         };
         let device = rgb.device();
         let host = |t: Tensor<4>| {
@@ -245,14 +249,29 @@ impl ObservationEncoder {
             net.forward(&v, b, h, w)
                 .map(|out| (out, b, net.feature_dim()))
         };
-        let (x_rgb, x_depth, x_goal) = (host(rgb), host(depth), host(stacked));
+        let x_depth = f.depth.as_ref().map(|_| host(depth));
+        let (x_rgb, x_goal) = (host(rgb), host(stacked));
         let (r, (d, g)) = rayon::join(
             || run(&f.rgb, x_rgb),
-            || rayon::join(|| run(&f.depth, x_depth), || run(&f.goal, x_goal)),
+            || {
+                rayon::join(
+                    || f.depth.as_ref().zip(x_depth).map(|(net, x)| run(net, x)),
+                    || run(&f.goal, x_goal),
+                )
+            },
         );
         let tensor = |(out, b, n): (Vec<f32>, usize, usize)| {
             Tensor::<2>::from_data(TensorData::new(out, [b, n]), &device)
         };
-        Ok([tensor(r?), tensor(d?), tensor(g?)])
+        Ok((tensor(r?), d.transpose()?.map(tensor), tensor(g?)))
+    }
+}
+
+/// The observation token's input: the RGB features, followed by the depth features where
+/// the encoder has a depth backbone.
+fn observation_features(rgb: Tensor<2>, depth: Option<Tensor<2>>) -> Tensor<2> {
+    match depth {
+        Some(depth) => Tensor::cat(vec![rgb, depth], 1),
+        None => rgb,
     }
 }

@@ -10,13 +10,17 @@ use crate::error::Result;
 use crate::folded::FoldedEfficientNet;
 
 impl ObservationEncoder {
-    /// The three backbones folded for inference ([`EfficientNet::fold_for_inference`]).
+    /// The backbones folded for inference ([`EfficientNet::fold_for_inference`]).
     ///
     /// [`EfficientNet::fold_for_inference`]: crate::EfficientNet::fold_for_inference
     pub fn fold_backbones(&self) -> Result<FoldedBackbones> {
         Ok(FoldedBackbones {
             rgb: self.rgb.fold_for_inference()?,
-            depth: self.depth.fold_for_inference()?,
+            depth: self
+                .depth
+                .as_ref()
+                .map(|net| net.fold_for_inference())
+                .transpose()?,
             goal: self.goal.fold_for_inference()?,
         })
     }
@@ -52,8 +56,8 @@ impl ObservationEncoder {
 pub struct FoldedBackbones {
     /// The RGB backbone.
     pub rgb: FoldedEfficientNet,
-    /// The depth backbone.
-    pub depth: FoldedEfficientNet,
+    /// The depth backbone (`None` for an encoder without depth).
+    pub depth: Option<FoldedEfficientNet>,
     /// The observation + goal backbone.
     pub goal: FoldedEfficientNet,
 }

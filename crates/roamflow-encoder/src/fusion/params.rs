@@ -10,7 +10,7 @@ use crate::efficientnet::count_params;
 pub struct EncoderParams {
     /// The RGB backbone.
     pub rgb_backbone: usize,
-    /// The depth backbone.
+    /// The depth backbone (0 without depth).
     pub depth_backbone: usize,
     /// The observation + goal backbone.
     pub goal_backbone: usize,
@@ -34,7 +34,7 @@ impl ObservationEncoder {
     pub fn param_counts(&self) -> EncoderParams {
         let p = EncoderParams {
             rgb_backbone: count_params(&self.rgb),
-            depth_backbone: count_params(&self.depth),
+            depth_backbone: self.depth.as_ref().map_or(0, count_params),
             goal_backbone: count_params(&self.goal),
             obs_projection: count_params(&self.head.obs_proj),
             goal_projection: count_params(&self.head.goal_proj),
