@@ -721,22 +721,60 @@ fn configuration_files_are_strict_and_the_written_one_reruns_the_same() {
     assert!(err.to_string().contains("checkpoint"), "{err}");
 }
 
-#[test]
-fn visited_states_relabel_into_expert_demonstrations() {
-    use roamflow::dataset::{CollectConfig, Dataset, collect};
-    use roamflow::navigation::{RelabelGoal, read_visited_starts};
-    use roamflow_world::{CameraConfig, SceneFamily, expert};
-
+/// A straight agent's run with visited states every `visit_every` steps, on two episodes.
+fn visited_run(
+    graph: GraphKind,
+    visit_every: usize,
+) -> (Benchmark, Vec<roamflow::navigation::EpisodeResult>) {
     let bench = Benchmark::new(BenchmarkConfig {
         figures: 0,
         max_steps: 120,
-        visit_every: 20,
-        ..config(2, GraphKind::Coverage)
+        visit_every,
+        ..config(2, graph)
     })
     .unwrap();
     let scenes = bench.prepare_all().unwrap();
     // The straight agent bumps into things now and then: states the expert never visits.
     let results = run(&bench, &scenes, &mut straight());
+    (bench, results)
+}
+
+/// The expert's demonstrations from `starts` (32x32 frames) into a new folder `name`;
+/// checks that every state gave a demonstration or a rejection.
+fn relabel(
+    split: roamflow_world::Split,
+    starts: &[roamflow::dataset::StartState],
+    name: &str,
+) -> (TempDir, roamflow::dataset::Dataset) {
+    use roamflow::dataset::{CollectConfig, Dataset, collect};
+    let config = CollectConfig {
+        split,
+        camera: roamflow_world::CameraConfig {
+            width: 32,
+            height: 32,
+            ..roamflow_world::CameraConfig::default()
+        },
+        starts: starts.to_vec(),
+        threads: 2,
+        ..CollectConfig::default()
+    };
+    let dir = TempDir::new(name);
+    let summary = collect(&config, dir.path()).unwrap();
+    assert_eq!(
+        summary.trajectories + summary.rejected_episodes,
+        starts.len()
+    );
+    assert!(summary.trajectories > 0, "{summary:?}");
+    let dataset = Dataset::load(dir.path()).unwrap();
+    (dir, dataset)
+}
+
+#[test]
+fn visited_states_relabel_into_expert_demonstrations() {
+    use roamflow::navigation::{RelabelGoal, read_visited_starts};
+    use roamflow_world::{SceneFamily, expert};
+
+    let (bench, results) = visited_run(GraphKind::Coverage, 20);
     let mut starts = Vec::new();
     for r in &results {
         assert_eq!(r.visited.len(), r.steps / 20 + 1, "{r:?}");
@@ -777,24 +815,7 @@ fn visited_states_relabel_into_expert_demonstrations() {
     let err = read_visited_starts(&path, bench.config.family, RelabelGoal::Route).unwrap_err();
     assert!(err.to_string().contains("route graphs"), "{err}");
 
-    let config = CollectConfig {
-        split: bench.config.split,
-        camera: CameraConfig {
-            width: 32,
-            height: 32,
-            ..CameraConfig::default()
-        },
-        starts: starts.clone(),
-        threads: 2,
-        ..CollectConfig::default()
-    };
-    let dir = TempDir::new("relabel");
-    let summary = collect(&config, dir.path()).unwrap();
-    assert_eq!(
-        summary.trajectories + summary.rejected_episodes,
-        starts.len()
-    );
-    let dataset = Dataset::load(dir.path()).unwrap();
+    let (_dir, dataset) = relabel(bench.config.split, &starts, "relabel");
     assert_eq!(
         dataset.info.config.starts, starts,
         "the states are recorded"
@@ -820,19 +841,9 @@ fn visited_states_relabel_into_expert_demonstrations() {
 
 #[test]
 fn visited_states_relabel_toward_the_route_nodes_ahead() {
-    use roamflow::dataset::{CollectConfig, Dataset, collect};
     use roamflow::navigation::{ROUTE_NODES_AHEAD, RelabelGoal, route_nodes_ahead};
-    use roamflow_world::CameraConfig;
 
-    let bench = Benchmark::new(BenchmarkConfig {
-        figures: 0,
-        max_steps: 120,
-        visit_every: 30,
-        ..config(2, GraphKind::Route)
-    })
-    .unwrap();
-    let scenes = bench.prepare_all().unwrap();
-    let results = run(&bench, &scenes, &mut straight());
+    let (bench, results) = visited_run(GraphKind::Route, 30);
     let mut starts = Vec::new();
     for r in &results {
         // The route's node poses are written beside the visited states, one per node.
@@ -854,26 +865,8 @@ fn visited_states_relabel_toward_the_route_nodes_ahead() {
     }
     assert!(!starts.is_empty());
     starts.truncate(6);
-    let config = CollectConfig {
-        split: bench.config.split,
-        camera: CameraConfig {
-            width: 32,
-            height: 32,
-            ..CameraConfig::default()
-        },
-        starts: starts.clone(),
-        threads: 2,
-        ..CollectConfig::default()
-    };
-    let dir = TempDir::new("relabel-route");
-    let summary = collect(&config, dir.path()).unwrap();
-    assert_eq!(
-        summary.trajectories + summary.rejected_episodes,
-        starts.len()
-    );
-    assert!(summary.trajectories > 0, "{summary:?}");
+    let (_dir, dataset) = relabel(bench.config.split, &starts, "relabel-route");
     // Each demonstration ends at the route node its state aimed at.
-    let dataset = Dataset::load(dir.path()).unwrap();
     for t in &dataset.trajectories {
         assert!(starts.iter().any(|s| s.goal == t.goal), "{}", t.name);
     }

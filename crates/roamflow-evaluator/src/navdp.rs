@@ -31,7 +31,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EvaluatorError, Result};
-use crate::target::ClearanceField;
+use crate::target::{ClearanceField, check_trajectories};
 
 /// NavDP's label weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -80,14 +80,7 @@ pub fn navdp_labels(
     config: &NavDpLabelConfig,
 ) -> Result<Vec<f32>> {
     config.validate()?;
-    let stride = horizon * 2;
-    if horizon == 0 || !flat.len().is_multiple_of(stride) {
-        return Err(EvaluatorError::Shape {
-            what: "trajectories",
-            expected: format!("a multiple of {stride} values ({horizon} waypoints x 2)"),
-            got: format!("{} values", flat.len()),
-        });
-    }
+    let stride = check_trajectories(flat, horizon)?;
     let start = clearance.clearance([0.0, 0.0]);
     Ok(flat
         .chunks(stride)

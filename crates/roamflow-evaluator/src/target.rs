@@ -156,6 +156,20 @@ pub fn target_score(
     })
 }
 
+/// Checks that `flat` holds whole trajectories of `horizon` waypoints `(x, y)`; returns the
+/// values per trajectory.
+pub(crate) fn check_trajectories(flat: &[f32], horizon: usize) -> Result<usize> {
+    let stride = horizon * 2;
+    if horizon == 0 || !flat.len().is_multiple_of(stride) {
+        return Err(EvaluatorError::Shape {
+            what: "trajectories",
+            expected: format!("a multiple of {stride} values ({horizon} waypoints x 2)"),
+            got: format!("{} values", flat.len()),
+        });
+    }
+    Ok(stride)
+}
+
 /// Target scores of many trajectories (each a slice of `horizon` waypoints, flattened
 /// as `[x0, y0, x1, y1, ...]` per trajectory) against one clearance field.
 pub fn target_scores(
@@ -165,14 +179,7 @@ pub fn target_scores(
     config: &TargetConfig,
 ) -> Result<Vec<f32>> {
     config.validate()?;
-    let stride = horizon * 2;
-    if horizon == 0 || !flat.len().is_multiple_of(stride) {
-        return Err(EvaluatorError::Shape {
-            what: "trajectories",
-            expected: format!("a multiple of {stride} values ({horizon} waypoints x 2)"),
-            got: format!("{} values", flat.len()),
-        });
-    }
+    let stride = check_trajectories(flat, horizon)?;
     flat.chunks(stride)
         .map(|traj| {
             let waypoints: Vec<[f32; 2]> = traj.chunks(2).map(|p| [p[0], p[1]]).collect();
