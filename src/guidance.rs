@@ -2,7 +2,7 @@
 //! privileged), for [`roamflow_baselines::guidance`].
 //!
 //! The local obstacle map is the nearest obstacle point of every image column
-//! ([`DepthScanConfig::obstacle_points`], robot frame). A candidate's cost is
+//! ([`DepthScanConfig::obstacle_points`](crate::scan::DepthScanConfig::obstacle_points), robot frame). A candidate's cost is
 //! `Σ_k Σ_i max(0, m - |w_k - o_i|)²` over its decoded waypoints `w_k` (metres) and the
 //! points `o_i`, with `m` the [`ObstacleCostConfig::margin_m`]; its gradient is taken in
 //! metres and carried back through the decoding of [`ActionSpace`] (a waypoint is the sum

@@ -85,7 +85,7 @@ impl NearbyGoalConfig {
     }
 }
 
-/// Draws `(state, goal)` pairs from the frames of `dataset` (see the [module](self) docs):
+/// Draws `(state, goal)` pairs from the frames of `dataset` (see the module docs):
 /// each goal is a free place (the robot fits with the expert's margin) on the state's
 /// navmesh piece, `min_strides..max_strides` away in its direction sector, reachable
 /// without a long detour. Deterministic in the seed. A state where no goal of a sector can

@@ -134,7 +134,7 @@ impl std::str::FromStr for Method {
 pub struct NavigateConfig {
     /// Policy checkpoint (`None`: the caller's default, e.g. the shipped one).
     pub checkpoint: Option<PathBuf>,
-    /// Compute device: flex, ndarray, cuda[:N], wgpu.
+    /// Compute device: flex, ndarray, `cuda[:N]`, wgpu.
     pub device: String,
     /// Run the policy's backbones folded ([`RoamFlowPolicy::for_inference`]). Default true;
     /// false runs burn's ops (for timing comparisons).

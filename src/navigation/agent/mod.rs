@@ -14,7 +14,7 @@
 //!
 //! - [`learned`]: the RoamFlow agent (the paper's decision step: localize, subgoal image,
 //!   `act`, track), with its Stop decision in [`stop`];
-//! - [`reference`]: the expert and straight-line references.
+//! - [`reference`](mod@reference): the expert and straight-line references.
 
 pub mod learned;
 pub mod reference;
