@@ -762,17 +762,19 @@ fn navdp_trains_a_goal_blind_critic_on_its_own_labels() {
 }
 
 #[test]
-fn navidiffusor_trains_exactly_as_nomad() {
-    // Its guidance acts at inference only: the same data and seed give the same run.
+fn navidiffusor_trains_exactly_as_nomads_ddpm_on_the_rgbd_encoder() {
+    // Its guidance acts at inference only: NoMaD's DDPM on the same (RGB-D) encoder, with
+    // the same data and seed, gives the same run.
     let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = TempDir::new("navidiffusor");
     let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
-    let losses = |name: &str| {
+    let losses = |name: &str, depth: bool| {
         let mut config = Stage1Config {
             max_steps: Some(3),
             ..Stage1Config::tiny()
         };
         config.policy = config.policy.clone().with_method(name.parse().unwrap());
+        config.policy.encoder.depth = depth;
         let device = Device::flex().autodiff();
         let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
         trainer.run(tmp.path().join(name), false).unwrap();
@@ -783,13 +785,15 @@ fn navidiffusor_trains_exactly_as_nomad() {
             .map(|s| (s.loss, s.meanflow_mse, s.evaluator_loss))
             .collect::<Vec<_>>()
     };
-    let nomad = losses("nomad");
-    assert_eq!(nomad.len(), 3);
-    assert_eq!(losses("navidiffusor"), nomad);
+    let nomad_rgbd = losses("nomad", true);
+    assert_eq!(nomad_rgbd.len(), 3);
+    assert_eq!(losses("navidiffusor", true), nomad_rgbd);
 }
 
 #[test]
 fn nomad_runs_on_rgb_only_and_older_checkpoints_keep_their_depth_backbone() {
+    // Building a policy draws from the device RNG too: take turns with the training tests.
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = TempDir::new("no-depth");
     let config = PolicyConfig::tiny().with_method("nomad".parse().unwrap());
     assert!(!config.encoder.depth);
