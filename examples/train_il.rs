@@ -156,15 +156,16 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 policy
             };
             if let Some(method) = &args.method
-                && method.kind() != policy.config.method.kind()
+                && method.method_name() != policy.config.method.method_name()
             {
                 return Err(format!(
-                    "--method {} asks for a {} generator, but {} holds a {} generator ({})",
+                    "--method {} ({} generator) does not match {}, which holds {} ({} \
+                     generator): --init continues a checkpoint's own method",
                     method.method_name(),
                     method.kind(),
                     path.display(),
+                    policy.config.method.method_name(),
                     policy.config.method.kind(),
-                    policy.config.method.method_name()
                 )
                 .into());
             }

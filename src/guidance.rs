@@ -132,7 +132,13 @@ impl DepthObstacleCost {
         for j in (0..t).rev() {
             for d in 0..2 {
                 tail[d] += grad_w[j][d];
-                grad[2 * j + d] = tail[d] * span[d] * 0.5;
+                let g = tail[d] * span[d] * 0.5;
+                // At or beyond the clip a descent step outward changes nothing (the clamp's
+                // one-sided derivative is 0 there): drop it, so it neither moves the value
+                // nor takes a share of the step's bounded length.
+                let n = normalized[2 * j + d];
+                let outward = (n >= 1.0 && g < 0.0) || (n <= -1.0 && g > 0.0);
+                grad[2 * j + d] = if outward { 0.0 } else { g };
             }
         }
         (cost, grad)
@@ -213,6 +219,17 @@ mod tests {
                 "{i}: {fd} against {}",
                 g[i]
             );
+        }
+        // At the clip the outward part of a descent step is dropped: values at +1 get no
+        // negative gradient, values at -1 no positive one.
+        let saturated: Vec<f32> = (0..16)
+            .map(|i| if i % 4 == 0 { -1.0 } else { 1.0 })
+            .collect();
+        let c = cost(vec![[0.3, 0.3], [0.6, 0.5], [0.2, 0.1], [1.0, 1.2]], 1);
+        let (c1, g) = c.one(&saturated, &c.obstacles[0]);
+        assert!(c1 > 0.0);
+        for (i, (&n, &gi)) in saturated.iter().zip(&g).enumerate() {
+            assert!(n * gi >= 0.0, "{i}: value {n}, gradient {gi}");
         }
     }
 

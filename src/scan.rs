@@ -167,6 +167,9 @@ impl DepthScanConfig {
                 // Columns grow to the right; the robot frame's y to the left.
                 let lateral = (i as f32 + 0.5 - width as f32 / 2.0) * z / f;
                 let range = (z * z + lateral * lateral).sqrt();
+                if range.is_nan() {
+                    continue; // an infinite depth at the centre column: nothing usable
+                }
                 if nearest[i].is_none_or(|(r, _)| range < r) {
                     nearest[i] = Some((range, [z, -lateral]));
                 }

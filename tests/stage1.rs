@@ -711,6 +711,13 @@ fn navdp_trains_a_goal_blind_critic_on_its_own_labels() {
         ..Stage1Config::tiny()
     };
     config.policy = config.policy.clone().with_method("navdp".parse().unwrap());
+    // A negative yaw out of range is a configuration error, not a panic in training.
+    let mut bad = config.policy.clone();
+    if let GeneratorMethod::NavDp(c) = &mut bad.method {
+        c.negative_max_yaw_deg = f32::INFINITY;
+    }
+    let err = bad.validate().unwrap_err();
+    assert!(err.to_string().contains("negative_max_yaw_deg"), "{err}");
     // The critic sees the depth scan (32 bins where none was asked for) and no C_t.
     assert_eq!(config.policy.depth_scan.bins, 32);
     assert_eq!(config.policy.evaluator.cond_dim, 32);

@@ -145,6 +145,19 @@ impl PolicyConfig {
             self.evaluator.cond_dim,
             self.evaluator_context_dim() + self.depth_scan.bins,
         )?;
+        if let GeneratorMethod::NavDp(c) = &self.method {
+            c.labels
+                .validate()
+                .map_err(|e| Error::config("method.labels", e.to_string()))?;
+            if !(c.negative_max_yaw_deg.is_finite()
+                && (0.0..=180.0).contains(&c.negative_max_yaw_deg))
+            {
+                return Err(Error::config(
+                    "method.negative_max_yaw_deg",
+                    format!("must be in [0, 180], got {}", c.negative_max_yaw_deg),
+                ));
+            }
+        }
         if !self.evaluator_sees_context() && self.depth_scan.bins == 0 {
             return Err(Error::config(
                 "depth_scan.bins",

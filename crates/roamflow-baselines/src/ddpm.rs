@@ -220,7 +220,7 @@ impl Ddpm {
         candidates: usize,
         guidance: Option<&Guidance<'_>>,
     ) -> Result<Tensor<3>> {
-        let Some(guidance) = guidance else {
+        let Some(guidance) = guidance.filter(|g| g.config.scale > 0.0) else {
             return Ok(self.ddim_step(model, z, level, next, cond, candidates));
         };
         let eps = self.predict_noise(model, z.clone(), level, cond, candidates);
@@ -330,9 +330,9 @@ impl Ddpm {
 
     /// [`Self::generate`] with every denoising step steered by `guidance` (NaviDiffusor's
     /// cost guidance, see [`crate::guidance`]). With the same `rng` state the draws are
-    /// the same as unguided, so a zero gradient gives [`Self::generate`]'s samples (up to
-    /// rounding on a DDIM path, which re-derives the noise estimate from the guided
-    /// clean estimate).
+    /// the same as unguided, so a zero scale gives [`Self::generate`]'s samples exactly and
+    /// a zero gradient gives them up to rounding (a DDIM path re-derives the noise
+    /// estimate from the guided clean estimate, which also differs where the clip bit).
     pub fn generate_guided<M: VelocityModel>(
         &self,
         model: &M,
