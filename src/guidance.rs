@@ -91,22 +91,13 @@ impl DepthObstacleCost {
 
     /// The cost of one normalized trajectory (`T * 2` values) against `points`, and its
     /// gradient with respect to the normalized values.
-    fn one(&self, normalized: &[f32], points: &[[f32; 2]]) -> (f32, Vec<f32>) {
+    fn one(&self, normalized: &[f32], points: &[[f32; 2]]) -> Result<(f32, Vec<f32>)> {
         let t = self.space.horizon;
         let span = [
             (self.space.delta_max[0] - self.space.delta_min[0]) * self.space.spacing_m,
             (self.space.delta_max[1] - self.space.delta_min[1]) * self.space.spacing_m,
         ];
-        // Decode as `ActionSpace::decode` does (clip, un-scale, sum the deltas).
-        let mut w = vec![[0.0f32; 2]; t];
-        let mut position = [0.0f32; 2];
-        for k in 0..t {
-            for d in 0..2 {
-                let unit = (normalized[2 * k + d].clamp(-1.0, 1.0) + 1.0) * 0.5;
-                position[d] += (self.space.delta_min[d] * self.space.spacing_m) + unit * span[d];
-            }
-            w[k] = position;
-        }
+        let w = self.space.decode(normalized)?;
         let mut cost = 0.0f32;
         let mut grad_w = vec![[0.0f32; 2]; t];
         for (k, wk) in w.iter().enumerate() {
@@ -141,7 +132,7 @@ impl DepthObstacleCost {
                 grad[2 * j + d] = if outward { 0.0 } else { g };
             }
         }
-        (cost, grad)
+        Ok((cost, grad))
     }
 }
 
@@ -166,7 +157,9 @@ impl SampleCost for DepthObstacleCost {
         let mut costs = Vec::with_capacity(n);
         let mut grad = Vec::with_capacity(values.len());
         for (row, sample) in values.chunks_exact(t * d).enumerate() {
-            let (c, g) = self.one(sample, &self.obstacles[row / self.candidates]);
+            let (c, g) = self
+                .one(sample, &self.obstacles[row / self.candidates])
+                .map_err(|e| fail(e.to_string()))?;
             costs.push(c);
             grad.extend(g);
         }
@@ -205,7 +198,7 @@ mod tests {
                 }
             })
             .collect();
-        let (c0, g) = c.one(&x, &c.obstacles[0]);
+        let (c0, g) = c.one(&x, &c.obstacles[0]).unwrap();
         assert!(c0 > 0.0, "the test trajectory must touch an obstacle");
         let h = 1e-3f32;
         for i in 0..16 {
@@ -213,7 +206,9 @@ mod tests {
             up[i] += h;
             let mut down = x.clone();
             down[i] -= h;
-            let fd = (c.one(&up, &c.obstacles[0]).0 - c.one(&down, &c.obstacles[0]).0) / (2.0 * h);
+            let fd = (c.one(&up, &c.obstacles[0]).unwrap().0
+                - c.one(&down, &c.obstacles[0]).unwrap().0)
+                / (2.0 * h);
             assert!(
                 (fd - g[i]).abs() < 2e-3 + 1e-2 * fd.abs(),
                 "{i}: {fd} against {}",
@@ -226,7 +221,7 @@ mod tests {
             .map(|i| if i % 4 == 0 { -1.0 } else { 1.0 })
             .collect();
         let c = cost(vec![[0.3, 0.3], [0.6, 0.5], [0.2, 0.1], [1.0, 1.2]], 1);
-        let (c1, g) = c.one(&saturated, &c.obstacles[0]);
+        let (c1, g) = c.one(&saturated, &c.obstacles[0]).unwrap();
         assert!(c1 > 0.0);
         for (i, (&n, &gi)) in saturated.iter().zip(&g).enumerate() {
             assert!(n * gi >= 0.0, "{i}: value {n}, gradient {gi}");
@@ -387,7 +382,7 @@ mod tests {
                 .iter()
                 .map(|wp| {
                     let n = policy.config.actions.encode(wp).unwrap();
-                    c.one(&n, &c.obstacles[0]).0
+                    c.one(&n, &c.obstacles[0]).unwrap().0
                 })
                 .sum::<f32>()
                 / a.candidates.len() as f32

@@ -272,8 +272,8 @@ impl EpisodeResult {
     /// ([`route_nodes_ahead`] with [`ROUTE_NODES_AHEAD`], one state per node), without
     /// those farther than [`Relabel::max_target_m`]. A route target within 0.1 m and 10°
     /// of the state is left out (nothing to demonstrate). Relabelling toward the route
-    /// needs [`Self::route`]: an episode without it (not run on a route graph, or without
-    /// visited states) is an error.
+    /// needs [`Self::route`]: an episode with visited states but no route (not run on a
+    /// route graph) is an error; one without visited states gives none.
     pub fn visited_starts_toward(&self, relabel: impl Into<Relabel>) -> Result<Vec<StartState>> {
         let relabel = relabel.into();
         let near = |s: &StartState| {
