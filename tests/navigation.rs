@@ -1026,11 +1026,31 @@ fn a_baseline_checkpoint_runs_as_its_method_and_as_another_is_an_error_naming_bo
         &NavigateConfig {
             checkpoint: Some(path),
             methods: vec![Method::Navdp],
-            ..config
+            ..config.clone()
         },
         &tmp.path().join("run5"),
         |_, _| {},
     )
     .unwrap();
     assert_eq!(summaries[0].method, "navdp_il");
+    // NaviBridger: RGB only, one bridged trajectory per decision.
+    let navibridger = PolicyConfig::tiny().with_method("navibridger".parse().unwrap());
+    assert!(!navibridger.encoder.depth);
+    let path = tmp.path().join("navibridger.rfp");
+    navibridger
+        .init(&Device::flex())
+        .unwrap()
+        .save(&path)
+        .unwrap();
+    let summaries = evaluate(
+        &NavigateConfig {
+            checkpoint: Some(path),
+            methods: vec![Method::Navibridger],
+            ..config
+        },
+        &tmp.path().join("run6"),
+        |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(summaries[0].method, "navibridger_il");
 }

@@ -798,6 +798,63 @@ fn navidiffusor_trains_exactly_as_nomads_ddpm_on_the_rgbd_encoder() {
 }
 
 #[test]
+fn navibridger_trains_its_bridge_from_a_straight_line_ahead_on_rgb_only() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new("navibridger");
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let mut config = Stage1Config {
+        max_steps: Some(3),
+        ..Stage1Config::tiny()
+    };
+    config.policy = config
+        .policy
+        .clone()
+        .with_method("navibridger".parse().unwrap());
+    assert!(!config.policy.encoder.depth);
+    // The prior is the straight line ahead in the policy's own action units: decoded, its
+    // mean is 0.75 spacings forward per waypoint and nothing sideways.
+    let GeneratorMethod::NaviBridger(bridge) = &config.policy.method else {
+        panic!("{:?}", config.policy.method)
+    };
+    let mean = bridge.prior.mean.clone();
+    let actions = &config.policy.actions;
+    let line = actions.decode(&mean.repeat(actions.horizon)).unwrap();
+    let step = roamflow::policy::NAVIBRIDGER_PRIOR_SPEED * actions.spacing_m;
+    for (k, p) in line.iter().enumerate() {
+        assert!((p[0] - (k + 1) as f32 * step).abs() < 1e-5, "{line:?}");
+        assert!(p[1].abs() < 1e-6, "{line:?}");
+    }
+    let device = Device::flex().autodiff();
+    let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
+    let out = tmp.path().join("run");
+    trainer.run(&out, false).unwrap();
+    assert!(
+        trainer
+            .history()
+            .steps
+            .iter()
+            .all(|s| s.meanflow_mse.is_finite())
+    );
+    let policy = RoamFlowPolicy::load(out.join("policy.rfp"), &Device::flex()).unwrap();
+    assert_eq!(policy.config.method.method_name(), "navibridger");
+    let frame = &train.trajectories[0].frames[0];
+    let obs = Observation {
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+    };
+    let goal = &train.trajectories[0].goal_frame().unwrap().rgb;
+    let a = policy
+        .act(&obs, goal, 1, &mut ChaCha8Rng::seed_from_u64(1))
+        .unwrap();
+    assert_eq!(a.candidates.len(), 1);
+    assert!(
+        a.candidates[0]
+            .iter()
+            .all(|p| p[0].is_finite() && p[1].is_finite())
+    );
+}
+
+#[test]
 fn nomad_runs_on_rgb_only_and_older_checkpoints_keep_their_depth_backbone() {
     // Building a policy draws from the device RNG too: take turns with the training tests.
     let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());

@@ -22,6 +22,10 @@ use crate::policy::{RoamFlowPolicy, policy_stage};
 /// Candidates NavDP samples per decision (its `sample_num`).
 pub const NAVDP_CANDIDATES: usize = 16;
 
+/// Trajectories NaviBridger samples per decision: one, executed as it is (the paper's
+/// Table I gives it no selection).
+pub const NAVIBRIDGER_CANDIDATES: usize = 1;
+
 /// An agent `navigate` can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -50,6 +54,9 @@ pub enum Method {
     /// NavDP: NoMaD's generator, 16 candidates scored by NavDP's goal-blind critic, the
     /// best one chosen (a NavDP checkpoint).
     Navdp,
+    /// NaviBridger: a diffusion bridge from a straight line ahead, one trajectory per
+    /// decision, executed as it is (a NaviBridger checkpoint).
+    Navibridger,
 }
 
 impl Method {
@@ -66,6 +73,7 @@ impl Method {
         "flownav-distilled",
         "navidiffusor",
         "navdp",
+        "navibridger",
         "policy",
     ];
 
@@ -82,6 +90,7 @@ impl Method {
             Self::FlownavDistilled => "flownav-distilled",
             Self::Navidiffusor => "navidiffusor",
             Self::Navdp => "navdp",
+            Self::Navibridger => "navibridger",
         }
     }
 
@@ -117,6 +126,7 @@ impl std::str::FromStr for Method {
             "flownav-distilled" => Ok(Self::FlownavDistilled),
             "navidiffusor" => Ok(Self::Navidiffusor),
             "navdp" => Ok(Self::Navdp),
+            "navibridger" => Ok(Self::Navibridger),
             other => Err(Error::config(
                 "methods",
                 format!(
@@ -273,6 +283,18 @@ pub fn evaluate(
                     LearnedConfig {
                         selection: Selection::Evaluator,
                         candidates: NAVDP_CANDIDATES,
+                        ..config.agent.clone()
+                    },
+                )?
+                .with_label(learned_label.clone()),
+            ),
+            // One candidate: there is nothing to select (the evaluator's pick of one is it).
+            Method::Navibridger => Box::new(
+                LearnedAgent::new(
+                    inference.as_ref().expect("loaded above"),
+                    LearnedConfig {
+                        selection: Selection::Evaluator,
+                        candidates: NAVIBRIDGER_CANDIDATES,
                         ..config.agent.clone()
                     },
                 )?

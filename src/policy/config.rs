@@ -96,10 +96,17 @@ impl PolicyConfig {
     /// The same holding `method`'s generator, with the encoder and evaluator the method
     /// has: no depth backbone for the methods the paper runs without depth (NoMaD and
     /// its student, [`GeneratorMethod::uses_depth`]); NavDP's critic sees no `C_t` (which
-    /// carries the goal) and needs a depth scan, 32 bins where the configuration has none.
+    /// carries the goal) and needs a depth scan, 32 bins where the configuration has none;
+    /// NaviBridger's prior is the straight line ahead in this policy's action units.
     pub fn with_method(mut self, method: GeneratorMethod) -> Self {
         self.encoder.depth = method.uses_depth();
         self.method = method;
+        // NaviBridger's straight line ahead, in this policy's own action units.
+        if let GeneratorMethod::NaviBridger(c) = &mut self.method
+            && let Ok(prior) = super::straight_ahead_prior(&self.actions)
+        {
+            c.prior.mean = prior.mean;
+        }
         let bins = match (&self.method, self.depth_scan.bins) {
             (GeneratorMethod::NavDp(_), 0) => 32,
             (_, bins) => bins,

@@ -5,7 +5,7 @@ use super::*;
 
 /// What a policy's generator network is: RoamFlow's MeanFlow, or one of the generators of
 /// the paper's baselines on the same network (`roamflow_baselines`). In a config file:
-/// `[policy.method]` with `kind = "mean-flow"`, `"ddpm"` or `"flow-matching"` and the
+/// `[policy.method]` with `kind = "mean-flow"`, `"ddpm"`, `"flow-matching"`, ... and the
 /// generator's own settings.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
@@ -32,6 +32,36 @@ pub enum GeneratorMethod {
     /// on NavDP's labels ([`roamflow_evaluator::navdp`]); the policy's evaluator head is
     /// that critic, and the best-scored candidate is chosen.
     NavDp(NavDpConfig),
+    /// NaviBridger: a diffusion bridge from a prior trajectory (a straight line ahead,
+    /// [`straight_ahead_prior`]) to the expert's, 10 steps, on the RGB-only encoder; one
+    /// trajectory per decision (the paper's Table I: no selection).
+    NaviBridger(BridgeConfig),
+}
+
+/// NaviBridger's prior speed: the straight line ahead runs at this fraction of one waypoint
+/// spacing per waypoint (0.75: three quarters of the top speed the spacing is defined by).
+pub const NAVIBRIDGER_PRIOR_SPEED: f32 = 0.75;
+
+/// The prior of [`GeneratorMethod::NaviBridger`] in `actions`' normalized units: a straight
+/// line ahead at [`NAVIBRIDGER_PRIOR_SPEED`] spacings per waypoint, with jitter 0.25.
+pub fn straight_ahead_prior(actions: &ActionSpace) -> Result<TrajectoryPrior> {
+    let step = NAVIBRIDGER_PRIOR_SPEED * actions.spacing_m;
+    let line: Vec<[f32; 2]> = (1..=actions.horizon)
+        .map(|k| [k as f32 * step, 0.0])
+        .collect();
+    let normalized = actions.encode(&line)?;
+    Ok(TrajectoryPrior {
+        mean: normalized[..2].to_vec(),
+        ..TrajectoryPrior::default()
+    })
+}
+
+/// NaviBridger's settings with the straight-ahead prior of `actions`.
+fn navibridger(actions: &ActionSpace) -> Result<BridgeConfig> {
+    Ok(BridgeConfig {
+        prior: straight_ahead_prior(actions)?,
+        ..BridgeConfig::default()
+    })
 }
 
 /// NavDP's settings: its DDPM, its critic's labels and the negatives they are fitted on.
@@ -72,8 +102,14 @@ pub struct NaviDiffusorConfig {
 
 impl GeneratorMethod {
     /// The names [`FromStr`](std::str::FromStr) takes: the paper's methods.
-    pub const NAMES: &'static [&'static str] =
-        &["roamflow", "nomad", "flownav", "navidiffusor", "navdp"];
+    pub const NAMES: &'static [&'static str] = &[
+        "roamflow",
+        "nomad",
+        "flownav",
+        "navidiffusor",
+        "navibridger",
+        "navdp",
+    ];
 
     /// The generator family.
     pub fn kind(&self) -> GeneratorKind {
@@ -83,6 +119,7 @@ impl GeneratorMethod {
                 GeneratorKind::Ddpm
             }
             Self::FlowMatching(_) | Self::FlowMatchingDistilled(_) => GeneratorKind::FlowMatching,
+            Self::NaviBridger(_) => GeneratorKind::Bridge,
         }
     }
 
@@ -96,13 +133,17 @@ impl GeneratorMethod {
             Self::FlowMatchingDistilled(_) => "flownav-distilled",
             Self::NaviDiffusor(_) => "navidiffusor",
             Self::NavDp(_) => "navdp",
+            Self::NaviBridger(_) => "navibridger",
         }
     }
 
-    /// Whether the method's encoder has a depth backbone: all but NoMaD and its distilled
-    /// student, which the paper's Table I runs on RGB only.
+    /// Whether the method's encoder has a depth backbone: all but NoMaD, its distilled
+    /// student and NaviBridger, which the paper's Table I runs on RGB only.
     pub fn uses_depth(&self) -> bool {
-        !matches!(self, Self::Ddpm(_) | Self::DdpmDistilled(_))
+        !matches!(
+            self,
+            Self::Ddpm(_) | Self::DdpmDistilled(_) | Self::NaviBridger(_)
+        )
     }
 
     /// Whether this is a distilled student (trained by `stage1::distill`, not by Stage I's
@@ -138,6 +179,7 @@ impl GeneratorMethod {
             Self::FlowMatching(c) | Self::FlowMatchingDistilled(c) => {
                 GeneratorConfig::FlowMatching(c.clone())
             }
+            Self::NaviBridger(c) => GeneratorConfig::Bridge(c.clone()),
         }
         .build()
     }
@@ -146,8 +188,9 @@ impl GeneratorMethod {
 impl std::str::FromStr for GeneratorMethod {
     type Err = Error;
 
-    /// `roamflow`, `nomad`, `flownav`, `navidiffusor` or `navdp`, each with its paper's
-    /// default settings.
+    /// `roamflow`, `nomad`, `flownav`, `navidiffusor`, `navibridger` or `navdp`, each with
+    /// its paper's default settings (NaviBridger's prior for the default action space;
+    /// [`PolicyConfig::with_method`] sets it for the policy's own).
     fn from_str(s: &str) -> Result<Self> {
         match s {
             "roamflow" => Ok(Self::MeanFlow),
@@ -155,6 +198,7 @@ impl std::str::FromStr for GeneratorMethod {
             "flownav" => Ok(Self::FlowMatching(FlowMatchingConfig::default())),
             "navidiffusor" => Ok(Self::NaviDiffusor(NaviDiffusorConfig::default())),
             "navdp" => Ok(Self::NavDp(NavDpConfig::default())),
+            "navibridger" => Ok(Self::NaviBridger(navibridger(&ActionSpace::default())?)),
             other => Err(Error::config(
                 "method",
                 format!(

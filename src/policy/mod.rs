@@ -34,7 +34,9 @@ mod method;
 pub use config::{PolicyConfig, Scale, config_differences, named_scale};
 pub use header::{PolicyHeader, policy_stage, read_policy_checkpoint};
 pub use inference::InferencePolicy;
-pub use method::{GeneratorMethod, NavDpConfig, NaviDiffusorConfig};
+pub use method::{
+    GeneratorMethod, NAVIBRIDGER_PRIOR_SPEED, NavDpConfig, NaviDiffusorConfig, straight_ahead_prior,
+};
 
 use std::path::Path;
 
@@ -42,8 +44,8 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use roamflow_baselines::{
-    AnyGenerator, Ddpm, DdpmConfig, FlowMatchingConfig, Generator, GeneratorConfig, GeneratorKind,
-    Guidance, GuidanceConfig,
+    AnyGenerator, BridgeConfig, Ddpm, DdpmConfig, FlowMatchingConfig, Generator, GeneratorConfig,
+    GeneratorKind, Guidance, GuidanceConfig, TrajectoryPrior,
 };
 use roamflow_encoder::preprocess::{depth_to_tensor, rgb_to_tensor};
 use roamflow_encoder::{EncoderConfig, EncoderInput, InferenceEncoder, ObservationEncoder};

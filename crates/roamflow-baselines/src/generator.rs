@@ -7,6 +7,7 @@ use roamflow_meanflow::{
 };
 use serde::{Deserialize, Serialize};
 
+use crate::bridge::{Bridge, BridgeConfig};
 use crate::ddpm::{Ddpm, DdpmConfig};
 use crate::error::{BaselineError, Result};
 use crate::flow_matching::{FlowMatching, FlowMatchingConfig};
@@ -45,6 +46,8 @@ pub enum GeneratorKind {
     Ddpm,
     /// FlowNav's conditional flow matching.
     FlowMatching,
+    /// NaviBridger's diffusion bridge from a prior trajectory.
+    Bridge,
 }
 
 impl GeneratorKind {
@@ -54,6 +57,7 @@ impl GeneratorKind {
             Self::MeanFlow => "mean-flow",
             Self::Ddpm => "ddpm",
             Self::FlowMatching => "flow-matching",
+            Self::Bridge => "bridge",
         }
     }
 
@@ -160,6 +164,26 @@ impl Generator for Ddpm {
     }
 }
 
+impl Generator for Bridge {
+    fn kind(&self) -> GeneratorKind {
+        GeneratorKind::Bridge
+    }
+
+    fn network_passes(&self) -> usize {
+        Bridge::network_passes(self)
+    }
+
+    fn generate<M: VelocityModel>(
+        &self,
+        model: &M,
+        cond: Tensor<2>,
+        candidates: usize,
+        rng: &mut impl Rng,
+    ) -> Result<Tensor<4>> {
+        Bridge::generate(self, model, cond, candidates, rng)
+    }
+}
+
 impl Generator for FlowMatching {
     fn kind(&self) -> GeneratorKind {
         GeneratorKind::FlowMatching
@@ -198,6 +222,8 @@ pub enum GeneratorConfig {
     Ddpm(DdpmConfig),
     /// FlowNav's flow matching.
     FlowMatching(FlowMatchingConfig),
+    /// NaviBridger's bridge.
+    Bridge(BridgeConfig),
 }
 
 fn one() -> usize {
@@ -220,6 +246,7 @@ impl GeneratorConfig {
             Self::MeanFlow { .. } => GeneratorKind::MeanFlow,
             Self::Ddpm(_) => GeneratorKind::Ddpm,
             Self::FlowMatching(_) => GeneratorKind::FlowMatching,
+            Self::Bridge(_) => GeneratorKind::Bridge,
         }
     }
 
@@ -231,6 +258,7 @@ impl GeneratorConfig {
             }
             Self::Ddpm(c) => AnyGenerator::Ddpm(Ddpm::new(c.clone())?),
             Self::FlowMatching(c) => AnyGenerator::FlowMatching(FlowMatching::new(c.clone())?),
+            Self::Bridge(c) => AnyGenerator::Bridge(Bridge::new(c.clone())?),
         })
     }
 }
@@ -244,6 +272,8 @@ pub enum AnyGenerator {
     Ddpm(Ddpm),
     /// FlowNav's flow matching.
     FlowMatching(FlowMatching),
+    /// NaviBridger's bridge.
+    Bridge(Bridge),
 }
 
 impl Objective for AnyGenerator {
@@ -258,6 +288,7 @@ impl Objective for AnyGenerator {
             Self::MeanFlow(g) => g.loss(model, x, cond, rng),
             Self::Ddpm(g) => g.loss(model, x, cond, rng),
             Self::FlowMatching(g) => g.loss(model, x, cond, rng),
+            Self::Bridge(g) => g.loss(model, x, cond, rng),
         }
     }
 }
@@ -268,6 +299,7 @@ impl Generator for AnyGenerator {
             Self::MeanFlow(g) => g.kind(),
             Self::Ddpm(g) => g.kind(),
             Self::FlowMatching(g) => g.kind(),
+            Self::Bridge(g) => g.kind(),
         }
     }
 
@@ -276,6 +308,7 @@ impl Generator for AnyGenerator {
             Self::MeanFlow(g) => g.network_passes(),
             Self::Ddpm(g) => Generator::network_passes(g),
             Self::FlowMatching(g) => g.network_passes(),
+            Self::Bridge(g) => Generator::network_passes(g),
         }
     }
 
@@ -290,6 +323,7 @@ impl Generator for AnyGenerator {
             Self::MeanFlow(g) => g.generate(model, cond, candidates, rng),
             Self::Ddpm(g) => Generator::generate(g, model, cond, candidates, rng),
             Self::FlowMatching(g) => Generator::generate(g, model, cond, candidates, rng),
+            Self::Bridge(g) => Generator::generate(g, model, cond, candidates, rng),
         }
     }
 }

@@ -10,6 +10,8 @@
 //!   fewer ([`DdpmSampler`]);
 //! - [`FlowMatching`]: FlowNav's conditional flow matching on straight paths, 9 Euler steps;
 //! - [`MeanFlowGenerator`]: RoamFlow's MeanFlow, one step, behind the same trait;
+//! - [`Bridge`]: NaviBridger's diffusion bridge, 10 steps from a prior trajectory
+//!   ([`TrajectoryPrior`]) to the expert's instead of from Gaussian noise;
 //! - [`guidance`]: NaviDiffusor's cost guidance, a differentiable cost's gradient
 //!   steering every denoising step of [`Ddpm::generate_guided`];
 //! - the distilled students ([`distill`]): [`ProgressiveDistillation`] of a DDPM teacher
@@ -26,8 +28,7 @@
 //!
 //! In the root package a policy's network can be any of these generators
 //! (`PolicyConfig::method`), trained by Stage I (the distilled students by
-//! `stage1::distill`) and run by the navigation harness. Not built yet (the baselines
-//! issue): NaviBridger's bridge and NavDP's critic.
+//! `stage1::distill`) and run by the navigation harness.
 //!
 //! ## Example
 //!
@@ -63,6 +64,7 @@
 
 #![warn(missing_docs)]
 
+pub mod bridge;
 pub mod ddpm;
 pub mod distill;
 pub mod error;
@@ -72,6 +74,7 @@ pub mod guidance;
 pub mod schedule;
 pub mod toy;
 
+pub use bridge::{Bridge, BridgeConfig, TrajectoryPrior};
 pub use ddpm::{Ddpm, DdpmConfig, DdpmSampler};
 pub use distill::{OneStepDistillation, ProgressiveDistillation, halve_levels, progressive_rounds};
 pub use error::{BaselineError, Result};

@@ -1,6 +1,7 @@
 //! Every generator on eight Gaussians, at the same training budget: the toy problem of
 //! `roamflow_meanflow::toy` (the same data, the same network, the same optimizer and data
-//! batches), with NoMaD's DDPM and FlowNav's flow matching beside MeanFlow, each sampled
+//! batches), with NoMaD's DDPM, FlowNav's flow matching and NaviBridger's bridge beside
+//! MeanFlow, each sampled
 //! at its own step count and at one step, and the distilled students of the two baselines
 //! (progressive distillation of DDPM down to one step, one-step distillation of flow
 //! matching; [`crate::distill`]) beside their teachers at the students' step counts.
@@ -20,6 +21,7 @@ use roamflow_meanflow::{
 };
 use serde::{Deserialize, Serialize};
 
+use crate::bridge::{Bridge, BridgeConfig, TrajectoryPrior};
 use crate::ddpm::{DdpmConfig, DdpmSampler};
 use crate::distill::{OneStepDistillation, ProgressiveDistillation, progressive_rounds};
 use crate::error::{BaselineError, Result};
@@ -135,6 +137,20 @@ impl GeneratorToyConfig {
             (
                 "FlowMatching",
                 GeneratorConfig::FlowMatching(FlowMatchingConfig::default()),
+            ),
+            (
+                // The toy has no trajectory to put a prior on: the prior is N(0, 1), so the
+                // toy measures the bridge and its sampler, not the prior. Clipped to the
+                // data range as DDPM is.
+                "Bridge",
+                GeneratorConfig::Bridge(BridgeConfig {
+                    prior: TrajectoryPrior {
+                        mean: Vec::new(),
+                        std: 1.0,
+                    },
+                    clip_range: 2.5,
+                    ..BridgeConfig::default()
+                }),
             ),
         ]
     }
@@ -298,7 +314,7 @@ pub fn compare_generators(
                     )?,
                 });
             }
-            AnyGenerator::MeanFlow(_) => {}
+            AnyGenerator::MeanFlow(_) | AnyGenerator::Bridge(_) => {}
         }
     }
     Ok(GeneratorToyReport {
@@ -347,6 +363,19 @@ fn samplers(
             (
                 "Euler, 1 step".into(),
                 AnyGenerator::FlowMatching(FlowMatching::new(FlowMatchingConfig { steps: 1 })?),
+            ),
+        ],
+        AnyGenerator::Bridge(g) => vec![
+            (
+                format!("bridge, {} steps", g.config().steps),
+                generator.clone(),
+            ),
+            (
+                "bridge, 1 step".into(),
+                AnyGenerator::Bridge(Bridge::new(BridgeConfig {
+                    steps: 1,
+                    ..g.config().clone()
+                })?),
             ),
         ],
     })

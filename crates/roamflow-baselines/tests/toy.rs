@@ -1,5 +1,5 @@
-//! Every generator on eight Gaussians at the same budget (seconds each): multi-step DDPM
-//! and flow matching beat their own one-step sampling, as their step counts should, and the
+//! Every generator on eight Gaussians at the same budget (seconds each): multi-step DDPM,
+//! flow matching and the bridge beat their own one-step sampling, as their step counts should, and the
 //! distilled students hold their teachers' quality at fewer steps.
 
 use burn::tensor::Device;
@@ -25,6 +25,13 @@ fn multi_step_baselines_beat_their_one_step_versions() {
     assert!(
         fm9 < 0.6 * fm1,
         "flow matching 9 steps {fm9} vs 1 step {fm1}"
+    );
+    // NaviBridger's bridge (a N(0, 1) prior on the toy), seeds 0..=3: 10 steps 0.24-0.35
+    // against 1 step 1.26-1.32.
+    let (bridge10, bridge1) = (d("Bridge", 10), d("Bridge", 1));
+    assert!(
+        bridge10 < 0.6 * bridge1,
+        "bridge 10 steps {bridge10} vs 1 step {bridge1}"
     );
     let mf1 = d("MeanFlow", 1);
     assert!(
