@@ -1,11 +1,15 @@
-//! Two `navigate` runs on the same episodes, compared pair by pair: success, collision and
-//! reaching the goal's surroundings, each with the difference and its 95% interval.
+//! `navigate` runs on the same episodes, compared pair by pair against a reference run:
+//! success, collision and reaching the goal's surroundings, each with the difference and
+//! its 95% interval. With several `--b` runs it prints one table of them all (the layout of
+//! the paper's Table I: SR, SPL, CR and time per decision, each rate with its Wilson 95%
+//! interval, and the paired differences against `--a`).
 //!
 //! ```sh
 //! cargo run --release --example navigate -- --split val --episodes 100 --out out/val-il
 //! cargo run --release --example navigate -- --split val --episodes 100 \
 //!     --checkpoint out/runs/rl/policy.rfp --out out/val-rl
 //! cargo run --release --example compare -- --a out/val-il --b out/val-rl
+//! cargo run --release --example compare -- --a out/val-il --b out/val-nomad --b out/val-flownav
 //! ```
 
 use std::path::PathBuf;
@@ -13,18 +17,19 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use roamflow::navigation::{
-    DEPARTURE_M, EpisodeResult, RouteDepartures, paired_difference, read_episodes,
+    DEPARTURE_M, EpisodeResult, RouteDepartures, Summary, paired_difference, read_episodes,
+    wilson95,
 };
 
 #[derive(Parser, Debug)]
 #[command(about = "Compare two navigate runs on identical episodes")]
 struct Args {
-    /// The first run's folder (its `episodes.jsonl`).
+    /// The reference run's folder (its `episodes.jsonl`).
     #[arg(long)]
     a: PathBuf,
-    /// The second run's folder.
-    #[arg(long)]
-    b: PathBuf,
+    /// The compared run's folder; repeat it for a table of several runs against `--a`.
+    #[arg(long, required = true)]
+    b: Vec<PathBuf>,
     /// Only this method's episodes of each run (default: the first method in each file).
     #[arg(long)]
     method: Option<String>,
@@ -49,12 +54,80 @@ fn episodes(
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let a = episodes(&args.a, args.method.as_deref())?;
-    let b = episodes(&args.b, args.method.as_deref())?;
+    if let [b_dir] = args.b.as_slice() {
+        let b = episodes(b_dir, args.method.as_deref())?;
+        return compare_pair(&args, &a, b_dir, &b);
+    }
+    let mut runs = vec![(args.a.clone(), a)];
+    for dir in &args.b {
+        runs.push((dir.clone(), episodes(dir, args.method.as_deref())?));
+    }
+    table(&runs, args.reach_m);
+    Ok(())
+}
+
+/// One row per run: its rates with their Wilson intervals and its paired differences
+/// against the first run (on the episodes both ran).
+fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
+    let reference = &runs[0].1;
+    println!(
+        "| run | method | episodes | SR [95%] | SPL | CR [95%] | reached | ms per decision (mean / p95) | SR - ref [95%] | CR - ref [95%] |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let rate = |k: usize, n: usize| {
+        let [lo, hi] = wilson95(k, n);
+        format!(
+            "{:.0}% [{:.0}, {:.0}]",
+            100.0 * k as f64 / n.max(1) as f64,
+            100.0 * lo,
+            100.0 * hi
+        )
+    };
+    let diff = |b: &[EpisodeResult], outcome: fn(&EpisodeResult) -> bool| {
+        let d = paired_difference(reference, b, outcome);
+        format!(
+            "{:+.0} [{:+.1}, {:+.1}]",
+            100.0 * d.difference,
+            100.0 * d.ci95[0],
+            100.0 * d.ci95[1]
+        )
+    };
+    for (i, (dir, run)) in runs.iter().enumerate() {
+        let s = Summary::of(&run[0].method, run, reach_m);
+        let n = run.len();
+        let successes = run.iter().filter(|r| r.success).count();
+        let collided = run.iter().filter(|r| r.collisions > 0).count();
+        let (dsr, dcr) = if i == 0 {
+            ("(reference)".to_string(), "(reference)".to_string())
+        } else {
+            (diff(run, |r| r.success), diff(run, |r| r.collisions > 0))
+        };
+        println!(
+            "| {} | {} | {n} | {} | {:.3} | {} | {:.0}% | {:.1} / {:.1} | {dsr} | {dcr} |",
+            dir.file_name()
+                .map_or_else(|| dir.display().to_string(), |f| f.to_string_lossy().into()),
+            s.method,
+            rate(successes, n),
+            s.spl,
+            rate(collided, n),
+            100.0 * s.reached_rate,
+            s.inference_ms_mean,
+            s.inference_ms_p95,
+        );
+    }
+}
+
+fn compare_pair(
+    args: &Args,
+    a: &[EpisodeResult],
+    b_dir: &std::path::Path,
+    b: &[EpisodeResult],
+) -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "a = {} ({}), b = {} ({})",
         args.a.display(),
         a[0].method,
-        args.b.display(),
+        b_dir.display(),
         b[0].method
     );
     let reach = args.reach_m;
@@ -70,7 +143,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     println!("| metric | episodes | a | b | b - a [95%] | only a / only b |");
     println!("| --- | --- | --- | --- | --- | --- |");
     for (name, outcome) in rows {
-        let d = paired_difference(&a, &b, outcome);
+        let d = paired_difference(a, b, outcome);
         println!(
             "| {name} | {} | {:.1}% | {:.1}% | {:+.1} [{:+.1}, {:+.1}] points | {} / {} |",
             d.n,
@@ -84,7 +157,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     // Where the runs logged their localizations: when and how episodes left their route.
-    for (name, run) in [("a", &a), ("b", &b)] {
+    for (name, run) in [("a", a), ("b", b)] {
         if let Some(d) = RouteDepartures::of(run) {
             println!(
                 "{name}: {} of {} episodes left the route by more than {DEPARTURE_M} m (median \
