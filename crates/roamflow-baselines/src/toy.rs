@@ -1,10 +1,10 @@
 //! Every generator on eight Gaussians, at the same training budget: the toy problem of
 //! `roamflow_meanflow::toy` (the same data, the same network, the same optimizer and data
 //! batches), with NoMaD's DDPM, FlowNav's flow matching and NaviBridger's bridge beside
-//! MeanFlow, each sampled
-//! at its own step count and at one step, and the distilled students of the two baselines
-//! (progressive distillation of DDPM down to one step, one-step distillation of flow
-//! matching; [`crate::distill`]) beside their teachers at the students' step counts.
+//! MeanFlow, each sampled at its own step count and at one step, and the distilled
+//! students of the two baselines (progressive distillation of DDPM down to one step,
+//! one-step distillation of flow matching; [`crate::distill`]) beside their teachers at
+//! the students' step counts.
 //!
 //! Quality is the sliced Wasserstein-2 distance to held-out data; two independent data
 //! sets of the same size give the floor.

@@ -1,6 +1,6 @@
 //! Every generator on eight Gaussians at the same budget (seconds each): multi-step DDPM,
-//! flow matching and the bridge beat their own one-step sampling, as their step counts should, and the
-//! distilled students hold their teachers' quality at fewer steps.
+//! flow matching and the bridge beat their own one-step sampling, as their step counts
+//! should, and the distilled students hold their teachers' quality at fewer steps.
 
 use burn::tensor::Device;
 use roamflow_baselines::toy::{GeneratorToyConfig, compare_generators};
