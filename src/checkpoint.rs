@@ -1,8 +1,16 @@
-//! The checkpoint container: one file holding a JSON header (format version, what the
-//! file is, the configuration, training state) and binary sections (burnpack weights,
-//! optimizer state).
+//! Checkpoint files: a JSON header (format version, what the file is, the configuration,
+//! training state) beside binary sections (burnpack weights, optimizer state).
 //!
-//! Layout, all integers little-endian:
+//! Two layouts, told apart by their first bytes ([`read`](fn@read) takes either):
+//!
+//! - **A burnpack file** ([`write_pack`]), what weights-only policy files are: burn's own
+//!   format, so any burn tool opens it (`burn_store::BurnpackStore`, `burn_pack::Reader`).
+//!   The JSON header is the metadata entry [`HEADER_KEY`], and [`CHECKSUM_KEY`] holds an
+//!   FNV-1a checksum of the tensors (names, shapes and bytes), since burnpack has none.
+//!   It reads back as one section: the file's bytes, which `ModuleRecord::from_bytes` takes.
+//! - **The container** ([`write`](fn@write)), for resumable training checkpoints (the
+//!   weights, optimizer states and training state in sections), and the layout of every
+//!   policy file written before session 14. All integers little-endian:
 //!
 //! ```text
 //! magic      8 bytes   "RFLOWCKP"
@@ -11,9 +19,9 @@
 //! sections   u32 count, then per section: u64 length, u64 FNV-1a checksum, bytes
 //! ```
 //!
-//! Files are written to a temporary name and renamed, so an interrupted save leaves the
-//! previous checkpoint intact. A truncated or damaged file, another magic, another version
-//! or a checksum mismatch is an [`Error::Checkpoint`] naming the file.
+//! Both are written to a temporary name and renamed ([`crate::atomic`]), so an interrupted
+//! save leaves the previous checkpoint intact. A truncated or damaged file, another format,
+//! another version or a checksum mismatch is an [`Error::Checkpoint`] naming the file.
 
 use std::path::Path;
 
@@ -89,6 +97,74 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
+/// The burnpack metadata key holding a policy file's JSON header.
+pub const HEADER_KEY: &str = "roamflow.header";
+
+/// The burnpack metadata key holding the checksum of a policy file's tensors.
+pub const CHECKSUM_KEY: &str = "roamflow.fnv1a";
+
+/// FNV-1a over the tensors' names, dtypes, shapes and bytes, in file order.
+fn tensors_checksum(tensors: &[burn_pack::Tensor]) -> std::result::Result<u64, burn_pack::Error> {
+    let mut all = Vec::new();
+    for t in tensors {
+        all.extend_from_slice(t.name.as_bytes());
+        all.extend_from_slice(format!("{:?}{:?}", t.dtype, t.shape).as_bytes());
+        all.extend_from_slice(&t.to_bytes()?);
+    }
+    Ok(fnv1a(&all))
+}
+
+/// Writes `weights` (burnpack bytes, [`module_bytes`]) to `path` as a burnpack file whose
+/// metadata holds `header` ([`HEADER_KEY`]) and the tensors' checksum ([`CHECKSUM_KEY`]),
+/// through a temporary file and a rename.
+pub fn write_pack(path: &Path, header: &str, weights: Vec<u8>) -> Result<()> {
+    let bad = |e: burn_pack::Error| Error::checkpoint(path, format!("burnpack: {e}"));
+    let tensors = burn_pack::Reader::from_bytes(Bytes::from_bytes_vec(weights))
+        .and_then(burn_pack::Reader::into_tensors)
+        .map_err(bad)?;
+    let checksum = tensors_checksum(&tensors).map_err(bad)?;
+    let bytes = burn_pack::Writer::new(tensors)
+        .with_metadata(HEADER_KEY, header)
+        .with_metadata(CHECKSUM_KEY, &format!("{checksum:016x}"))
+        .into_bytes()
+        .map_err(bad)?;
+    crate::atomic::write_atomic(path, &bytes).map_err(|(p, e)| Error::io(&p, e))
+}
+
+/// Reads a burnpack policy file written by [`write_pack`]: its header and one section, the
+/// file's bytes.
+fn parse_pack(path: &Path, bytes: Vec<u8>) -> Result<Container> {
+    let bad = |reason: String| Error::checkpoint(path, reason);
+    let reader =
+        burn_pack::Reader::from_bytes(Bytes::from_bytes_vec(bytes.clone())).map_err(|e| {
+            bad(format!(
+                "not a RoamFlow checkpoint (neither layout reads it: {e})"
+            ))
+        })?;
+    let metadata = reader.metadata().clone();
+    let header = metadata.get(HEADER_KEY).cloned().ok_or_else(|| {
+        bad(format!(
+            "a burnpack file without a RoamFlow header (metadata key `{HEADER_KEY}`)"
+        ))
+    })?;
+    let want = metadata.get(CHECKSUM_KEY).ok_or_else(|| {
+        bad(format!(
+            "no tensor checksum (metadata key `{CHECKSUM_KEY}`)"
+        ))
+    })?;
+    let tensors = reader
+        .into_tensors()
+        .map_err(|e| bad(format!("damaged tensors: {e}")))?;
+    let got = tensors_checksum(&tensors).map_err(|e| bad(format!("damaged tensors: {e}")))?;
+    if format!("{got:016x}") != *want {
+        return Err(bad("the tensors are damaged (checksum mismatch)".into()));
+    }
+    Ok(Container {
+        header,
+        sections: vec![bytes],
+    })
+}
+
 /// Writes `header` and `sections` to `path` (through a temporary file and a rename).
 pub fn write(path: &Path, header: &str, sections: &[&[u8]]) -> Result<()> {
     let mut buf = Vec::with_capacity(
@@ -107,10 +183,15 @@ pub fn write(path: &Path, header: &str, sections: &[&[u8]]) -> Result<()> {
     crate::atomic::write_atomic(path, &buf).map_err(|(p, e)| Error::io(&p, e))
 }
 
-/// Reads a container written by [`write`](fn@write).
+/// Reads a checkpoint of either layout: a container written by [`write`](fn@write), or a
+/// burnpack file written by [`write_pack`] (its one section is the whole file).
 pub fn read(path: &Path) -> Result<Container> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse(path, &bytes)
+    if bytes.starts_with(MAGIC) {
+        parse(path, &bytes)
+    } else {
+        parse_pack(path, bytes)
+    }
 }
 
 fn parse(path: &Path, bytes: &[u8]) -> Result<Container> {
@@ -201,6 +282,64 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("magic"), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    fn pack_of(values: &[f32]) -> Vec<u8> {
+        let raw: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let t = burn_pack::Tensor::new(
+            "w".to_string(),
+            burn_pack::DType::F32,
+            vec![values.len()],
+            Some(7),
+            Bytes::from_bytes_vec(raw),
+        );
+        burn_pack::Writer::new(vec![t])
+            .into_bytes()
+            .unwrap()
+            .to_vec()
+    }
+
+    #[test]
+    fn a_burnpack_policy_file_round_trips_and_its_damage_is_caught() {
+        let dir = std::env::temp_dir().join(format!("roamflow-pack-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("p.rfp");
+        let weights: Vec<f32> = (0..300).map(|i| i as f32 * 0.5).collect();
+        write_pack(&path, "{\"kind\":\"policy\"}", pack_of(&weights)).unwrap();
+        let c = read(&path).unwrap();
+        assert_eq!(c.header, "{\"kind\":\"policy\"}");
+        assert_eq!(c.sections.len(), 1);
+        // It is a plain burnpack file: burn's reader opens it, header and tensors alike.
+        let reader = burn_pack::Reader::from_file(&path).unwrap();
+        assert_eq!(reader.metadata()[HEADER_KEY], c.header);
+        let back = reader.tensor_data("w").unwrap();
+        let back: Vec<f32> = back
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+            .collect();
+        assert_eq!(back, weights);
+
+        let bytes = std::fs::read(&path).unwrap();
+        let n = bytes.len();
+        // A flipped byte in the tensor data (the file ends with it): checksum error.
+        let mut flipped = bytes.clone();
+        flipped[n - 8] ^= 0x40;
+        std::fs::write(&path, &flipped).unwrap();
+        let err = read(&path).unwrap_err().to_string();
+        assert!(err.contains("damaged") && err.contains("p.rfp"), "{err}");
+        // Truncated.
+        std::fs::write(&path, &bytes[..n / 2]).unwrap();
+        let err = read(&path).unwrap_err().to_string();
+        assert!(err.contains("p.rfp"), "{err}");
+        // A burnpack file of someone else's, without a header.
+        std::fs::write(&path, pack_of(&weights)).unwrap();
+        let err = read(&path).unwrap_err().to_string();
+        assert!(err.contains(HEADER_KEY), "{err}");
+        // Neither layout.
+        std::fs::write(&path, b"\x89PNG\r\n\x1a\n rest of a png").unwrap();
+        let err = read(&path).unwrap_err().to_string();
+        assert!(err.contains("not a RoamFlow checkpoint"), "{err}");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -179,6 +179,36 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
         err.contains("encoder") && err.contains("policy.rfp"),
         "{err}"
     );
+    // The policy file is burnpack: burn's own record reader loads it into a fresh policy of
+    // the configuration its header names, with the same weights.
+    let record = burn::store::ModuleRecord::load(&path).unwrap();
+    let via_burn = loaded
+        .config
+        .init(&Device::flex())
+        .unwrap()
+        .try_load_record(record)
+        .unwrap();
+    // (Compared by name, shape and data: a load keeps the module's own parameter ids.)
+    let tensors = |p: &RoamFlowPolicy| -> Vec<(String, Vec<usize>, Vec<u8>)> {
+        let bytes = burn::tensor::Bytes::from_bytes_vec(p.weight_bytes().unwrap());
+        burn_pack::Reader::from_bytes(bytes)
+            .unwrap()
+            .into_tensors()
+            .unwrap()
+            .into_iter()
+            .map(|t| {
+                (
+                    t.name.clone(),
+                    t.shape.to_vec(),
+                    t.to_bytes().unwrap().to_vec(),
+                )
+            })
+            .collect()
+    };
+    assert!(
+        tensors(&via_burn) == tensors(&loaded),
+        "burn's loader gives other weights"
+    );
     // A damaged checkpoint is an error naming the file, not a panic.
     let mut bytes = std::fs::read(&path).unwrap();
     let n = bytes.len();

@@ -478,8 +478,10 @@ impl RoamFlowPolicy {
         checkpoint::with_module_bytes(self, bytes, path, "weights")
     }
 
-    /// Writes a weights-only checkpoint (weights and configuration) to `path`, marked as
-    /// Stage I in its header.
+    /// Writes a weights-only checkpoint to `path`, marked as Stage I in its header: a
+    /// burnpack file (any burn tool reads its tensors) whose metadata holds the header
+    /// with the configuration ([`checkpoint::write_pack`]). Files of the older container
+    /// layout keep loading.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
         self.save_stage(path, 1)
     }
@@ -502,7 +504,7 @@ impl RoamFlowPolicy {
         };
         let header = serde_json::to_string_pretty(&header)
             .map_err(|e| Error::checkpoint(path.as_ref(), e.to_string()))?;
-        checkpoint::write(path.as_ref(), &header, &[&self.weight_bytes()?])
+        checkpoint::write_pack(path.as_ref(), &header, self.weight_bytes()?)
     }
 
     /// Loads a policy (its configuration and weights) from a checkpoint written by
