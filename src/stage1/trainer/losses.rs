@@ -1,0 +1,239 @@
+//! The losses of one batch: MeanFlow imitation, the distance and goal pose heads, and the
+//! evaluator's regression on proposals (or NavDP's critic pairs).
+
+use burn::module::Module;
+use burn::tensor::{Int, Tensor, TensorData};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use roamflow_baselines::Generator;
+use roamflow_evaluator::{navdp_labels, rotate_about_start, target_scores};
+use roamflow_meanflow::Objective;
+use roamflow_world::DistanceField;
+
+use super::setup::Stage1Trainer;
+use crate::dataset::Dataset;
+use crate::error::Result;
+use crate::policy::{GeneratorMethod, NavDpConfig, RoamFlowPolicy, to_vec};
+use crate::stage1::metrics::RobotFrameClearance;
+use crate::stage1::samples::{BatchImages, Sample};
+
+impl Losses {
+    /// The MeanFlow loss and MSE, zeros for a batch without imitated goals.
+    pub(super) fn meanflow_terms(&self) -> (Tensor<1>, Tensor<1>) {
+        match &self.meanflow {
+            Some(m) => (m.loss.clone(), m.mse.clone()),
+            None => {
+                let zero = self.distance.zeros_like().detach();
+                (zero.clone(), zero)
+            }
+        }
+    }
+}
+
+pub(super) struct Losses {
+    pub(super) total: Tensor<1>,
+    /// `None` when no sample of the batch has an imitated goal.
+    pub(super) meanflow: Option<roamflow_meanflow::MeanFlowLoss>,
+    pub(super) distance: Tensor<1>,
+    pub(super) evaluator: Tensor<1>,
+    pub(super) evaluator_ranking: Tensor<1>,
+    pub(super) goal_pose: Tensor<1>,
+    pub(super) target_mean: f64,
+}
+
+impl<'a> Stage1Trainer<'a> {
+    pub(super) fn losses(
+        &self,
+        policy: &RoamFlowPolicy,
+        dataset: &Dataset,
+        fields: &[DistanceField],
+        samples: &[Sample],
+        images: &BatchImages,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Losses> {
+        let device = policy.device();
+        let b = samples.len();
+        let t = self.config.policy.actions.horizon;
+        let (observations, goals) = images.views();
+        let evaluator_only = self.config.evaluator_only;
+        let context = if evaluator_only {
+            // The frozen encoder in inference mode (BatchNorm running statistics, as at
+            // deployment), lifted back to the autodiff device for the evaluator's graph.
+            let plain = device.clone().inner();
+            let input = policy.encoder_input(&observations, &goals, &plain)?;
+            let context = policy.encoder.clone().valid().forward(&input)?.context;
+            if device.is_autodiff() {
+                context.autodiff()
+            } else {
+                context
+            }
+        } else {
+            let input = policy.encoder_input(&observations, &goals, &device)?;
+            policy.encoder.forward(&input)?.context
+        };
+
+        // Imitation only where the expert's waypoints lead to the goal.
+        let imitated: Vec<usize> = (0..b).filter(|&k| samples[k].kind.imitated()).collect();
+        let meanflow = if imitated.is_empty() || evaluator_only {
+            None
+        } else {
+            let expert: Vec<f32> = imitated
+                .iter()
+                .flat_map(|&k| samples[k].normalized.iter().copied())
+                .collect();
+            let m = imitated.len();
+            let x = Tensor::<3>::from_data(TensorData::new(expert, [m, t, 2]), &device);
+            let rows: Vec<i64> = imitated.iter().map(|&k| k as i64).collect();
+            let rows = Tensor::<1, Int>::from_data(TensorData::new(rows, [m]), &device);
+            let cond = if m == b {
+                context.clone()
+            } else {
+                context.clone().select(0, rows)
+            };
+            Some(self.objective.loss(&policy.generator, x, cond, rng)?)
+        };
+
+        let distance_target: Vec<f32> = samples.iter().map(|s| s.distance).collect();
+        let distance_target =
+            Tensor::<1>::from_data(TensorData::new(distance_target, [b]), &device);
+        let distance = if evaluator_only {
+            Tensor::<1>::zeros([1], &device)
+        } else {
+            (policy.encoder.distance(context.clone())? - distance_target)
+                .powi_scalar(2)
+                .mean()
+        };
+
+        // The auxiliary relative goal pose, where the goal is in the observation's scene.
+        let posed: Vec<usize> = (0..b).filter(|&k| samples[k].goal_pose.is_some()).collect();
+        let goal_pose = if evaluator_only || self.config.goal_pose_weight == 0.0 || posed.is_empty()
+        {
+            Tensor::<1>::zeros([1], &device)
+        } else {
+            let m = posed.len();
+            let target: Vec<f32> = posed
+                .iter()
+                .flat_map(|&k| samples[k].goal_pose.expect("filtered"))
+                .collect();
+            let target = Tensor::<2>::from_data(TensorData::new(target, [m, 4]), &device);
+            let rows: Vec<i64> = posed.iter().map(|&k| k as i64).collect();
+            let rows = Tensor::<1, Int>::from_data(TensorData::new(rows, [m]), &device);
+            let predicted = policy.encoder.goal_pose(context.clone().select(0, rows))?;
+            (predicted - target).powi_scalar(2).mean()
+        };
+
+        let (evaluator, target_mean) = match &self.config.policy.method {
+            GeneratorMethod::NavDp(navdp) => {
+                let (trajectories, targets, mean) =
+                    navdp_critic_targets(navdp, dataset, fields, samples, t, rng)?;
+                let trajectories =
+                    Tensor::<4>::from_data(TensorData::new(trajectories, [b, 2, t, 2]), &device);
+                let targets = Tensor::<2>::from_data(TensorData::new(targets, [b, 2]), &device);
+                let condition =
+                    policy.evaluator_condition(context.clone().detach(), &observations)?;
+                let mut terms = policy
+                    .evaluator
+                    .loss_terms(condition, trajectories, targets)?;
+                // NavDP's critic loss is the MSE alone.
+                terms.ranking = terms.ranking.mul_scalar(0.0);
+                (terms, mean)
+            }
+            _ => {
+                // Proposals from the current generator, without a graph (MeanFlow: one
+                // step; a baseline: its own sampler).
+                let n = self.config.train_candidates;
+                let plain_context = context.clone().detach().inner();
+                let generator = policy.generator.clone().valid();
+                let proposals = self.objective.generate(&generator, plain_context, n, rng)?;
+                let metres = to_vec(self.config.policy.actions.decode_tensor(proposals))?;
+                let mut targets = Vec::with_capacity(b * n);
+                for (k, s) in samples.iter().enumerate() {
+                    let scene = dataset.trajectories[s.index.trajectory].scene;
+                    let clearance = RobotFrameClearance {
+                        field: &fields[scene],
+                        pose: s.pose,
+                    };
+                    let chunk = &metres[k * n * t * 2..(k + 1) * n * t * 2];
+                    targets.extend(
+                        target_scores(chunk, t, &clearance, &self.config.target)?
+                            .into_iter()
+                            .map(|v| v.max(self.config.target_floor)),
+                    );
+                }
+                let target_mean =
+                    targets.iter().map(|&v| v as f64).sum::<f64>() / targets.len() as f64;
+                let trajectories =
+                    Tensor::<4>::from_data(TensorData::new(metres, [b, n, t, 2]), &device);
+                let targets = Tensor::<2>::from_data(TensorData::new(targets, [b, n]), &device);
+                let condition =
+                    policy.evaluator_condition(context.clone().detach(), &observations)?;
+                let terms = policy
+                    .evaluator
+                    .loss_terms(condition, trajectories, targets)?;
+                (terms, target_mean)
+            }
+        };
+
+        let mut total = distance.clone().mul_scalar(self.config.distance_weight)
+            + goal_pose.clone().mul_scalar(self.config.goal_pose_weight)
+            + evaluator
+                .mse
+                .clone()
+                .mul_scalar(self.config.evaluator_weight)
+            + evaluator
+                .ranking
+                .clone()
+                .mul_scalar(self.config.evaluator_ranking_weight);
+        if let Some(m) = &meanflow {
+            total = total + m.loss.clone();
+        }
+        Ok(Losses {
+            total,
+            meanflow,
+            distance,
+            evaluator: evaluator.mse,
+            evaluator_ranking: evaluator.ranking,
+            goal_pose,
+            target_mean,
+        })
+    }
+}
+
+/// NavDP's critic data for a batch: per sample the expert's trajectory and its negative
+/// (rotated about the start by a yaw within [`NavDpConfig::negative_max_yaw_deg`]), in
+/// metres, with NavDP's labels from the scene's distance field; and the mean label.
+fn navdp_critic_targets(
+    config: &NavDpConfig,
+    dataset: &Dataset,
+    fields: &[DistanceField],
+    samples: &[Sample],
+    horizon: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Vec<f32>, Vec<f32>, f64)> {
+    let max_yaw = config.negative_max_yaw_deg.to_radians();
+    let mut trajectories = Vec::with_capacity(samples.len() * 2 * horizon * 2);
+    let mut labels = Vec::with_capacity(samples.len() * 2);
+    for s in samples {
+        let yaw = if max_yaw > 0.0 {
+            rng.random_range(-max_yaw..=max_yaw)
+        } else {
+            0.0
+        };
+        let negative = rotate_about_start(&s.waypoints, yaw);
+        let pair: Vec<f32> = s
+            .waypoints
+            .iter()
+            .chain(&negative)
+            .flat_map(|p| [p[0], p[1]])
+            .collect();
+        let scene = dataset.trajectories[s.index.trajectory].scene;
+        let clearance = RobotFrameClearance {
+            field: &fields[scene],
+            pose: s.pose,
+        };
+        labels.extend(navdp_labels(&pair, horizon, &clearance, &config.labels)?);
+        trajectories.extend(pair);
+    }
+    let mean = labels.iter().map(|&v| v as f64).sum::<f64>() / labels.len().max(1) as f64;
+    Ok((trajectories, labels, mean))
+}

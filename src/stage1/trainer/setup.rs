@@ -1,0 +1,320 @@
+//! [`Stage1Trainer`]: its state, the ways to start a run (fresh, from a policy, resumed
+//! from a checkpoint) and its accessors.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::record::OptimizerRecord;
+use burn::optim::{AdamWConfig, ModuleOptimizer};
+use burn::tensor::Device;
+use rand::seq::SliceRandom;
+use roamflow_baselines::AnyGenerator;
+use roamflow_world::{DistanceField, World};
+
+use super::data::{
+    EPOCH_STREAM, distance_fields, require_autodiff, scene_worlds, stream, validation_samples,
+};
+use super::records::{History, TrainingState};
+use crate::checkpoint;
+use crate::dataset::Dataset;
+use crate::error::{Error, Result};
+use crate::policy::{RoamFlowPolicy, read_policy_checkpoint};
+use crate::stage1::config::Stage1Config;
+use crate::stage1::samples::{Sample, SampleIndex, sample_indices};
+
+/// Trains a [`RoamFlowPolicy`] on expert demonstrations (see the [module docs](super)).
+pub struct Stage1Trainer<'a> {
+    pub(super) config: Stage1Config,
+    pub(super) train: &'a Dataset,
+    pub(super) val: Option<&'a Dataset>,
+    pub(super) train_fields: Vec<DistanceField>,
+    pub(super) val_fields: Vec<DistanceField>,
+    pub(super) train_worlds: Vec<World>,
+    pub(super) indices: Vec<SampleIndex>,
+    pub(super) val_set: Vec<Sample>,
+    pub(super) policy: Option<RoamFlowPolicy>,
+    pub(super) optimizer: ModuleOptimizer,
+    pub(super) evaluator_optimizer: ModuleOptimizer,
+    /// The generator's training objective (MeanFlow's, or a baseline's) and its sampler.
+    pub(super) objective: AnyGenerator,
+    pub(super) device: Device,
+    pub(super) step: usize,
+    pub(super) history: History,
+    pub(super) order: Option<(usize, Vec<usize>)>,
+}
+
+impl<'a> Stage1Trainer<'a> {
+    /// A fresh run: the policy is initialised from `config.policy` on `device` (an
+    /// autodiff device, for example `Device::flex().autodiff()`).
+    pub fn new(
+        config: Stage1Config,
+        train: &'a Dataset,
+        val: Option<&'a Dataset>,
+        device: &Device,
+    ) -> Result<Self> {
+        config.validate()?;
+        require_autodiff(device)?;
+        let policy = config.policy.init(device)?;
+        Self::build(
+            config,
+            train,
+            val,
+            device,
+            policy,
+            None,
+            0,
+            History::default(),
+        )
+    }
+
+    /// A fresh run that starts from `policy`'s weights (moved to `device`, an autodiff
+    /// device) instead of an initialisation; `config.policy` must be `policy.config`. With
+    /// [`Stage1Config::evaluator_only`] this fits an evaluator on a trained policy.
+    pub fn from_policy(
+        config: Stage1Config,
+        policy: RoamFlowPolicy,
+        train: &'a Dataset,
+        val: Option<&'a Dataset>,
+        device: &Device,
+    ) -> Result<Self> {
+        config.validate()?;
+        require_autodiff(device)?;
+        if policy.config != config.policy {
+            return Err(Error::config(
+                "policy",
+                format!(
+                    "the starting policy differs from the configuration in: {}",
+                    crate::policy::config_differences(&policy.config, &config.policy).join(", ")
+                ),
+            ));
+        }
+        // Through the bytes, as a resume does: parameters made on the autodiff device.
+        let policy = config
+            .policy
+            .init(device)?
+            .with_weight_bytes(policy.weight_bytes()?, Path::new("<starting policy>"))?;
+        Self::build(
+            config,
+            train,
+            val,
+            device,
+            policy,
+            None,
+            0,
+            History::default(),
+        )
+    }
+
+    /// Continues the run saved in the resumable checkpoint `path` (written by
+    /// [`save_checkpoint`](Self::save_checkpoint) or [`run`](Self::run)); `train` must be
+    /// the dataset it was trained on.
+    pub fn resume(
+        path: impl AsRef<Path>,
+        train: &'a Dataset,
+        val: Option<&'a Dataset>,
+        device: &Device,
+    ) -> Result<Self> {
+        let path = path.as_ref();
+        let (header, mut sections) = read_policy_checkpoint(path)?;
+        if header.kind != "stage1" || sections.len() != 3 {
+            return Err(Error::checkpoint(
+                path,
+                format!(
+                    "a `{}` checkpoint with {} sections is not resumable (need a Stage I \
+                     training checkpoint: weights and optimizer state)",
+                    header.kind,
+                    sections.len()
+                ),
+            ));
+        }
+        let state: TrainingState = serde_json::from_value(header.training.unwrap_or_default())
+            .map_err(|e| Error::checkpoint(path, format!("training state: {e}")))?;
+        if state.stage1.policy != header.config {
+            return Err(Error::checkpoint(
+                path,
+                "training state and policy configuration disagree",
+            ));
+        }
+        let n = sample_indices(train).len();
+        if n != state.train_samples {
+            return Err(Error::checkpoint(
+                path,
+                format!(
+                    "it was trained on {} samples, the dataset given has {n}: resume with the same dataset",
+                    state.train_samples
+                ),
+            ));
+        }
+        let record = |bytes: Vec<u8>| checkpoint::optimizer_record(bytes, path);
+        let evaluator_record = record(sections.pop().expect("three sections"))?;
+        let main_record = record(sections.pop().expect("three sections"))?;
+        let weights = sections.pop().expect("three sections");
+        let policy = state
+            .stage1
+            .policy
+            .init(device)?
+            .with_weight_bytes(weights, path)?;
+        Self::build(
+            state.stage1,
+            train,
+            val,
+            device,
+            policy,
+            Some((main_record, evaluator_record)),
+            state.step,
+            state.history,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        config: Stage1Config,
+        train: &'a Dataset,
+        val: Option<&'a Dataset>,
+        device: &Device,
+        policy: RoamFlowPolicy,
+        optimizer_records: Option<(OptimizerRecord, OptimizerRecord)>,
+        step: usize,
+        history: History,
+    ) -> Result<Self> {
+        let [h, w] = config.policy.image_size();
+        for (name, d) in std::iter::once(("training", train)).chain(val.map(|v| ("validation", v)))
+        {
+            if d.image_size() != [h, w] {
+                return Err(Error::config(
+                    "policy.encoder.image_size",
+                    format!(
+                        "is {h}x{w} but the {name} dataset {} has {:?} frames: load it with \
+                         Dataset::load_resized",
+                        d.root.display(),
+                        d.image_size()
+                    ),
+                ));
+            }
+        }
+        let indices = sample_indices(train);
+        if indices.len() < config.batch_size {
+            return Err(Error::config(
+                "batch_size",
+                format!(
+                    "{} is more than the {} training samples",
+                    config.batch_size,
+                    indices.len()
+                ),
+            ));
+        }
+        // Per-tensor clipping is the optimizer's; the global one happens before each step.
+        let mut adamw = AdamWConfig::new().with_weight_decay(config.weight_decay);
+        if let Some(c) = config.grad_clip_norm.filter(|_| !config.grad_clip_global) {
+            adamw = adamw.with_grad_clipping(Some(GradientClippingConfig::Norm(c)));
+        }
+        let mut optimizer = adamw.clone().init();
+        let mut evaluator_optimizer = adamw.init();
+        if let Some((main, evaluator)) = optimizer_records {
+            optimizer = optimizer.load_record(main);
+            evaluator_optimizer = evaluator_optimizer.load_record(evaluator);
+        }
+        let train_fields = distance_fields(train)?;
+        let train_worlds = scene_worlds(train)?;
+        let (val_fields, val_set) = match val {
+            Some(v) => (distance_fields(v)?, validation_samples(v, &config)?),
+            None => (Vec::new(), Vec::new()),
+        };
+        Ok(Self {
+            // MeanFlow's proposals take one step, as they always have (whatever the policy's
+            // `sampler_steps`); a baseline's take its own sampler.
+            objective: config.policy.method.build(&config.meanflow, 1)?,
+            config,
+            train,
+            val,
+            train_fields,
+            val_fields,
+            train_worlds,
+            indices,
+            val_set,
+            policy: Some(policy),
+            optimizer,
+            evaluator_optimizer,
+            device: device.clone(),
+            step,
+            history,
+            order: None,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Stage1Config {
+        &self.config
+    }
+
+    /// Steps taken so far.
+    pub fn steps_done(&self) -> usize {
+        self.step
+    }
+
+    /// Steps per epoch (the last partial batch of an epoch is dropped).
+    pub fn steps_per_epoch(&self) -> usize {
+        self.indices.len() / self.config.batch_size
+    }
+
+    /// Steps the run takes in total.
+    pub fn total_steps(&self) -> usize {
+        let all = self.steps_per_epoch() * self.config.epochs;
+        self.config.max_steps.map_or(all, |m| m.min(all))
+    }
+
+    /// Changes where the run stops (a resumed run may go further or stop earlier than
+    /// the original budget; the steps themselves are unchanged).
+    pub fn set_max_steps(&mut self, max_steps: Option<usize>) {
+        self.config.max_steps = max_steps;
+    }
+
+    /// Changes the number of epochs (to extend a finished run from its checkpoint; the
+    /// sample order of each epoch depends only on the seed and the epoch).
+    pub fn set_epochs(&mut self, epochs: usize) -> Result<()> {
+        if epochs == 0 {
+            return Err(Error::config("epochs", "must be >= 1"));
+        }
+        self.config.epochs = epochs;
+        Ok(())
+    }
+
+    /// The curves so far.
+    pub fn history(&self) -> &History {
+        &self.history
+    }
+
+    /// The policy being trained (on the autodiff device).
+    pub fn policy(&self) -> &RoamFlowPolicy {
+        self.policy
+            .as_ref()
+            .expect("the policy is put back after every step")
+    }
+
+    /// The trained policy, moved to the plain device for inference.
+    pub fn into_policy(mut self) -> RoamFlowPolicy {
+        self.policy
+            .take()
+            .expect("the policy is put back after every step")
+            .valid()
+    }
+
+    pub(super) fn learning_rate(&self) -> f64 {
+        let w = self.config.warmup_steps;
+        if w == 0 {
+            self.config.learning_rate
+        } else {
+            self.config.learning_rate * ((self.step + 1) as f64 / w as f64).min(1.0)
+        }
+    }
+
+    pub(super) fn batch_order(&mut self, epoch: usize) -> &[usize] {
+        if self.order.as_ref().is_none_or(|(e, _)| *e != epoch) {
+            let mut order: Vec<usize> = (0..self.indices.len()).collect();
+            order.shuffle(&mut stream(self.config.seed, EPOCH_STREAM + epoch as u64));
+            self.order = Some((epoch, order));
+        }
+        &self.order.as_ref().expect("just set").1
+    }
+}
