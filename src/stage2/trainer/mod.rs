@@ -1,0 +1,13 @@
+//! The Stage II loop: rollouts in closed loop on train scenes, then a PPO update of the
+//! generator θ and the noise head θ' with the encoder and evaluator frozen.
+
+mod curves;
+mod iteration;
+mod records;
+mod run;
+mod setup;
+mod update;
+
+pub use curves::{comparison_figure, read_curves, write_curves};
+pub use records::IterationRecord;
+pub use setup::Stage2Trainer;

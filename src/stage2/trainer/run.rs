@@ -1,0 +1,87 @@
+//! The resumable checkpoint and the run to the last iteration.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::optim::ModuleOptimizer;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::curves::write_curves;
+use super::records::Stage2State;
+use super::setup::Stage2Trainer;
+use crate::checkpoint::{self, module_bytes};
+use crate::error::{Error, Result};
+use crate::policy::PolicyHeader;
+
+impl Stage2Trainer {
+    /// Writes the resumable checkpoint: weights (the policy with its current generator),
+    /// noise head, value head, both optimizer states, and the run's state.
+    pub fn save_checkpoint(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        let state = Stage2State {
+            iteration: self.iteration,
+            config: self.config.clone(),
+            reward_scale: self.reward_scale.clone(),
+            history: self.history.clone(),
+        };
+        let header = PolicyHeader::training_json("stage2", 2, &self.base.config, &state, path)?;
+        let record = |o: &ModuleOptimizer| checkpoint::optimizer_bytes(o, path);
+        let weights = self.policy().weight_bytes()?;
+        let noise = module_bytes(&self.actor().noise.clone().valid())?;
+        let value = module_bytes(&self.value().clone().valid())?;
+        checkpoint::write(
+            path,
+            &header,
+            &[
+                &weights,
+                &noise,
+                &value,
+                &record(&self.actor_optimizer)?,
+                &record(&self.critic_optimizer)?,
+            ],
+        )
+    }
+
+    /// Runs to `config.iterations`, writing into `out`: `checkpoint.rfp` (resumable, every
+    /// `checkpoint_every` iterations and at the end), `policy.rfp` (weights only, marked
+    /// Stage II, with it), `rl.csv` and `rewards.png` (and `.svg`). `progress` shows a bar.
+    pub fn run(&mut self, out: impl AsRef<Path>, progress: bool) -> Result<()> {
+        let out = out.as_ref();
+        std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+        let total = self.config.iterations;
+        let bar = if progress {
+            ProgressBar::new(total as u64)
+        } else {
+            ProgressBar::hidden()
+        };
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} iterations ({eta} left) {msg}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        bar.set_position(self.iteration as u64);
+        while self.iteration < total {
+            let r = self.run_iteration()?;
+            bar.set_message(format!(
+                "return {:.2} SR {:.0}% CR {:.0}% kl {:.4} {:.0} dec/s",
+                r.mean_return,
+                100.0 * r.sr,
+                100.0 * r.cr,
+                r.approx_kl,
+                r.decisions_per_s
+            ));
+            bar.inc(1);
+            if self.iteration.is_multiple_of(self.config.checkpoint_every)
+                || self.iteration == total
+            {
+                self.save_checkpoint(out.join("checkpoint.rfp"))?;
+                self.policy().save_stage(out.join("policy.rfp"), 2)?;
+                write_curves(&self.history, out)?;
+            }
+        }
+        bar.finish();
+        Ok(())
+    }
+}
