@@ -1,0 +1,100 @@
+//! The learned agent's settings ([`LearnedConfig`]) and how it picks a candidate
+//! ([`Selection`]).
+
+use roamflow_topomap::NavigatorConfig;
+use roamflow_world::tracker::TrackerConfig;
+use serde::{Deserialize, Serialize};
+
+use super::distance::topo;
+use crate::error::{Error, Result};
+use crate::navigation::agent::stop::StopConfig;
+
+/// How a candidate is chosen.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// The policy's own choice ([`Action::chosen`](crate::policy::Action::chosen)): the
+    /// evaluator's best (the paper's method), or for NaviDiffusor the candidate of lowest
+    /// guidance cost.
+    #[default]
+    Evaluator,
+    /// A uniformly random candidate (the paper's ablation).
+    Random,
+}
+
+impl Selection {
+    /// The names [`FromStr`](std::str::FromStr) takes.
+    pub const NAMES: &'static [&'static str] = &["evaluator", "random"];
+}
+
+impl std::str::FromStr for Selection {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "evaluator" => Ok(Self::Evaluator),
+            "random" => Ok(Self::Random),
+            other => Err(Error::config(
+                "selection",
+                format!("unknown selection `{other}`: expected evaluator or random"),
+            )),
+        }
+    }
+}
+
+/// Settings of the learned agent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LearnedConfig {
+    /// Candidate trajectories per decision. Default 8.
+    pub candidates: usize,
+    /// How one is chosen. Default [`Selection::Evaluator`].
+    pub selection: Selection,
+    /// Decide every this many control steps. Default 5 (2 Hz, one waypoint stride).
+    pub replan_every: usize,
+    /// Localize every this many control steps (a multiple of `replan_every`). Default 10
+    /// (1 Hz).
+    pub localize_every: usize,
+    /// Which waypoint of the chosen trajectory the controller tracks. Default 1.
+    pub track_index: usize,
+    /// Localization window and close threshold. Default NoMaD's (radius 4 nodes, close
+    /// threshold 3 strides).
+    pub navigator: NavigatorConfig,
+    /// The waypoint controller.
+    pub tracker: TrackerConfig,
+    /// When to Stop (the paper's rule by default).
+    pub stop: StopConfig,
+    /// Seed of the sampling noise (with the episode index).
+    pub seed: u64,
+}
+
+impl Default for LearnedConfig {
+    fn default() -> Self {
+        Self {
+            candidates: 8,
+            selection: Selection::Evaluator,
+            replan_every: 5,
+            localize_every: 10,
+            track_index: 1,
+            navigator: NavigatorConfig::default(),
+            tracker: TrackerConfig::default(),
+            stop: StopConfig::default(),
+            seed: 0,
+        }
+    }
+}
+
+impl LearnedConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        if self.candidates == 0 || self.replan_every == 0 || self.localize_every == 0 {
+            return Err(Error::config(
+                "agent",
+                "candidates, replan_every and localize_every must be >= 1",
+            ));
+        }
+        self.navigator.validate().map_err(topo)?;
+        self.tracker.validate()?;
+        self.stop.validate()
+    }
+}

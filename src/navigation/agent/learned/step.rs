@@ -1,0 +1,162 @@
+//! One control step of the learned agent: a turn in place in progress, the decision at
+//! its schedule (localization, the subgoal, candidates), and tracking the chosen
+//! trajectory.
+
+use roamflow_world::{Pose2, Vec2};
+
+use super::decide::Decision;
+use super::localize::Localize;
+use super::state::{LearnedAgent, Target};
+use crate::actions::{to_robot_frame, to_world_frame};
+use crate::error::{Error, Result};
+use crate::navigation::agent::stop::{InPlaceLook, LookStep};
+use crate::navigation::agent::{Command, Sensors, Task, Truth};
+use crate::policy::Observation;
+
+#[allow(private_bounds)]
+impl<'p, L: Localize> LearnedAgent<'p, L> {
+    pub(super) fn step_with(
+        &mut self,
+        task: &Task<'_>,
+        sensors: &Sensors<'_>,
+        truth: Option<&Truth<'_>>,
+    ) -> Result<Command> {
+        let (replan_every, localize_every, track_index) = (
+            self.config.replan_every,
+            self.config.localize_every,
+            self.config.track_index,
+        );
+        let stop_distance = self.config.stop.stop_distance;
+        let robot = task.robot;
+        let state = self
+            .state
+            .as_mut()
+            .ok_or_else(|| Error::config("agent", "step before begin"))?;
+        let step = sensors.step();
+        let odometry = sensors.odometry();
+        // A turn in place in progress.
+        if let Some((look, then_stop)) = &mut state.look {
+            let mut looked = None;
+            loop {
+                match look.next(odometry.yaw, robot.omega_max, robot.dt, looked) {
+                    LookStep::Look => {
+                        let frame = sensors.frame()?;
+                        looked = Some(
+                            self.policy
+                                .distances(&[Observation::from(&frame)], &[task.goal_rgb])?[0],
+                        );
+                    }
+                    LookStep::Turn(omega) => return Ok(Command::Drive { v: 0.0, omega }),
+                    LookStep::Done(best) => {
+                        let stop = *then_stop || best < stop_distance;
+                        state.look = None;
+                        if stop {
+                            return Ok(Command::Stop);
+                        }
+                        state.plan = None;
+                        state.decide_now = true;
+                        break;
+                    }
+                }
+            }
+        }
+        if state.decide_now || step.is_multiple_of(replan_every) {
+            state.decide_now = false;
+            let frame = sensors.frame()?;
+            let localize = step.is_multiple_of(localize_every);
+            let first = state.subgoal.is_none();
+            if first {
+                let goal =
+                    self.localization
+                        .goal_node(self.policy, &state.navigator, task, truth)?;
+                state.subgoal = Some(self.localization.locate(
+                    self.policy,
+                    &mut state.navigator,
+                    task,
+                    &frame,
+                    Some(goal),
+                    truth,
+                )?);
+            } else if localize {
+                state.subgoal = Some(self.localization.locate(
+                    self.policy,
+                    &mut state.navigator,
+                    task,
+                    &frame,
+                    None,
+                    truth,
+                )?);
+            }
+            let subgoal = state.subgoal.as_ref().expect("localized above");
+            if localize || first {
+                state.log.localizations.push((step, subgoal.current));
+            }
+            state.approaching |= subgoal.reached_goal;
+            let target = if state.approaching {
+                Target::Goal
+            } else {
+                let i = subgoal
+                    .path
+                    .iter()
+                    .position(|&n| n == subgoal.node)
+                    .ok_or_else(|| Error::config("navigator", "subgoal off its path"))?;
+                Target::Node {
+                    i,
+                    hops: subgoal.path.len().saturating_sub(1),
+                }
+            };
+            match self.decide(task, &frame, step, target, truth)? {
+                Decision::Stop => {
+                    return self.begin_look_or_stop(task, sensors, truth, true);
+                }
+                Decision::LookAround => {
+                    let state = self.state.as_mut().expect("begun");
+                    state.log.look_arounds += 1;
+                    state.last_look_around = Some(step);
+                    state.stop_streak = 0;
+                    return self.begin_look_or_stop(task, sensors, truth, false);
+                }
+                Decision::Follow(waypoints) => {
+                    self.state.as_mut().expect("begun").plan = Some((odometry, waypoints));
+                }
+            }
+        }
+        let state = self.state.as_ref().expect("begun");
+        let (v, omega) = match &state.plan {
+            Some((origin, waypoints)) => {
+                let w = waypoints[track_index.min(waypoints.len() - 1)];
+                let target = to_world_frame(*origin, w);
+                let local = to_robot_frame(odometry, Pose2::new(target[0], target[1], 0.0));
+                self.tracker
+                    .command(Vec2::new(local[0], local[1]), &robot)?
+            }
+            None => (0.0, 0.0),
+        };
+        Ok(Command::Drive { v, omega })
+    }
+
+    /// Starts a turn in place (and takes its first step), or stops at once when a Stop
+    /// needs no turn (or the robot cannot turn).
+    fn begin_look_or_stop(
+        &mut self,
+        task: &Task<'_>,
+        sensors: &Sensors<'_>,
+        truth: Option<&Truth<'_>>,
+        stopping: bool,
+    ) -> Result<Command> {
+        let turn = task.robot.omega_max * task.robot.dt;
+        let wanted = !stopping || self.config.stop.align_before_stop;
+        let look = InPlaceLook::new(turn).filter(|_| wanted);
+        let state = self.state.as_mut().expect("begun");
+        match look {
+            Some(look) => {
+                state.look = Some((look, stopping));
+                state.plan = None;
+                self.step_with(task, sensors, truth)
+            }
+            None if stopping => Ok(Command::Stop),
+            // A robot that cannot turn cannot look around: it goes on.
+            None => Ok(Command::Drive { v: 0.0, omega: 0.0 }),
+        }
+    }
+}
