@@ -1000,57 +1000,32 @@ fn a_baseline_checkpoint_runs_as_its_method_and_as_another_is_an_error_naming_bo
         err.contains("navidiffusor") && err.contains("nomad"),
         "{err}"
     );
-    policy_config.method = "navidiffusor".parse().unwrap();
-    let path = tmp.path().join("navidiffusor.rfp");
-    policy_config
-        .init(&Device::flex())
-        .unwrap()
-        .save(&path)
+    // Each method's own checkpoint runs as that method, under its own label.
+    let run_as = |policy: PolicyConfig, method: Method| {
+        let path = tmp.path().join(format!("{}.rfp", method.name()));
+        policy.init(&Device::flex()).unwrap().save(&path).unwrap();
+        let summaries = evaluate(
+            &NavigateConfig {
+                checkpoint: Some(path),
+                methods: vec![method],
+                ..config.clone()
+            },
+            &tmp.path().join(format!("run-{}", method.name())),
+            |_, _| {},
+        )
         .unwrap();
-    let summaries = evaluate(
-        &NavigateConfig {
-            checkpoint: Some(path),
-            methods: vec![Method::Navidiffusor],
-            ..config.clone()
-        },
-        &tmp.path().join("run4"),
-        |_, _| {},
-    )
-    .unwrap();
-    assert_eq!(summaries[0].method, "navidiffusor_il");
+        summaries[0].method.clone()
+    };
+    policy_config.method = "navidiffusor".parse().unwrap();
+    assert_eq!(
+        run_as(policy_config, Method::Navidiffusor),
+        "navidiffusor_il"
+    );
     // NavDP: a goal-blind critic on the depth scan chooses among 16 candidates.
     let navdp = PolicyConfig::tiny().with_method("navdp".parse().unwrap());
-    let path = tmp.path().join("navdp.rfp");
-    navdp.init(&Device::flex()).unwrap().save(&path).unwrap();
-    let summaries = evaluate(
-        &NavigateConfig {
-            checkpoint: Some(path),
-            methods: vec![Method::Navdp],
-            ..config.clone()
-        },
-        &tmp.path().join("run5"),
-        |_, _| {},
-    )
-    .unwrap();
-    assert_eq!(summaries[0].method, "navdp_il");
+    assert_eq!(run_as(navdp, Method::Navdp), "navdp_il");
     // NaviBridger: RGB only, one bridged trajectory per decision.
     let navibridger = PolicyConfig::tiny().with_method("navibridger".parse().unwrap());
     assert!(!navibridger.encoder.depth);
-    let path = tmp.path().join("navibridger.rfp");
-    navibridger
-        .init(&Device::flex())
-        .unwrap()
-        .save(&path)
-        .unwrap();
-    let summaries = evaluate(
-        &NavigateConfig {
-            checkpoint: Some(path),
-            methods: vec![Method::Navibridger],
-            ..config
-        },
-        &tmp.path().join("run6"),
-        |_, _| {},
-    )
-    .unwrap();
-    assert_eq!(summaries[0].method, "navibridger_il");
+    assert_eq!(run_as(navibridger, Method::Navibridger), "navibridger_il");
 }

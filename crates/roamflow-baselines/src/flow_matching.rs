@@ -53,6 +53,11 @@ impl FlowMatching {
         &self.config
     }
 
+    /// Network passes per sample: the Euler steps.
+    pub fn network_passes(&self) -> usize {
+        self.config.steps
+    }
+
     /// The sampler: Euler over [`FlowMatchingConfig::steps`].
     pub fn sampler(&self) -> Sampler {
         Sampler::Euler {

@@ -110,6 +110,22 @@ impl MeanFlowGenerator {
     pub fn sampler(&self) -> Sampler {
         Sampler::MeanFlow { steps: self.steps }
     }
+
+    /// Network passes per sample: the sampler's jumps.
+    pub fn network_passes(&self) -> usize {
+        self.steps
+    }
+
+    /// `candidates` samples per condition of `cond: [B, C]`: `[B, candidates, T, D]`.
+    pub fn generate<M: VelocityModel>(
+        &self,
+        model: &M,
+        cond: Tensor<2>,
+        candidates: usize,
+        rng: &mut impl Rng,
+    ) -> Result<Tensor<4>> {
+        Ok(self.sampler().generate(model, cond, candidates, rng)?)
+    }
 }
 
 impl Objective for MeanFlowGenerator {
@@ -124,85 +140,38 @@ impl Objective for MeanFlowGenerator {
     }
 }
 
-impl Generator for MeanFlowGenerator {
-    fn kind(&self) -> GeneratorKind {
-        GeneratorKind::MeanFlow
-    }
+/// `Generator` for a type whose inherent `network_passes` and `generate` already have
+/// the trait's signatures: the trait only names its family.
+macro_rules! generator_by_inherent_methods {
+    ($($ty:ty => $kind:expr),* $(,)?) => {$(
+        impl Generator for $ty {
+            fn kind(&self) -> GeneratorKind {
+                $kind
+            }
 
-    fn network_passes(&self) -> usize {
-        self.steps
-    }
+            fn network_passes(&self) -> usize {
+                <$ty>::network_passes(self)
+            }
 
-    fn generate<M: VelocityModel>(
-        &self,
-        model: &M,
-        cond: Tensor<2>,
-        candidates: usize,
-        rng: &mut impl Rng,
-    ) -> Result<Tensor<4>> {
-        Ok(self.sampler().generate(model, cond, candidates, rng)?)
-    }
+            fn generate<M: VelocityModel>(
+                &self,
+                model: &M,
+                cond: Tensor<2>,
+                candidates: usize,
+                rng: &mut impl Rng,
+            ) -> Result<Tensor<4>> {
+                <$ty>::generate(self, model, cond, candidates, rng)
+            }
+        }
+    )*};
 }
 
-impl Generator for Ddpm {
-    fn kind(&self) -> GeneratorKind {
-        GeneratorKind::Ddpm
-    }
-
-    fn network_passes(&self) -> usize {
-        Ddpm::network_passes(self)
-    }
-
-    fn generate<M: VelocityModel>(
-        &self,
-        model: &M,
-        cond: Tensor<2>,
-        candidates: usize,
-        rng: &mut impl Rng,
-    ) -> Result<Tensor<4>> {
-        Ddpm::generate(self, model, cond, candidates, rng)
-    }
-}
-
-impl Generator for Bridge {
-    fn kind(&self) -> GeneratorKind {
-        GeneratorKind::Bridge
-    }
-
-    fn network_passes(&self) -> usize {
-        Bridge::network_passes(self)
-    }
-
-    fn generate<M: VelocityModel>(
-        &self,
-        model: &M,
-        cond: Tensor<2>,
-        candidates: usize,
-        rng: &mut impl Rng,
-    ) -> Result<Tensor<4>> {
-        Bridge::generate(self, model, cond, candidates, rng)
-    }
-}
-
-impl Generator for FlowMatching {
-    fn kind(&self) -> GeneratorKind {
-        GeneratorKind::FlowMatching
-    }
-
-    fn network_passes(&self) -> usize {
-        self.config().steps
-    }
-
-    fn generate<M: VelocityModel>(
-        &self,
-        model: &M,
-        cond: Tensor<2>,
-        candidates: usize,
-        rng: &mut impl Rng,
-    ) -> Result<Tensor<4>> {
-        FlowMatching::generate(self, model, cond, candidates, rng)
-    }
-}
+generator_by_inherent_methods!(
+    MeanFlowGenerator => GeneratorKind::MeanFlow,
+    Ddpm => GeneratorKind::Ddpm,
+    FlowMatching => GeneratorKind::FlowMatching,
+    Bridge => GeneratorKind::Bridge,
+);
 
 /// Any generator's settings, as a config file holds them (`kind = "ddpm"` and the
 /// generator's own fields).
