@@ -71,9 +71,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
     let reference = &runs[0].1;
     println!(
-        "| run | method | episodes | SR [95%] | SPL | CR [95%] | reached | ms per decision (mean / p95) | SR - ref [95%] | CR - ref [95%] |"
+        "| run | method | episodes | SR [95%] | SPL | CR [95%] | reached | ms per decision (mean / p95) | paired with ref | SR - ref [95%] | CR - ref [95%] |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     let rate = |k: usize, n: usize| {
         let [lo, hi] = wilson95(k, n);
         format!(
@@ -97,13 +97,14 @@ fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
         let n = run.len();
         let successes = run.iter().filter(|r| r.success).count();
         let collided = run.iter().filter(|r| r.collisions > 0).count();
+        let paired = paired_difference(reference, run, |r| r.success).n;
         let (dsr, dcr) = if i == 0 {
             ("(reference)".to_string(), "(reference)".to_string())
         } else {
             (diff(run, |r| r.success), diff(run, |r| r.collisions > 0))
         };
         println!(
-            "| {} | {} | {n} | {} | {:.3} | {} | {:.0}% | {:.1} / {:.1} | {dsr} | {dcr} |",
+            "| {} | {} | {n} | {} | {:.3} | {} | {:.0}% | {:.1} / {:.1} | {paired} | {dsr} | {dcr} |",
             dir.file_name()
                 .map_or_else(|| dir.display().to_string(), |f| f.to_string_lossy().into()),
             s.method,

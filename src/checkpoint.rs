@@ -6,7 +6,8 @@
 //! - **A burnpack file** ([`write_pack`]), what weights-only policy files are: burn's own
 //!   format, so any burn tool opens it (`burn_store::BurnpackStore`, `burn_pack::Reader`).
 //!   The JSON header is the metadata entry [`HEADER_KEY`], and [`CHECKSUM_KEY`] holds an
-//!   FNV-1a checksum of the tensors (names, shapes and bytes), since burnpack has none.
+//!   FNV-1a checksum of the header and the tensors (names, dtypes, shapes and bytes), since
+//!   burnpack has none.
 //!   It reads back as one section: the file's bytes, which `ModuleRecord::from_bytes` takes.
 //! - **The container** ([`write`](fn@write)), for resumable training checkpoints (the
 //!   weights, optimizer states and training state in sections), and the layout of every
@@ -100,29 +101,45 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 /// The burnpack metadata key holding a policy file's JSON header.
 pub const HEADER_KEY: &str = "roamflow.header";
 
-/// The burnpack metadata key holding the checksum of a policy file's tensors.
+/// The burnpack metadata key holding the checksum of a policy file's header and tensors.
 pub const CHECKSUM_KEY: &str = "roamflow.fnv1a";
 
-/// FNV-1a over the tensors' names, dtypes, shapes and bytes, in file order.
-fn tensors_checksum(tensors: &[burn_pack::Tensor]) -> std::result::Result<u64, burn_pack::Error> {
+/// FNV-1a over the header and the tensors (in the reader's order): each name, dtype and
+/// dimension with its length, then the data, so that no field can run into the next.
+fn pack_checksum(
+    header: &str,
+    tensors: &[burn_pack::Tensor],
+) -> std::result::Result<u64, burn_pack::Error> {
     let mut all = Vec::new();
+    let mut field = |bytes: &[u8]| {
+        all.extend_from_slice(&(bytes.len() as u64).to_le_bytes());
+        all.extend_from_slice(bytes);
+    };
+    field(header.as_bytes());
     for t in tensors {
-        all.extend_from_slice(t.name.as_bytes());
-        all.extend_from_slice(format!("{:?}{:?}", t.dtype, t.shape).as_bytes());
-        all.extend_from_slice(&t.to_bytes()?);
+        field(t.name.as_bytes());
+        field(format!("{:?}", t.dtype).as_bytes());
+        let dims: Vec<u8> = t
+            .shape
+            .to_vec()
+            .iter()
+            .flat_map(|&d| (d as u64).to_le_bytes())
+            .collect();
+        field(&dims);
+        field(&t.to_bytes()?);
     }
     Ok(fnv1a(&all))
 }
 
 /// Writes `weights` (burnpack bytes, [`module_bytes`]) to `path` as a burnpack file whose
-/// metadata holds `header` ([`HEADER_KEY`]) and the tensors' checksum ([`CHECKSUM_KEY`]),
+/// metadata holds `header` ([`HEADER_KEY`]) and a checksum of both ([`CHECKSUM_KEY`]),
 /// through a temporary file and a rename.
 pub fn write_pack(path: &Path, header: &str, weights: Vec<u8>) -> Result<()> {
     let bad = |e: burn_pack::Error| Error::checkpoint(path, format!("burnpack: {e}"));
     let tensors = burn_pack::Reader::from_bytes(Bytes::from_bytes_vec(weights))
         .and_then(burn_pack::Reader::into_tensors)
         .map_err(bad)?;
-    let checksum = tensors_checksum(&tensors).map_err(bad)?;
+    let checksum = pack_checksum(header, &tensors).map_err(bad)?;
     let bytes = burn_pack::Writer::new(tensors)
         .with_metadata(HEADER_KEY, header)
         .with_metadata(CHECKSUM_KEY, &format!("{checksum:016x}"))
@@ -155,9 +172,11 @@ fn parse_pack(path: &Path, bytes: Vec<u8>) -> Result<Container> {
     let tensors = reader
         .into_tensors()
         .map_err(|e| bad(format!("damaged tensors: {e}")))?;
-    let got = tensors_checksum(&tensors).map_err(|e| bad(format!("damaged tensors: {e}")))?;
+    let got = pack_checksum(&header, &tensors).map_err(|e| bad(format!("damaged tensors: {e}")))?;
     if format!("{got:016x}") != *want {
-        return Err(bad("the tensors are damaged (checksum mismatch)".into()));
+        return Err(bad(
+            "the header or the tensors are damaged (checksum mismatch)".into(),
+        ));
     }
     Ok(Container {
         header,
@@ -328,6 +347,17 @@ mod tests {
         std::fs::write(&path, &flipped).unwrap();
         let err = read(&path).unwrap_err().to_string();
         assert!(err.contains("damaged") && err.contains("p.rfp"), "{err}");
+        // An edited header that still parses: the checksum covers it too.
+        let reader = burn_pack::Reader::from_bytes(Bytes::from_bytes_vec(bytes.clone())).unwrap();
+        let sum = reader.metadata()[CHECKSUM_KEY].clone();
+        let edited = burn_pack::Writer::new(reader.into_tensors().unwrap())
+            .with_metadata(HEADER_KEY, "{\"kind\":\"stage1\"}")
+            .with_metadata(CHECKSUM_KEY, &sum)
+            .into_bytes()
+            .unwrap();
+        std::fs::write(&path, &*edited).unwrap();
+        let err = read(&path).unwrap_err().to_string();
+        assert!(err.contains("damaged"), "{err}");
         // Truncated.
         std::fs::write(&path, &bytes[..n / 2]).unwrap();
         let err = read(&path).unwrap_err().to_string();

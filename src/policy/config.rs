@@ -101,7 +101,8 @@ impl PolicyConfig {
     pub fn with_method(mut self, method: GeneratorMethod) -> Self {
         self.encoder.depth = method.uses_depth();
         self.method = method;
-        // NaviBridger's straight line ahead, in this policy's own action units.
+        // NaviBridger's straight line ahead, in this policy's own action units (an invalid
+        // action space keeps the default one's prior; `validate` refuses it anyway).
         if let GeneratorMethod::NaviBridger(c) = &mut self.method
             && let Ok(prior) = super::straight_ahead_prior(&self.actions)
         {

@@ -2,13 +2,37 @@
 
 use super::*;
 
+/// What a policy checkpoint file holds (`kind` in its header: `"policy"`, `"stage1"` or
+/// `"stage2"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CheckpointKind {
+    /// Weights only (`RoamFlowPolicy::save`): what inference and `--init` read.
+    Policy,
+    /// A resumable Stage I run: weights, both optimizer states and the training state.
+    Stage1,
+    /// A resumable Stage II run: the policy, the noise and value heads, both optimizer
+    /// states and the training state.
+    Stage2,
+}
+
+impl std::fmt::Display for CheckpointKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Policy => "policy",
+            Self::Stage1 => "stage1",
+            Self::Stage2 => "stage2",
+        })
+    }
+}
+
 /// The header of a policy checkpoint.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PolicyHeader {
     /// [`CHECKPOINT_VERSION`].
     pub format_version: u32,
-    /// `"policy"` (weights only) or `"stage1"` (weights, optimizer and training state).
-    pub kind: String,
+    /// What the file holds.
+    pub kind: CheckpointKind,
     /// The architecture.
     pub config: PolicyConfig,
     /// Training state for a resumable checkpoint.
@@ -28,7 +52,7 @@ impl PolicyHeader {
     /// The JSON header of a resumable training checkpoint of `kind` at `stage`, with the
     /// trainer's `state`; `path` names the file in errors.
     pub fn training_json(
-        kind: &str,
+        kind: CheckpointKind,
         stage: u8,
         config: &PolicyConfig,
         state: &impl Serialize,
@@ -36,7 +60,7 @@ impl PolicyHeader {
     ) -> Result<String> {
         let header = Self {
             format_version: CHECKPOINT_VERSION,
-            kind: kind.into(),
+            kind,
             config: config.clone(),
             training: Some(
                 serde_json::to_value(state).map_err(|e| Error::checkpoint(path, e.to_string()))?,

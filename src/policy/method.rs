@@ -45,6 +45,7 @@ pub const NAVIBRIDGER_PRIOR_SPEED: f32 = 0.75;
 /// The prior of [`GeneratorMethod::NaviBridger`] in `actions`' normalized units: a straight
 /// line ahead at [`NAVIBRIDGER_PRIOR_SPEED`] spacings per waypoint, with jitter 0.25.
 pub fn straight_ahead_prior(actions: &ActionSpace) -> Result<TrajectoryPrior> {
+    actions.validate()?;
     let step = NAVIBRIDGER_PRIOR_SPEED * actions.spacing_m;
     let line: Vec<[f32; 2]> = (1..=actions.horizon)
         .map(|k| [k as f32 * step, 0.0])

@@ -32,7 +32,7 @@ mod inference;
 mod method;
 
 pub use config::{PolicyConfig, Scale, config_differences, named_scale};
-pub use header::{PolicyHeader, policy_stage, read_policy_checkpoint};
+pub use header::{CheckpointKind, PolicyHeader, policy_stage, read_policy_checkpoint};
 pub use inference::InferencePolicy;
 pub use method::{
     GeneratorMethod, NAVIBRIDGER_PRIOR_SPEED, NavDpConfig, NaviDiffusorConfig, straight_ahead_prior,
@@ -497,7 +497,7 @@ impl RoamFlowPolicy {
         }
         let header = PolicyHeader {
             format_version: CHECKPOINT_VERSION,
-            kind: "policy".into(),
+            kind: CheckpointKind::Policy,
             config: self.config.clone(),
             training: None,
             stage,

@@ -416,6 +416,112 @@ mod tests {
         assert!((var - want).abs() < 0.02, "variance {var} vs {want}");
     }
 
+    /// One dimension, no condition: predicts 0 while `u > 0.3`, then returns its input.
+    #[derive(Module, Debug)]
+    struct ZeroUntilLast;
+
+    impl VelocityModel for ZeroUntilLast {
+        fn shape(&self) -> ModelShape {
+            ModelShape {
+                horizon: 1,
+                action_dim: 1,
+                cond_dim: 1,
+            }
+        }
+
+        fn forward(&self, z: Tensor<3>, _r: Tensor<1>, t: Tensor<1>, _c: Tensor<2>) -> Tensor<3> {
+            let at = to_vec(t).unwrap();
+            let keep: Vec<f32> = at
+                .iter()
+                .map(|&u| if u > 0.3 { 0.0 } else { 1.0 })
+                .collect();
+            let n = keep.len();
+            z * tensor_from(keep, [n, 1, 1], &Device::flex())
+        }
+    }
+
+    #[test]
+    fn several_steps_keep_the_bridge_marginal_variance() {
+        // With x̂_0 = 0 the walk 1 → 0.75 → 0.5 → 0.25 is a Brownian bridge from 0 to the
+        // prior draw: at v = 0.25 its variance is v² std² + s² v (1 - v). A wrong v / u or
+        // (u - v) / u in any of the three steps misses it.
+        let device = Device::flex();
+        let (std, s, v) = (0.6f64, 0.8f64, 0.25f64);
+        let bridge = Bridge::new(BridgeConfig {
+            steps: 4,
+            noise_scale: s as f32,
+            prior: TrajectoryPrior {
+                mean: vec![],
+                std: std as f32,
+            },
+            clip_sample: false,
+            ..BridgeConfig::default()
+        })
+        .unwrap();
+        let cond = Tensor::<2>::zeros([1, 1], &device);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let out = to_vec(
+            bridge
+                .generate(&ZeroUntilLast, cond, 40_000, &mut rng)
+                .unwrap(),
+        )
+        .unwrap();
+        let n = out.len() as f64;
+        let m = out.iter().map(|x| *x as f64).sum::<f64>() / n;
+        let var = out.iter().map(|x| (*x as f64 - m).powi(2)).sum::<f64>() / n;
+        let want = v * v * std * std + s * s * v * (1.0 - v);
+        assert!(m.abs() < 0.01, "mean {m}");
+        assert!((var - want).abs() < 0.01, "variance {var} vs {want}");
+    }
+
+    #[test]
+    fn the_training_input_is_the_bridge_marginal() {
+        // An identity predictor on data x_0 = 0 has the loss E[x_u²] = E[u² std² + s² u (1 -
+        // u)] = std² / 3 + s² / 6 over u uniform: it pins the interpolation and the spread.
+        let device = Device::flex();
+        let (std, s) = (0.6f64, 0.8f64);
+        let bridge = Bridge::new(BridgeConfig {
+            noise_scale: s as f32,
+            prior: TrajectoryPrior {
+                mean: vec![],
+                std: std as f32,
+            },
+            ..BridgeConfig::default()
+        })
+        .unwrap();
+        #[derive(Module, Debug)]
+        struct Same;
+        impl VelocityModel for Same {
+            fn shape(&self) -> ModelShape {
+                ModelShape {
+                    horizon: 1,
+                    action_dim: 1,
+                    cond_dim: 1,
+                }
+            }
+            fn forward(
+                &self,
+                z: Tensor<3>,
+                _r: Tensor<1>,
+                _t: Tensor<1>,
+                _c: Tensor<2>,
+            ) -> Tensor<3> {
+                z
+            }
+        }
+        let n = 100_000;
+        let x = Tensor::<3>::zeros([n, 1, 1], &device);
+        let cond = Tensor::<2>::zeros([n, 1], &device);
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let loss = bridge
+            .loss(&Same, x, cond, &mut rng)
+            .unwrap()
+            .loss
+            .into_scalar::<f32>() as f64;
+        let want = std * std / 3.0 + s * s / 6.0;
+        assert!((loss - want).abs() < 0.01, "loss {loss} vs {want}");
+    }
+
     #[test]
     fn bad_settings_and_a_prior_of_the_wrong_width_are_errors() {
         for bad in [

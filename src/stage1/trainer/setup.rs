@@ -117,7 +117,7 @@ impl<'a> Stage1Trainer<'a> {
     ) -> Result<Self> {
         let path = path.as_ref();
         let (header, mut sections) = read_policy_checkpoint(path)?;
-        if header.kind != "stage1" || sections.len() != 3 {
+        if header.kind != crate::policy::CheckpointKind::Stage1 || sections.len() != 3 {
             return Err(Error::checkpoint(
                 path,
                 format!(

@@ -224,7 +224,13 @@ impl<'a> Stage1Trainer<'a> {
             train_samples: self.indices.len(),
             history: self.history.clone(),
         };
-        let header = PolicyHeader::training_json("stage1", 1, &self.config.policy, &state, path)?;
+        let header = PolicyHeader::training_json(
+            crate::policy::CheckpointKind::Stage1,
+            1,
+            &self.config.policy,
+            &state,
+            path,
+        )?;
         // From the inference view: it carries the BatchNorm running statistics as the
         // training forward passes left them (the autodiff module's record did not).
         let weights = self.policy().clone().valid().weight_bytes()?;

@@ -24,7 +24,13 @@ impl Stage2Trainer {
             reward_scale: self.reward_scale.clone(),
             history: self.history.clone(),
         };
-        let header = PolicyHeader::training_json("stage2", 2, &self.base.config, &state, path)?;
+        let header = PolicyHeader::training_json(
+            crate::policy::CheckpointKind::Stage2,
+            2,
+            &self.base.config,
+            &state,
+            path,
+        )?;
         let record = |o: &ModuleOptimizer| checkpoint::optimizer_bytes(o, path);
         let weights = self.policy().weight_bytes()?;
         let noise = module_bytes(&self.actor().noise.clone().valid())?;

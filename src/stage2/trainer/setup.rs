@@ -109,7 +109,7 @@ impl Stage2Trainer {
     ) -> Result<Self> {
         let path = path.as_ref();
         let (header, mut sections) = read_policy_checkpoint(path)?;
-        if header.kind != "stage2" || sections.len() != 5 {
+        if header.kind != crate::policy::CheckpointKind::Stage2 || sections.len() != 5 {
             return Err(Error::checkpoint(
                 path,
                 format!(
