@@ -1,6 +1,7 @@
 //! One whole policy step for every method the policy can hold, on Flex, batch 1: encode
 //! the observation and the goal (folded backbones, as the navigation loop runs them),
-//! generate 8 candidate trajectories, score them with the evaluator and pick one. The
+//! generate the method's candidate trajectories (8; NavDP's 16, NaviBridger's one, as
+//! `navigate` runs them), score them with the evaluator and pick one. The
 //! `small` and `paper` sizes, freshly initialised weights (the cost does not depend on
 //! their values).
 //!
@@ -18,11 +19,12 @@ use burn::tensor::Device;
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use roamflow::navigation::run::{NAVDP_CANDIDATES, NAVIBRIDGER_CANDIDATES};
 use roamflow::{GeneratorMethod, Observation, PolicyConfig};
 
 fn policy_step(c: &mut Criterion) {
     let device = Device::flex();
-    let mut group = c.benchmark_group("policy_step_8");
+    let mut group = c.benchmark_group("policy_step");
     group
         .sample_size(20)
         .warm_up_time(Duration::from_secs(1))
@@ -46,11 +48,16 @@ fn policy_step(c: &mut Criterion) {
                 rgb: &rgb,
                 depth: &depth,
             };
+            let candidates = match *name {
+                "navdp" => NAVDP_CANDIDATES,
+                "navibridger" => NAVIBRIDGER_CANDIDATES,
+                _ => 8,
+            };
             let mut rng = ChaCha8Rng::seed_from_u64(1);
             group.bench_function(format!("{scale}/{name}"), |b| {
                 b.iter(|| {
                     inference
-                        .act(&observation, &goal, 8, &mut rng)
+                        .act(&observation, &goal, candidates, &mut rng)
                         .expect("valid inputs")
                 })
             });
