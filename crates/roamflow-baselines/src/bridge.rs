@@ -377,50 +377,29 @@ mod tests {
             ..BridgeConfig::default()
         })
         .unwrap();
-        // A model that predicts 0 at u = 1 and returns its input at u = 0.5, so the last
-        // step keeps the state after the first one.
-        #[derive(Module, Debug)]
-        struct ZeroThenIdentity;
-        impl VelocityModel for ZeroThenIdentity {
-            fn shape(&self) -> ModelShape {
-                ModelShape {
-                    horizon: 1,
-                    action_dim: 1,
-                    cond_dim: 1,
-                }
-            }
-            fn forward(
-                &self,
-                z: Tensor<3>,
-                _r: Tensor<1>,
-                t: Tensor<1>,
-                _c: Tensor<2>,
-            ) -> Tensor<3> {
-                let first = to_vec(t).unwrap()[0] > 0.75;
-                if first { z.zeros_like() } else { z }
-            }
-        }
+        // Predicts 0 at u = 1 and returns its input at u = 0.5, so the last step keeps the
+        // state after the first one.
         let cond = Tensor::<2>::zeros([1, 1], &device);
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let out = to_vec(
             bridge
-                .generate(&ZeroThenIdentity, cond, 20_000, &mut rng)
+                .generate(&ZeroAbove { threshold: 0.75 }, cond, 20_000, &mut rng)
                 .unwrap(),
         )
         .unwrap();
-        let n = out.len() as f64;
-        let m = out.iter().map(|v| *v as f64).sum::<f64>() / n;
-        let var = out.iter().map(|v| (*v as f64 - m).powi(2)).sum::<f64>() / n;
+        let (m, var) = moments(&out);
         let want = 0.25 * 0.36 + 0.64 * 0.25;
         assert!(m.abs() < 0.02, "mean {m}");
         assert!((var - want).abs() < 0.02, "variance {var} vs {want}");
     }
 
-    /// One dimension, no condition: predicts 0 while `u > 0.3`, then returns its input.
+    /// One dimension: predicts 0 while `u > threshold`, returns its input from there on.
     #[derive(Module, Debug)]
-    struct ZeroUntilLast;
+    struct ZeroAbove {
+        threshold: f32,
+    }
 
-    impl VelocityModel for ZeroUntilLast {
+    impl VelocityModel for ZeroAbove {
         fn shape(&self) -> ModelShape {
             ModelShape {
                 horizon: 1,
@@ -430,14 +409,22 @@ mod tests {
         }
 
         fn forward(&self, z: Tensor<3>, _r: Tensor<1>, t: Tensor<1>, _c: Tensor<2>) -> Tensor<3> {
-            let at = to_vec(t).unwrap();
-            let keep: Vec<f32> = at
+            let keep: Vec<f32> = to_vec(t)
+                .unwrap()
                 .iter()
-                .map(|&u| if u > 0.3 { 0.0 } else { 1.0 })
+                .map(|&u| if u > self.threshold { 0.0 } else { 1.0 })
                 .collect();
             let n = keep.len();
             z * tensor_from(keep, [n, 1, 1], &Device::flex())
         }
+    }
+
+    /// Mean and variance of samples.
+    fn moments(samples: &[f32]) -> (f64, f64) {
+        let n = samples.len() as f64;
+        let m = samples.iter().map(|v| *v as f64).sum::<f64>() / n;
+        let var = samples.iter().map(|v| (*v as f64 - m).powi(2)).sum::<f64>() / n;
+        (m, var)
     }
 
     #[test]
@@ -462,13 +449,11 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let out = to_vec(
             bridge
-                .generate(&ZeroUntilLast, cond, 40_000, &mut rng)
+                .generate(&ZeroAbove { threshold: 0.3 }, cond, 40_000, &mut rng)
                 .unwrap(),
         )
         .unwrap();
-        let n = out.len() as f64;
-        let m = out.iter().map(|x| *x as f64).sum::<f64>() / n;
-        let var = out.iter().map(|x| (*x as f64 - m).powi(2)).sum::<f64>() / n;
+        let (m, var) = moments(&out);
         let want = v * v * std * std + s * s * v * (1.0 - v);
         assert!(m.abs() < 0.01, "mean {m}");
         assert!((var - want).abs() < 0.01, "variance {var} vs {want}");
@@ -489,32 +474,12 @@ mod tests {
             ..BridgeConfig::default()
         })
         .unwrap();
-        #[derive(Module, Debug)]
-        struct Same;
-        impl VelocityModel for Same {
-            fn shape(&self) -> ModelShape {
-                ModelShape {
-                    horizon: 1,
-                    action_dim: 1,
-                    cond_dim: 1,
-                }
-            }
-            fn forward(
-                &self,
-                z: Tensor<3>,
-                _r: Tensor<1>,
-                _t: Tensor<1>,
-                _c: Tensor<2>,
-            ) -> Tensor<3> {
-                z
-            }
-        }
         let n = 100_000;
         let x = Tensor::<3>::zeros([n, 1, 1], &device);
         let cond = Tensor::<2>::zeros([n, 1], &device);
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         let loss = bridge
-            .loss(&Same, x, cond, &mut rng)
+            .loss(&ZeroAbove { threshold: 2.0 }, x, cond, &mut rng) // u <= 1: the identity
             .unwrap()
             .loss
             .into_scalar::<f32>() as f64;
