@@ -13,7 +13,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use indicatif::{ProgressBar, ProgressStyle};
 use roamflow::device::DeviceSpec;
 use roamflow_baselines::toy::{GeneratorToyConfig, compare_generators};
 
@@ -61,12 +60,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 
     let generators = GeneratorToyConfig::generators();
     let steps = config.train_steps as u64;
-    let bar = ProgressBar::new(generators.len() as u64 * steps);
+    let bar = roamflow::progress::bar(generators.len() as u64 * steps, "steps", true);
     // The distilled students' rounds come after their teachers: the bar shows each
     // generator's own training, and the message names whatever is training.
-    bar.set_style(ProgressStyle::with_template(
-        "{bar:40} {pos}/{len} steps  {msg}  [{elapsed_precise}]",
-    )?);
     let report = compare_generators(&config, &device, &mut |name, step, loss| {
         if let Some(index) = generators.iter().position(|(n, _)| *n == name) {
             bar.set_position(index as u64 * steps + step as u64);

@@ -17,8 +17,8 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use roamflow::navigation::{
-    DEPARTURE_M, EpisodeResult, RouteDepartures, Summary, paired_difference, read_episodes,
-    wilson95,
+    DEPARTURE_M, EpisodeResult, PlanSummary, RouteDepartures, Summary, paired_difference,
+    read_episodes, wilson95,
 };
 
 #[derive(Parser, Debug)]
@@ -172,6 +172,20 @@ fn compare_pair(
                 d.localizations_before,
                 d.median_heading_off_deg.unwrap_or(f32::NAN),
                 d.with_wrong_pick_before
+            );
+        }
+        if let Some(p) = PlanSummary::of(run.iter().flat_map(|r| &r.plan_errors)) {
+            println!(
+                "{name}: {} plans against the path driven after them: ADE mean {:.3} m \
+                 (median {:.3}), FDE {:.3} m, best candidate's ADE {:.3} m; direction off \
+                 median {:.0} deg, {:.0}% more than 30 deg",
+                p.plans,
+                p.ade_m_mean,
+                p.ade_m_median,
+                p.fde_m_mean,
+                p.best_ade_m_mean,
+                p.direction_off_deg_median.unwrap_or(f64::NAN),
+                100.0 * p.direction_off_30_share.unwrap_or(f64::NAN)
             );
         }
     }

@@ -17,7 +17,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use indicatif::{ProgressBar, ProgressStyle};
 use roamflow::RoamFlowPolicy;
 use roamflow::config_file;
 use roamflow::dataset::Dataset;
@@ -94,10 +93,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     );
     std::fs::create_dir_all(&args.out)?;
     config_file::save(&config, &args.out.join("config.toml"))?;
-    let bar = ProgressBar::new(config.steps as u64);
-    bar.set_style(ProgressStyle::with_template(
-        "{bar:40} {pos}/{len} steps  {msg}  [{elapsed_precise} / {eta_precise}]",
-    )?);
+    let bar = roamflow::progress::bar(config.steps as u64, "steps", true);
     let (policy, records) = distill(&teacher, &data, &config, &spec.device(true)?, |r| {
         bar.set_position(r.step as u64);
         bar.set_message(format!("loss {:.4}", r.loss));

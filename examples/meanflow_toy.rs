@@ -16,7 +16,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use indicatif::{ProgressBar, ProgressStyle};
 use roamflow::device::DeviceSpec;
 use roamflow_meanflow::JvpMethod;
 use roamflow_meanflow::toy::{ToyConfig, run_comparison, write_outputs};
@@ -91,10 +90,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     roamflow::config_file::save(&config, &args.out.join("config.toml"))?;
 
     let steps = config.train_steps as u64;
-    let bar = ProgressBar::new(2 * steps);
-    bar.set_style(ProgressStyle::with_template(
-        "{bar:40} {pos}/{len} steps  {msg}  [{elapsed_precise}]",
-    )?);
+    let bar = roamflow::progress::bar(2 * steps, "steps", true);
     let report = run_comparison(&config, &device, &mut |name, step, diag| {
         let offset = if name == "MeanFlow" { 0 } else { steps };
         bar.set_position(offset + step as u64);

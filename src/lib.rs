@@ -53,6 +53,7 @@ pub mod guidance;
 pub mod navigation;
 pub mod plot;
 pub mod policy;
+pub mod progress;
 pub mod scan;
 pub mod stage1;
 pub mod stage2;

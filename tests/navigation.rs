@@ -12,7 +12,7 @@ use roamflow::config_file;
 use roamflow::navigation::{
     Benchmark, BenchmarkConfig, EpisodeResult, ExpertAgent, GraphKind, LOOK_AROUND_EVERY_STEPS,
     LearnedAgent, LearnedConfig, Method, NavGraph, NavigateConfig, PreparedScene, PrivilegedAgent,
-    RecordedGraph, StopConfig, StopRule, StraightAgent, Summary, evaluate,
+    RecordedGraph, ShadowAgent, StopConfig, StopRule, StraightAgent, Summary, evaluate,
 };
 use roamflow::policy::InferencePolicy;
 use roamflow::{PolicyConfig, RoamFlowPolicy};
@@ -1028,4 +1028,50 @@ fn a_baseline_checkpoint_runs_as_its_method_and_as_another_is_an_error_naming_bo
     let navibridger = PolicyConfig::tiny().with_method("navibridger".parse().unwrap());
     assert!(!navibridger.encoder.depth);
     assert_eq!(run_as(navibridger, Method::Navibridger), "navibridger_il");
+}
+
+#[test]
+fn a_shadowing_agent_drives_as_the_expert_and_scores_the_learners_plans_on_its_path() {
+    let (bench, scenes) = bench(2, GraphKind::Route);
+    let policy = tiny_policy();
+    let inference = policy.for_inference().unwrap();
+    let config = two_candidates(StopConfig::default());
+    let expert = run(
+        &bench,
+        &scenes,
+        &mut ExpertAgent::new(ExpertConfig::default()),
+    );
+    let learner = LearnedAgent::oracle(&inference, config.clone()).unwrap();
+    let mut shadow = ShadowAgent::new(ExpertAgent::new(ExpertConfig::default()), learner);
+    let shadowed = run(&bench, &scenes, &mut shadow);
+    let driving = run(
+        &bench,
+        &scenes,
+        &mut LearnedAgent::oracle(&inference, config.clone()).unwrap(),
+    );
+    for ((e, s), d) in expert.iter().zip(&shadowed).zip(&driving) {
+        assert_eq!(s.method, "roamflow_il_oracle_localization_shadowing_expert");
+        // The expert's drive, to the pose.
+        assert_eq!(
+            (s.end, s.steps, s.path_m, s.success),
+            (e.end, e.steps, e.path_m, e.success)
+        );
+        assert!(e.plan_errors.is_empty(), "the expert plans no waypoints");
+        // The learner's plans, at its schedule, each scored within the expert's path.
+        assert!(!s.plan_errors.is_empty() && s.localizations > 0);
+        for p in &s.plan_errors {
+            assert!(p.step.is_multiple_of(config.replan_every));
+            assert!(p.step + 8 * 5 <= s.steps, "{p:?}");
+            assert!(p.ade_m.is_finite() && p.best_ade_m <= p.ade_m && p.fde_m.is_finite());
+        }
+        // A learned agent that drives is scored against its own path.
+        assert!(!d.plan_errors.is_empty());
+    }
+    let summary = Summary::of("shadow", &shadowed, 1.0);
+    let plans = summary.plans.expect("plans were scored");
+    assert_eq!(
+        plans.plans,
+        shadowed.iter().map(|r| r.plan_errors.len()).sum::<usize>()
+    );
+    assert!(plans.best_ade_m_mean <= plans.ade_m_mean);
 }

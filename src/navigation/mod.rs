@@ -45,7 +45,7 @@ pub mod sensors;
 pub use agent::{
     Agent, AgentLog, Command, ExpertAgent, HeadLocalization, LOOK_AROUND_EVERY_STEPS, LOOK_DEG,
     LearnedAgent, LearnedConfig, OracleLocalization, PrivilegedAgent, ProposalRequest, Propose,
-    Selection, StopConfig, StopRule, StraightAgent, Task,
+    Selection, ShadowAgent, StopConfig, StopRule, StraightAgent, Task,
 };
 pub use benchmark::{
     Benchmark, BenchmarkConfig, EpisodeTrace, GraphKind, PreparedEpisode, PreparedScene,
@@ -53,9 +53,10 @@ pub use benchmark::{
 };
 pub use episode::{
     DEPARTURE_M, EpisodeResult, GoalEstimate, LocalizationRecord, LossBreakdown,
-    OFFSET_BIN_EDGES_M, OffsetBin, PairedDifference, ROUTE_NODES_AHEAD, Relabel, RelabelGoal,
-    RouteDepartures, StopReplay, SuccessCriterion, Summary, paired_difference, read_episodes,
-    read_visited_starts, replay_stop_rule, route_nodes_ahead, spl, wilson95,
+    OFFSET_BIN_EDGES_M, OffsetBin, PairedDifference, PlanError, PlanSummary, ROUTE_NODES_AHEAD,
+    Relabel, RelabelGoal, RouteDepartures, StopReplay, SuccessCriterion, Summary,
+    paired_difference, plan_errors, read_episodes, read_visited_starts, replay_stop_rule,
+    route_nodes_ahead, spl, wilson95,
 };
 pub use graph::{GraphConfig, NavGraph, NodeViews, RecordedGraph, build_graph};
 pub use route::{

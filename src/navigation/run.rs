@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::agent::{
-    ExpertAgent, LearnedAgent, LearnedConfig, PrivilegedAgent, Selection, StraightAgent,
+    ExpertAgent, LearnedAgent, LearnedConfig, PrivilegedAgent, Selection, ShadowAgent,
+    StraightAgent,
 };
 use super::benchmark::{Benchmark, BenchmarkConfig};
 use super::episode::Summary;
@@ -34,6 +35,10 @@ pub enum Method {
     Roamflow,
     /// The same with localization by the true position (privileged diagnostic).
     RoamflowOracle,
+    /// The expert drives while the learned agent with oracle localization only proposes;
+    /// its plans are scored against the expert's path (privileged diagnostic, not in the
+    /// paper: [`ShadowAgent`]).
+    RoamflowShadow,
     /// The Hybrid A* expert (privileged reference).
     Expert,
     /// Localizes by position, drives straight at the subgoal node (privileged reference).
@@ -65,6 +70,7 @@ impl Method {
     pub const NAMES: &'static [&'static str] = &[
         "roamflow",
         "roamflow-oracle",
+        "roamflow-shadow",
         "expert",
         "straight",
         "nomad",
@@ -82,6 +88,7 @@ impl Method {
         match self {
             Self::Roamflow => "roamflow",
             Self::RoamflowOracle => "roamflow-oracle",
+            Self::RoamflowShadow => "roamflow-shadow",
             Self::Expert => "expert",
             Self::Straight => "straight",
             Self::Nomad => "nomad",
@@ -104,7 +111,7 @@ impl Method {
     /// `None` for the privileged references, which run no policy).
     pub fn policy_method(&self) -> Option<&'static str> {
         match self {
-            Self::Roamflow | Self::RoamflowOracle => Some("roamflow"),
+            Self::Roamflow | Self::RoamflowOracle | Self::RoamflowShadow => Some("roamflow"),
             Self::Expert | Self::Straight => None,
             other => Some(other.name()),
         }
@@ -118,6 +125,7 @@ impl std::str::FromStr for Method {
         match s {
             "roamflow" | "policy" => Ok(Self::Roamflow),
             "roamflow-oracle" => Ok(Self::RoamflowOracle),
+            "roamflow-shadow" => Ok(Self::RoamflowShadow),
             "expert" => Ok(Self::Expert),
             "straight" => Ok(Self::Straight),
             "nomad" => Ok(Self::Nomad),
@@ -253,6 +261,14 @@ pub fn evaluate(
                 )?
                 .with_label(learned_label.clone()),
             ),
+            Method::RoamflowShadow => Box::new(ShadowAgent::new(
+                ExpertAgent::new(config.benchmark.route.expert.clone()),
+                LearnedAgent::oracle(
+                    inference.as_ref().expect("loaded above"),
+                    config.agent.clone(),
+                )?
+                .with_label(learned_label.clone()),
+            )),
             Method::Nomad | Method::Flownav | Method::NomadDistilled | Method::FlownavDistilled => {
                 Box::new(
                     LearnedAgent::new(

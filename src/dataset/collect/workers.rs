@@ -5,7 +5,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use roamflow_world::HybridAStar;
 
 use super::config::{CollectConfig, config_error};
@@ -97,17 +97,7 @@ pub fn collect(
     }
     .min(scenes_needed)
     .max(1);
-    let bar = if config.progress {
-        let bar = ProgressBar::new(config.target() as u64);
-        if let Ok(style) = ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {pos}/{len} trajectories, eta {eta}",
-        ) {
-            bar.set_style(style.progress_chars("=> "));
-        }
-        bar
-    } else {
-        ProgressBar::hidden()
-    };
+    let bar = crate::progress::bar(config.target() as u64, "trajectories", config.progress);
 
     let shared = Shared {
         config,

@@ -14,10 +14,12 @@
 //!
 //! - [`learned`]: the RoamFlow agent (the paper's decision step: localize, subgoal image,
 //!   `act`, track), with its Stop decision in [`stop`];
-//! - [`reference`](mod@reference): the expert and straight-line references.
+//! - [`reference`](mod@reference): the expert and straight-line references;
+//! - [`shadow`]: the expert drives while a learned agent proposes (a diagnostic).
 
 pub mod learned;
 pub mod reference;
+pub mod shadow;
 pub mod stop;
 
 pub use learned::{
@@ -25,6 +27,7 @@ pub use learned::{
     Selection,
 };
 pub use reference::{ExpertAgent, StraightAgent};
+pub use shadow::ShadowAgent;
 pub use stop::{LOOK_AROUND_EVERY_STEPS, LOOK_DEG, StopConfig, StopRule};
 
 use roamflow_world::RobotConfig;
@@ -102,6 +105,14 @@ pub struct AgentLog {
     pub look_arounds: usize,
     /// Some decisions with their candidates, for the figures.
     pub snapshots: Vec<Snapshot>,
+    /// Every decision that ended in a trajectory to follow, with its candidates and the
+    /// followed one: the benchmark scores them against the path the robot then drove
+    /// ([`PlanError`](crate::navigation::PlanError)).
+    pub plans: Vec<Snapshot>,
+    /// Control steps between consecutive waypoints of [`Self::plans`] (the policy's
+    /// [`ActionSpace::waypoint_stride`](crate::actions::ActionSpace::waypoint_stride); 0
+    /// for agents that plan no waypoints).
+    pub plan_stride: usize,
 }
 
 /// An agent that sees what a robot sees.

@@ -7,7 +7,9 @@ use super::config::GraphKind;
 use super::runner::{Benchmark, Trace};
 use super::scenes::{PreparedEpisode, PreparedScene};
 use crate::navigation::agent::AgentLog;
-use crate::navigation::episode::{EpisodeResult, GoalEstimate, LocalizationRecord, spl};
+use crate::navigation::episode::{
+    EpisodeResult, GoalEstimate, LocalizationRecord, plan_errors, spl,
+};
 
 impl Benchmark {
     pub(super) fn score(
@@ -94,6 +96,7 @@ impl Benchmark {
                     }
                 })
                 .collect(),
+            plan_errors: plan_errors(&log.plans, log.plan_stride, &trace.poses),
         }
     }
 }

@@ -6,6 +6,7 @@
 //! the length of the path travelled. A collision is a step whose motion the world
 //! shortened; CR is the share of episodes with at least one.
 
+mod plans;
 mod record;
 mod relabel;
 mod stats;
@@ -14,6 +15,7 @@ mod summary;
 #[cfg(test)]
 mod tests;
 
+pub use plans::{MIN_DIRECTION_M, PlanError, PlanSummary, plan_errors};
 pub use record::{
     EpisodeResult, GoalEstimate, LocalizationRecord, SuccessCriterion, read_episodes, spl,
 };

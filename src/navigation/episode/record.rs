@@ -6,6 +6,7 @@ use std::path::Path;
 use roamflow_world::{Pose2, wrap_angle};
 use serde::{Deserialize, Serialize};
 
+use super::plans::PlanError;
 use crate::error::{Error, Result};
 
 /// When an episode counts as a success.
@@ -121,6 +122,10 @@ pub struct EpisodeResult {
     /// [`StopConfig`](crate::navigation::StopConfig)).
     #[serde(default)]
     pub look_arounds: usize,
+    /// Each followed plan against the path driven after it (empty for agents that plan no
+    /// waypoints, and in files written before this field existed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub plan_errors: Vec<PlanError>,
 }
 
 /// One localization of an episode, with the robot's place relative to the graph at that

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::plans::PlanSummary;
 use super::record::EpisodeResult;
 use super::stats::wilson95;
 
@@ -44,6 +45,10 @@ pub struct Summary {
     /// where no episode has one).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub route_departures: Option<RouteDepartures>,
+    /// The followed plans against the paths driven after them (from
+    /// [`EpisodeResult::plan_errors`]; `None` where no episode has one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plans: Option<PlanSummary>,
 }
 
 /// How far from the route an episode must get to count as having left it, metres.
@@ -269,6 +274,7 @@ impl Summary {
             losses: LossBreakdown::of(results, success_m),
             localization_by_offset: OffsetBin::of(results),
             route_departures: RouteDepartures::of(results),
+            plans: PlanSummary::of(results.iter().flat_map(|r| &r.plan_errors)),
         }
     }
 }

@@ -8,7 +8,6 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use super::curves::write_curves;
 use super::data::{STEP_STREAM, VAL_STREAM, stream};
@@ -249,18 +248,7 @@ impl<'a> Stage1Trainer<'a> {
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
         let total = self.total_steps();
         let spe = self.steps_per_epoch();
-        let bar = if progress {
-            ProgressBar::new(total as u64)
-        } else {
-            ProgressBar::hidden()
-        };
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({eta} left) {msg}",
-            )
-            .expect("valid template")
-            .progress_chars("=> "),
-        );
+        let bar = crate::progress::bar(total as u64, "steps", progress);
         bar.set_position(self.step as u64);
         // In a log file the bar does not draw: print a line now and then instead.
         let log_lines = progress && !std::io::stderr().is_terminal();

@@ -4,7 +4,6 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::optim::ModuleOptimizer;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use super::curves::write_curves;
 use super::records::Stage2State;
@@ -55,18 +54,7 @@ impl Stage2Trainer {
         let out = out.as_ref();
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
         let total = self.config.iterations;
-        let bar = if progress {
-            ProgressBar::new(total as u64)
-        } else {
-            ProgressBar::hidden()
-        };
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} iterations ({eta} left) {msg}",
-            )
-            .expect("valid template")
-            .progress_chars("=> "),
-        );
+        let bar = crate::progress::bar(total as u64, "iterations", progress);
         bar.set_position(self.iteration as u64);
         while self.iteration < total {
             let r = self.run_iteration()?;

@@ -123,14 +123,17 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     .index
             }
         };
+        let snapshot = Snapshot {
+            step,
+            candidates: action.candidates,
+            chosen,
+        };
         if state.log.snapshots.len() < 64 && (step / c.replan_every).is_multiple_of(8) {
-            state.log.snapshots.push(Snapshot {
-                step,
-                candidates: action.candidates.clone(),
-                chosen,
-            });
+            state.log.snapshots.push(snapshot.clone());
         }
-        Ok(Decision::Follow(action.candidates[chosen].clone()))
+        let waypoints = snapshot.candidates[chosen].clone();
+        state.log.plans.push(snapshot);
+        Ok(Decision::Follow(waypoints))
     }
 }
 

@@ -128,7 +128,10 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
             stop_streak: 0,
             last_look_around: None,
             rng,
-            log: AgentLog::default(),
+            log: AgentLog {
+                plan_stride: self.policy.policy().config.actions.waypoint_stride,
+                ..AgentLog::default()
+            },
         });
         Ok(())
     }
