@@ -60,10 +60,6 @@ struct Args {
     /// Candidate trajectories per decision.
     #[arg(long)]
     candidates: Option<usize>,
-    /// Not in the paper: track the first waypoint at least this far from the robot
-    /// (metres; 0, the default, tracks the fixed index as NoMaD does).
-    #[arg(long)]
-    track_beyond_m: Option<f32>,
     /// How a candidate is chosen (the paper's evaluator, or random: its ablation).
     #[arg(long, value_parser = choice::<Selection>(Selection::NAMES))]
     selection: Option<Selection>,
@@ -169,7 +165,6 @@ fn settings(args: &Args) -> Result<NavigateConfig, Box<dyn std::error::Error>> {
     let a = &mut c.agent;
     set!(args.candidates => a.candidates);
     set!(args.selection => a.selection);
-    set!(args.track_beyond_m => a.track_beyond_m);
     if args.stop_heuristics {
         a.stop = StopConfig::heuristics();
     }

@@ -57,14 +57,6 @@ pub struct LearnedConfig {
     pub localize_every: usize,
     /// Which waypoint of the chosen trajectory the controller tracks. Default 1.
     pub track_index: usize,
-    /// Not in the paper (a controller heuristic, off by default): track the first waypoint
-    /// from [`Self::track_index`] on that lies at least this far from the robot (metres),
-    /// or the last one if none does. A trajectory that begins with a turn in place has
-    /// its first waypoints at the robot; with the fixed index the controller then steers
-    /// at a few centimetres of noise (or stops within the arrival radius) instead of
-    /// turning toward where the trajectory goes. 0 (the default): the fixed index, as
-    /// NoMaD's controller does.
-    pub track_beyond_m: f32,
     /// Localization window and close threshold. Default NoMaD's (radius 4 nodes, close
     /// threshold 3 strides).
     pub navigator: NavigatorConfig,
@@ -84,7 +76,6 @@ impl Default for LearnedConfig {
             replan_every: 5,
             localize_every: 10,
             track_index: 1,
-            track_beyond_m: 0.0,
             navigator: NavigatorConfig::default(),
             tracker: TrackerConfig::default(),
             stop: StopConfig::default(),
@@ -100,12 +91,6 @@ impl LearnedConfig {
             return Err(Error::config(
                 "agent",
                 "candidates, replan_every and localize_every must be >= 1",
-            ));
-        }
-        if !(self.track_beyond_m.is_finite() && self.track_beyond_m >= 0.0) {
-            return Err(Error::config(
-                "agent.track_beyond_m",
-                format!("must be a distance >= 0, got {}", self.track_beyond_m),
             ));
         }
         self.navigator.validate().map_err(topo)?;
