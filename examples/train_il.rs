@@ -5,7 +5,7 @@
 //! cargo run --release --example collect -- --split val --episodes 10 --image-size 64 --out out/data/val
 //! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
 //!     --config small --out out/runs/small
-//! # interrupted? the same command with --resume continues from out/runs/small/checkpoint.rfp
+//! # interrupted? the same command with --resume continues from out/runs/small/checkpoint/
 //!
 //! # add the auxiliary relative goal pose target and fine-tune everything, with nearer goals:
 //! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
@@ -19,8 +19,9 @@
 //! ```
 //!
 //! Writes `config.toml` (the effective `Stage1Config`: `--config config.toml` runs it
-//! again), `checkpoint.rfp` (resumable), `train.csv`, `val.csv`, `curves.png` (and `.svg`), and at the
-//! end `policy.rfp` (weights and configuration) and `metrics.json` into `--out`.
+//! again), `checkpoint/` (resumable: the weights as a policy file, the optimizer states and
+//! `state.json`), `train.csv`, `val.csv`, `curves.png` (and `.svg`), and at the end
+//! `policy.rfp` (weights and configuration) and `metrics.json` into `--out`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -53,7 +54,8 @@ struct Args {
     /// Output folder.
     #[arg(long, default_value = "out/runs/stage1")]
     out: PathBuf,
-    /// Continue from `<out>/checkpoint.rfp`.
+    /// Continue from `<out>/checkpoint/` (or the `checkpoint.rfp` of a run started before
+    /// session 15).
     #[arg(long)]
     resume: bool,
     /// Compute device: flex, ndarray, cuda[:N], wgpu.
@@ -201,7 +203,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             .map_or("none".to_string(), |v| format!("{} frames", v.frames()))
     );
     let mut trainer = if args.resume {
-        let path = args.out.join("checkpoint.rfp");
+        let path = roamflow::checkpoint::resumable_in(&args.out);
         if args.goal_pose_weight.is_some()
             || args.final_goal_prob.is_some()
             || args.max_goal_strides.is_some()

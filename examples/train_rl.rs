@@ -4,7 +4,7 @@
 //! ```sh
 //! cargo run --release --example train_rl -- --init checkpoints/roamflow-small-il.rfp \
 //!     --out out/runs/rl
-//! # interrupted? the same command with --resume continues from out/runs/rl/checkpoint.rfp
+//! # interrupted? the same command with --resume continues from out/runs/rl/checkpoint/
 //!
 //! # the paper's "w/o IL Stage" row: the generator from random weights, on the Stage I
 //! # encoder and evaluator
@@ -15,9 +15,10 @@
 //! ```
 //!
 //! Writes `config.toml` (the effective `Stage2Config`: `--config config.toml` runs it again),
-//! `checkpoint.rfp` (resumable), `policy.rfp` (weights, marked Stage II), `rl.csv` (one row
-//! per iteration: return and each reward term, SR, CR, losses, KL, clip fraction, σ,
-//! decisions per second) and `rewards.png` (and `.svg`) into `--out`.
+//! `checkpoint/` (resumable: the weights as a policy file, the heads, the optimizer states
+//! and `state.json`), `policy.rfp` (weights, marked Stage II), `rl.csv` (one row per
+//! iteration: return and each reward term, SR, CR, losses, KL, clip fraction, σ, decisions
+//! per second) and `rewards.png` (and `.svg`) into `--out`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -43,8 +44,8 @@ struct Args {
     /// Output folder.
     #[arg(long, default_value = "out/runs/rl")]
     out: PathBuf,
-    /// Continue from `<out>/checkpoint.rfp` with its own configuration (`--iterations`
-    /// may extend it).
+    /// Continue from `<out>/checkpoint/` (or the `checkpoint.rfp` of a run started before
+    /// session 15) with its own configuration (`--iterations` may extend it).
     #[arg(long)]
     resume: bool,
     /// Compute device of the update: flex, ndarray, cuda[:N], wgpu.
@@ -78,7 +79,7 @@ struct Args {
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let device = DeviceSpec::parse(&args.device)?.device(true)?;
-    let checkpoint = args.out.join("checkpoint.rfp");
+    let checkpoint = roamflow::checkpoint::resumable_in(&args.out);
     let mut trainer = if args.resume {
         let saved: Stage2Config = config_file::load(&args.out.join("config.toml"))?;
         let expected = Stage2Config {

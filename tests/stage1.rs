@@ -96,7 +96,10 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     );
     assert!(e.metrics.chosen_ade_m.is_finite() && e.metrics.best_ade_m <= e.metrics.chosen_ade_m);
     for f in [
-        "checkpoint.rfp",
+        "checkpoint/model.bpk",
+        "checkpoint/state.json",
+        "checkpoint/optimizer.bin",
+        "checkpoint/evaluator_optimizer.bin",
         "policy.rfp",
         "train.csv",
         "val.csv",
@@ -145,12 +148,17 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
             .flatten()
             .all(|v| v.is_finite())
     );
-    // The training checkpoint also loads as a policy, with the same weights.
-    let from_training = RoamFlowPolicy::load(out.join("checkpoint.rfp"), &Device::flex()).unwrap();
-    let c = from_training
-        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
-        .unwrap();
-    assert_eq!(a, c);
+    // The training checkpoint also loads as a policy, with the same weights, and so does
+    // its model file alone (a burnpack policy file).
+    let from_training = RoamFlowPolicy::load(out.join("checkpoint"), &Device::flex()).unwrap();
+    let model_file =
+        RoamFlowPolicy::load(out.join("checkpoint/model.bpk"), &Device::flex()).unwrap();
+    for policy in [&from_training, &model_file] {
+        let c = policy
+            .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
+            .unwrap();
+        assert_eq!(a, c);
+    }
     // Prepared for inference (folded backbones): the same action up to float rounding.
     let fast = loaded.for_inference().unwrap();
     assert!(fast.is_folded());
@@ -284,13 +292,8 @@ fn resumed_run_equals_uninterrupted_run() {
     let mut first = Stage1Trainer::new(config, &train, None, &device).unwrap();
     first.set_max_steps(Some(stop));
     first.run(tmp.path().join("split"), false).unwrap();
-    let mut second = Stage1Trainer::resume(
-        tmp.path().join("split/checkpoint.rfp"),
-        &train,
-        None,
-        &device,
-    )
-    .unwrap();
+    let mut second =
+        Stage1Trainer::resume(tmp.path().join("split/checkpoint"), &train, None, &device).unwrap();
     drop(first);
     assert_eq!(second.steps_done(), stop);
     second.set_max_steps(Some(total));

@@ -92,7 +92,7 @@ fn stage2_trains_only_the_generator_after_the_critic_warm_up_and_resumes_exactly
     // Warm-up: only the critic moved.
     let after_warmup = trainer.policy();
     assert_eq!(bytes(&after_warmup.generator), generator0);
-    trainer.save_checkpoint(dir.join("checkpoint.rfp")).unwrap();
+    trainer.save_checkpoint(dir.join("checkpoint")).unwrap();
 
     let second = trainer.run_iteration().unwrap();
     assert!(second.actor_updated && second.epochs >= 1, "{second:?}");
@@ -117,7 +117,7 @@ fn stage2_trains_only_the_generator_after_the_critic_warm_up_and_resumes_exactly
 
     // Resumed from after the first iteration, the second is the same.
     let mut resumed =
-        Stage2Trainer::resume(dir.join("checkpoint.rfp"), Some(&tiny_config()), &train).unwrap();
+        Stage2Trainer::resume(dir.join("checkpoint"), Some(&tiny_config()), &train).unwrap();
     assert_eq!(resumed.iteration(), 1);
     let again = resumed.run_iteration().unwrap();
     assert_eq!(deterministic(&again), deterministic(&second));
@@ -200,7 +200,7 @@ fn stage2_refuses_bad_input_with_errors_that_name_it() {
     assert!(err.contains("not a resumable Stage II run"), "{err}");
     // A resume folder from another configuration.
     let trainer = Stage2Trainer::new(tiny_config(), tiny_policy(), &train).unwrap();
-    let ckpt = dir.join("checkpoint.rfp");
+    let ckpt = dir.join("checkpoint");
     trainer.save_checkpoint(&ckpt).unwrap();
     let other = Stage2Config {
         actor_lr: 1e-3,
@@ -211,12 +211,20 @@ fn stage2_refuses_bad_input_with_errors_that_name_it() {
         .expect("another configuration")
         .to_string();
     assert!(err.contains("actor_lr"), "{err}");
-    // A damaged checkpoint.
-    let mut raw = std::fs::read(&ckpt).unwrap();
+    // A damaged checkpoint: a flipped byte in one part is an error naming that part.
+    let part = ckpt.join("actor_optimizer.bin");
+    let mut raw = std::fs::read(&part).unwrap();
     let n = raw.len();
     raw[n - 10] ^= 0xff;
-    std::fs::write(&ckpt, raw).unwrap();
-    assert!(Stage2Trainer::resume(&ckpt, None, &train).is_err());
+    std::fs::write(&part, raw).unwrap();
+    let err = Stage2Trainer::resume(&ckpt, None, &train)
+        .err()
+        .expect("a damaged part")
+        .to_string();
+    assert!(
+        err.contains("actor_optimizer.bin") && err.contains("damaged"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

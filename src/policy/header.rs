@@ -71,6 +71,22 @@ impl PolicyHeader {
     }
 }
 
+impl PolicyHeader {
+    /// The JSON header of a weights-only policy file of `config` at `stage` (what
+    /// [`RoamFlowPolicy::save_stage`] writes, and a checkpoint folder's model file holds);
+    /// `path` names the file in errors.
+    pub fn policy_json(config: &PolicyConfig, stage: u8, path: &Path) -> Result<String> {
+        let header = Self {
+            format_version: CHECKPOINT_VERSION,
+            kind: CheckpointKind::Policy,
+            config: config.clone(),
+            training: None,
+            stage,
+        };
+        serde_json::to_string_pretty(&header).map_err(|e| Error::checkpoint(path, e.to_string()))
+    }
+}
+
 /// Reads and checks a policy checkpoint's header; returns it with the binary sections.
 pub fn read_policy_checkpoint(path: &Path) -> Result<(PolicyHeader, Vec<Vec<u8>>)> {
     let container = checkpoint::read(path)?;

@@ -495,15 +495,7 @@ impl RoamFlowPolicy {
                 format!("must be 1 or 2, got {stage}"),
             ));
         }
-        let header = PolicyHeader {
-            format_version: CHECKPOINT_VERSION,
-            kind: CheckpointKind::Policy,
-            config: self.config.clone(),
-            training: None,
-            stage,
-        };
-        let header = serde_json::to_string_pretty(&header)
-            .map_err(|e| Error::checkpoint(path.as_ref(), e.to_string()))?;
+        let header = PolicyHeader::policy_json(&self.config, stage, path.as_ref())?;
         checkpoint::write_pack(path.as_ref(), &header, self.weight_bytes()?)
     }
 

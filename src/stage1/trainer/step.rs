@@ -214,7 +214,9 @@ impl<'a> Stage1Trainer<'a> {
         }))
     }
 
-    /// Writes a resumable checkpoint (weights, optimizer state, configuration, history).
+    /// Writes a resumable checkpoint folder at `path` (weights as a policy file, both
+    /// optimizer states, and `state.json` with the configuration, step and history; see
+    /// [`checkpoint::write_folder`]).
     pub fn save_checkpoint(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
         let state = TrainingState {
@@ -236,11 +238,21 @@ impl<'a> Stage1Trainer<'a> {
         let record = |o: &ModuleOptimizer| checkpoint::optimizer_bytes(o, path);
         let main = record(&self.optimizer)?;
         let evaluator = record(&self.evaluator_optimizer)?;
-        checkpoint::write(path, &header, &[&weights, &main, &evaluator])
+        let model_header = PolicyHeader::policy_json(&self.config.policy, 1, path)?;
+        checkpoint::write_folder(
+            path,
+            &header,
+            &model_header,
+            weights,
+            &[
+                ("optimizer.bin", &main),
+                ("evaluator_optimizer.bin", &evaluator),
+            ],
+        )
     }
 
     /// Runs to the end (or to `max_steps`), writing into `out`:
-    /// `checkpoint.rfp` (resumable, every `checkpoint_every` steps and at each epoch end),
+    /// `checkpoint/` (resumable, every `checkpoint_every` steps and at each epoch end),
     /// `train.csv` and `val.csv` (curves), `curves.png` (and `curves.svg`), and at the end `policy.rfp`
     /// (weights only) and `metrics.json` (the last validation).
     pub fn run(&mut self, out: impl AsRef<Path>, progress: bool) -> Result<RunSummary> {
@@ -252,7 +264,7 @@ impl<'a> Stage1Trainer<'a> {
         bar.set_position(self.step as u64);
         // In a log file the bar does not draw: print a line now and then instead.
         let log_lines = progress && !std::io::stderr().is_terminal();
-        let checkpoint_path = out.join("checkpoint.rfp");
+        let checkpoint_path = out.join("checkpoint");
         while self.step < total {
             let record = self.step()?;
             let message = format!(

@@ -13,8 +13,10 @@ use crate::error::{Error, Result};
 use crate::policy::PolicyHeader;
 
 impl Stage2Trainer {
-    /// Writes the resumable checkpoint: weights (the policy with its current generator),
-    /// noise head, value head, both optimizer states, and the run's state.
+    /// Writes the resumable checkpoint folder at `path`: weights (the policy with its
+    /// current generator, as a policy file marked Stage II), noise head, value head, both
+    /// optimizer states, and `state.json` with the run's state
+    /// ([`checkpoint::write_folder`]).
     pub fn save_checkpoint(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
         let state = Stage2State {
@@ -34,20 +36,22 @@ impl Stage2Trainer {
         let weights = self.policy().weight_bytes()?;
         let noise = module_bytes(&self.actor().noise.clone().valid())?;
         let value = module_bytes(&self.value().clone().valid())?;
-        checkpoint::write(
+        let model_header = PolicyHeader::policy_json(&self.base.config, 2, path)?;
+        checkpoint::write_folder(
             path,
             &header,
+            &model_header,
+            weights,
             &[
-                &weights,
-                &noise,
-                &value,
-                &record(&self.actor_optimizer)?,
-                &record(&self.critic_optimizer)?,
+                ("noise_head.bpk", &noise),
+                ("value_head.bpk", &value),
+                ("actor_optimizer.bin", &record(&self.actor_optimizer)?),
+                ("critic_optimizer.bin", &record(&self.critic_optimizer)?),
             ],
         )
     }
 
-    /// Runs to `config.iterations`, writing into `out`: `checkpoint.rfp` (resumable, every
+    /// Runs to `config.iterations`, writing into `out`: `checkpoint/` (resumable, every
     /// `checkpoint_every` iterations and at the end), `policy.rfp` (weights only, marked
     /// Stage II, with it), `rl.csv` and `rewards.png` (and `.svg`). `progress` shows a bar.
     pub fn run(&mut self, out: impl AsRef<Path>, progress: bool) -> Result<()> {
@@ -70,7 +74,7 @@ impl Stage2Trainer {
             if self.iteration.is_multiple_of(self.config.checkpoint_every)
                 || self.iteration == total
             {
-                self.save_checkpoint(out.join("checkpoint.rfp"))?;
+                self.save_checkpoint(out.join("checkpoint"))?;
                 self.policy().save_stage(out.join("policy.rfp"), 2)?;
                 write_curves(&self.history, out)?;
             }

@@ -99,7 +99,8 @@ impl Stage2Trainer {
         })
     }
 
-    /// Continues the run saved in `path` (a `checkpoint.rfp` of a Stage II run).
+    /// Continues the run saved in `path` (the `checkpoint/` folder of a Stage II run, or
+    /// the `checkpoint.rfp` file runs wrote before session 15).
     /// `expected`, when given, must equal the saved configuration except in `iterations`
     /// (which it replaces, to extend a run).
     pub fn resume(

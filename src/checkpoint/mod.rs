@@ -1,7 +1,8 @@
 //! Checkpoint files: a JSON header (format version, what the file is, the configuration,
 //! training state) beside binary sections (burnpack weights, optimizer state).
 //!
-//! Two layouts, told apart by their first bytes ([`read`](fn@read) takes either):
+//! Three layouts ([`read`](fn@read) takes each: a folder, or a file told apart by its first
+//! bytes):
 //!
 //! - **A burnpack file** ([`write_pack`]), what weights-only policy files are: burn's own
 //!   format, so any burn tool opens it (`burn_store::BurnpackStore`, `burn_pack::Reader`).
@@ -9,9 +10,16 @@
 //!   FNV-1a checksum of the header and the tensors (names, dtypes, shapes and bytes), since
 //!   burnpack has none.
 //!   It reads back as one section: the file's bytes, which `ModuleRecord::from_bytes` takes.
-//! - **The container** ([`write`](fn@write)), for resumable training checkpoints (the
-//!   weights, optimizer states and training state in sections), and the layout of every
-//!   policy file written before session 14. All integers little-endian:
+//! - **A folder** ([`write_folder`]), what resumable training checkpoints are since session
+//!   15, laid out as burn's own training checkpoints are, a file per part: `model.bpk` (the
+//!   weights as a burnpack policy file: `navigate --checkpoint RUN/checkpoint/model.bpk`
+//!   runs it), one file per further part (optimizer states, Stage II's heads) and
+//!   [`FOLDER_INDEX`] (`state.json`: the header with the training counters and curves, and
+//!   each part's length and checksum).
+//! - **The container** ([`write`](fn@write)), the layout of resumable checkpoints
+//!   (`checkpoint.rfp`: weights, optimizer states and training state in sections) and of
+//!   policy files written before sessions 15 and 14; still read. All integers
+//!   little-endian:
 //!
 //! ```text
 //! magic      8 bytes   "RFLOWCKP"
@@ -20,9 +28,10 @@
 //! sections   u32 count, then per section: u64 length, u64 FNV-1a checksum, bytes
 //! ```
 //!
-//! Both are written to a temporary name and renamed ([`crate::atomic`]), so an interrupted
-//! save leaves the previous checkpoint intact. A truncated or damaged file, another format,
-//! another version or a checksum mismatch is an [`Error::Checkpoint`] naming the file.
+//! Files are written to a temporary name and renamed ([`crate::atomic`]), and a folder is
+//! written beside the old one and swapped in, so an interrupted save leaves the previous
+//! checkpoint intact. A truncated, damaged or missing file, another format, another
+//! version or a checksum mismatch is an [`Error::Checkpoint`] naming the file.
 
 use std::path::Path;
 
@@ -33,6 +42,9 @@ use burn::store::ModuleRecord;
 use burn::tensor::Bytes;
 
 use crate::error::{Error, Result};
+
+mod folder;
+pub use folder::{FOLDER_INDEX, FOLDER_MODEL, resumable_in, write_folder};
 
 /// A module's weights as burnpack bytes (one checkpoint section).
 pub fn module_bytes<M: Module>(module: &M) -> Result<Vec<u8>> {
@@ -135,6 +147,12 @@ fn pack_checksum(
 /// metadata holds `header` ([`HEADER_KEY`]) and a checksum of both ([`CHECKSUM_KEY`]),
 /// through a temporary file and a rename.
 pub fn write_pack(path: &Path, header: &str, weights: Vec<u8>) -> Result<()> {
+    let bytes = pack_bytes(path, header, weights)?;
+    crate::atomic::write_atomic(path, &bytes).map_err(|(p, e)| Error::io(&p, e))
+}
+
+/// The bytes [`write_pack`] writes; `path` names the file in errors.
+fn pack_bytes(path: &Path, header: &str, weights: Vec<u8>) -> Result<Vec<u8>> {
     let bad = |e: burn_pack::Error| Error::checkpoint(path, format!("burnpack: {e}"));
     let tensors = burn_pack::Reader::from_bytes(Bytes::from_bytes_vec(weights))
         .and_then(burn_pack::Reader::into_tensors)
@@ -145,7 +163,7 @@ pub fn write_pack(path: &Path, header: &str, weights: Vec<u8>) -> Result<()> {
         .with_metadata(CHECKSUM_KEY, &format!("{checksum:016x}"))
         .into_bytes()
         .map_err(bad)?;
-    crate::atomic::write_atomic(path, &bytes).map_err(|(p, e)| Error::io(&p, e))
+    Ok(bytes.to_vec())
 }
 
 /// Reads a burnpack policy file written by [`write_pack`]: its header and one section, the
@@ -202,9 +220,14 @@ pub fn write(path: &Path, header: &str, sections: &[&[u8]]) -> Result<()> {
     crate::atomic::write_atomic(path, &buf).map_err(|(p, e)| Error::io(&p, e))
 }
 
-/// Reads a checkpoint of either layout: a container written by [`write`](fn@write), or a
-/// burnpack file written by [`write_pack`] (its one section is the whole file).
+/// Reads a checkpoint of any layout: a folder written by [`write_folder`] (or the copy an
+/// interrupted [`write_folder`] left beside it), a container written by
+/// [`write`](fn@write), or a burnpack file written by [`write_pack`] (its one section is
+/// the whole file).
 pub fn read(path: &Path) -> Result<Container> {
+    if let Some(folder) = folder::existing(path) {
+        return folder::read(&folder);
+    }
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     if bytes.starts_with(MAGIC) {
         parse(path, &bytes)
@@ -304,7 +327,7 @@ mod tests {
         std::fs::remove_dir_all(&dir).ok();
     }
 
-    fn pack_of(values: &[f32]) -> Vec<u8> {
+    pub(super) fn pack_of(values: &[f32]) -> Vec<u8> {
         let raw: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         let t = burn_pack::Tensor::new(
             "w".to_string(),
