@@ -40,15 +40,44 @@ fn collect_tiny(dir: &Path, split: Split, episodes: usize) -> Dataset {
 /// tests take turns.
 static DEVICE_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// What a training test starts from: its turn on the device's generator, a temporary
+/// folder named `name`, `episodes` tiny train episodes collected into it, and the
+/// autodiff device.
+fn tiny_run(
+    name: &str,
+    episodes: usize,
+) -> (std::sync::MutexGuard<'static, ()>, TempDir, Dataset, Device) {
+    let turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = TempDir::new(name);
+    let train = collect_tiny(&tmp.path().join("train"), Split::Train, episodes);
+    (turn, tmp, train, Device::flex().autodiff())
+}
+
+/// Frame `k` of trajectory `t` of `data` as an observation, with that trajectory's goal
+/// image.
+fn frame_and_goal(data: &Dataset, t: usize, k: usize) -> (Observation<'_>, &[u8]) {
+    let trajectory = &data.trajectories[t];
+    let frame = &trajectory.frames[k];
+    let goal = &trajectory
+        .goal_frame()
+        .expect("a trajectory with frames")
+        .rgb;
+    (
+        Observation {
+            rgb: &frame.rgb,
+            depth: &frame.depth,
+        },
+        goal,
+    )
+}
+
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
 #[test]
 fn tiny_stage1_learns_and_checkpoints_round_trip() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("e2e");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 4);
+    let (_turn, tmp, train, _) = tiny_run("e2e", 4);
     let val = collect_tiny(&tmp.path().join("val"), Split::Val, 2);
 
     let config = Stage1Config {
@@ -127,12 +156,8 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     let path = tmp.path().join("policy.rfp");
     policy.save(&path).unwrap();
     let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
+    let (obs, goal) = frame_and_goal(&train, 0, 0);
     let frame = &train.trajectories[0].frames[0];
-    let goal = &train.trajectories[0].goal_frame().unwrap().rgb;
-    let obs = Observation {
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-    };
     let a = policy
         .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
         .unwrap();
@@ -174,7 +199,7 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     );
     assert!(f.scores.iter().zip(&a.scores).all(|(x, y)| close(*x, *y)));
     assert!(close(f.distance, a.distance));
-    let many = [goal.as_slice(), frame.rgb.as_slice()];
+    let many = [goal, frame.rgb.as_slice()];
     let want = loaded.distances_to_many(&obs, &many).unwrap();
     let got = fast.distances_to_many(&obs, &many).unwrap();
     assert!(got.iter().zip(&want).all(|(x, y)| close(*x, *y)));
@@ -270,9 +295,7 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
 
 #[test]
 fn resumed_run_equals_uninterrupted_run() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("resume");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let (_turn, tmp, train, _) = tiny_run("resume", 2);
     let config = Stage1Config {
         // Crosses an epoch boundary (a new sample order) after the resume point.
         max_steps: None,
@@ -301,12 +324,7 @@ fn resumed_run_equals_uninterrupted_run() {
 
     // Same weights: identical actions from every part of the network (ParamIds differ
     // between the two runs, so the burnpack bytes are not compared).
-    let frame = &train.trajectories[1].frames[7];
-    let goal = &train.trajectories[1].goal_frame().unwrap().rgb;
-    let obs = Observation {
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-    };
+    let (obs, goal) = frame_and_goal(&train, 1, 7);
     let a = straight
         .policy()
         .clone()
@@ -355,10 +373,7 @@ fn resumed_run_equals_uninterrupted_run() {
 
 #[test]
 fn evaluator_only_fits_a_depth_scan_evaluator_and_freezes_the_rest() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("evaluator-only");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 4);
-    let device = Device::flex().autodiff();
+    let (_turn, tmp, train, device) = tiny_run("evaluator-only", 4);
     let base = Stage1Config {
         max_steps: Some(10),
         ..Stage1Config::tiny()
@@ -405,12 +420,7 @@ fn evaluator_only_fits_a_depth_scan_evaluator_and_freezes_the_rest() {
     let fitted = fit.into_policy();
 
     // Encoder and generator are untouched: the same candidates and distance, new scores.
-    let frame = &train.trajectories[1].frames[4];
-    let goal = &train.trajectories[1].goal_frame().unwrap().rgb;
-    let obs = Observation {
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-    };
+    let (obs, goal) = frame_and_goal(&train, 1, 4);
     let a = trained
         .act(&obs, goal, 6, &mut ChaCha8Rng::seed_from_u64(3))
         .unwrap();
@@ -433,10 +443,7 @@ fn evaluator_only_fits_a_depth_scan_evaluator_and_freezes_the_rest() {
 
 #[test]
 fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("goal-pose");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 4);
-    let device = Device::flex().autodiff();
+    let (_turn, tmp, train, device) = tiny_run("goal-pose", 4);
     let base = Stage1Config {
         max_steps: Some(5),
         ..Stage1Config::tiny()
@@ -471,12 +478,7 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
     assert!(without.validate().is_err());
     let start = trained.clone().with_goal_pose_head();
     assert!(start.config.encoder.goal_pose_head);
-    let frame = &train.trajectories[1].frames[4];
-    let goal = &train.trajectories[1].goal_frame().unwrap().rgb;
-    let obs = Observation {
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-    };
+    let (obs, goal) = frame_and_goal(&train, 1, 4);
     // Adding the head changes nothing else.
     let a = trained
         .act(&obs, goal, 4, &mut ChaCha8Rng::seed_from_u64(5))
@@ -516,10 +518,7 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
 
 #[test]
 fn global_gradient_clipping_is_an_option_that_changes_the_steps() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("clip");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
-    let device = Device::flex().autodiff();
+    let (_turn, _tmp, train, device) = tiny_run("clip", 2);
     let run = |global: bool| {
         let config = Stage1Config {
             max_steps: Some(3),
@@ -546,10 +545,7 @@ fn global_gradient_clipping_is_an_option_that_changes_the_steps() {
 /// the same numbers: a few tiny Stage I steps give burn's losses within float tolerance.
 #[test]
 fn training_kernels_give_the_losses_of_burns_ops() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("kernels");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
-    let device = Device::flex().autodiff();
+    let (_turn, _tmp, train, device) = tiny_run("kernels", 2);
     let run = |burn_ops: bool| {
         let config = Stage1Config {
             max_steps: Some(4),
@@ -585,10 +581,7 @@ fn training_kernels_give_the_losses_of_burns_ops() {
 /// MeanFlow loss alone (every other loss weighted 0) moves that backbone's weights.
 #[test]
 fn meanflow_loss_alone_trains_the_goal_backbone() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("goal-grad");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
-    let device = Device::flex().autodiff();
+    let (_turn, _tmp, train, device) = tiny_run("goal-grad", 2);
     let config = Stage1Config {
         max_steps: Some(1),
         distance_weight: 0.0,
@@ -621,15 +614,8 @@ fn meanflow_loss_alone_trains_the_goal_backbone() {
 
 #[test]
 fn baseline_generators_train_through_stage1_and_their_checkpoints_name_them() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("baselines");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
-    let frame = &train.trajectories[0].frames[0];
-    let goal = &train.trajectories[0].goal_frame().unwrap().rgb;
-    let obs = Observation {
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-    };
+    let (_turn, tmp, train, _) = tiny_run("baselines", 2);
+    let (obs, goal) = frame_and_goal(&train, 0, 0);
     for name in ["nomad", "flownav"] {
         let method: GeneratorMethod = name.parse().unwrap();
         let mut config = Stage1Config {
@@ -736,9 +722,7 @@ fn baseline_generators_train_through_stage1_and_their_checkpoints_name_them() {
 
 #[test]
 fn navdp_trains_a_goal_blind_critic_on_its_own_labels() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("navdp");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let (_turn, tmp, train, _) = tiny_run("navdp", 2);
     let mut config = Stage1Config {
         max_steps: Some(3),
         ..Stage1Config::tiny()
@@ -771,11 +755,7 @@ fn navdp_trains_a_goal_blind_critic_on_its_own_labels() {
     let policy = RoamFlowPolicy::load(out.join("policy.rfp"), &Device::flex()).unwrap();
     assert_eq!(policy.config.method.method_name(), "navdp");
     // Goal-blind: the same observation and trajectories score the same whatever the goal.
-    let frame = &train.trajectories[0].frames[0];
-    let obs = Observation {
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-    };
+    let (obs, _) = frame_and_goal(&train, 0, 0);
     let inference = policy.unfolded();
     let goals = [
         &train.trajectories[0].goal_frame().unwrap().rgb,
@@ -805,9 +785,7 @@ fn navdp_trains_a_goal_blind_critic_on_its_own_labels() {
 fn navidiffusor_trains_exactly_as_nomads_ddpm_on_the_rgbd_encoder() {
     // Its guidance acts at inference only: NoMaD's DDPM on the same (RGB-D) encoder, with
     // the same data and seed, gives the same run.
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("navidiffusor");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let (_turn, tmp, train, _) = tiny_run("navidiffusor", 2);
     let losses = |name: &str, depth: bool| {
         let mut config = Stage1Config {
             max_steps: Some(3),
@@ -832,9 +810,7 @@ fn navidiffusor_trains_exactly_as_nomads_ddpm_on_the_rgbd_encoder() {
 
 #[test]
 fn navibridger_trains_its_bridge_from_a_straight_line_ahead_on_rgb_only() {
-    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = TempDir::new("navibridger");
-    let train = collect_tiny(&tmp.path().join("train"), Split::Train, 2);
+    let (_turn, tmp, train, _) = tiny_run("navibridger", 2);
     let mut config = Stage1Config {
         max_steps: Some(3),
         ..Stage1Config::tiny()
@@ -870,12 +846,7 @@ fn navibridger_trains_its_bridge_from_a_straight_line_ahead_on_rgb_only() {
     );
     let policy = RoamFlowPolicy::load(out.join("policy.rfp"), &Device::flex()).unwrap();
     assert_eq!(policy.config.method.method_name(), "navibridger");
-    let frame = &train.trajectories[0].frames[0];
-    let obs = Observation {
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-    };
-    let goal = &train.trajectories[0].goal_frame().unwrap().rgb;
+    let (obs, goal) = frame_and_goal(&train, 0, 0);
     let a = policy
         .act(&obs, goal, 1, &mut ChaCha8Rng::seed_from_u64(1))
         .unwrap();
