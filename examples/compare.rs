@@ -187,10 +187,29 @@ fn compare_pair(
                 p.direction_off_deg_median.unwrap_or(f64::NAN),
                 100.0 * p.direction_off_30_share.unwrap_or(f64::NAN)
             );
+            // Split by the path's turn, for the decisions of the first 2 s and the later
+            // ones (episodes begin facing a random way: the hard turns are there).
+            let errors = || run.iter().flat_map(|r| &r.plan_errors);
+            for (when, early) in [("first 20 steps", true), ("later", false)] {
+                let part = errors().filter(|e| (e.step < EARLY_STEPS) == early);
+                for (lo, hi, t) in PlanSummary::by_turn(part) {
+                    println!(
+                        "{name}:   {when}, path turning {lo:.0}-{hi:.0} deg by the middle \
+                         waypoint: {} plans, ADE {:.3} m, best {:.3} m, {:.0}% more than 30 deg off",
+                        t.plans,
+                        t.ade_m_mean,
+                        t.best_ade_m_mean,
+                        100.0 * t.direction_off_30_share.unwrap_or(f64::NAN)
+                    );
+                }
+            }
         }
     }
     Ok(())
 }
+
+/// Decisions before this control step count as an episode's start in the plan breakdown.
+const EARLY_STEPS: usize = 20;
 
 fn main() -> ExitCode {
     roamflow::cli::init_logging();

@@ -15,7 +15,7 @@ mod summary;
 #[cfg(test)]
 mod tests;
 
-pub use plans::{MIN_DIRECTION_M, PlanError, PlanSummary, plan_errors};
+pub use plans::{MIN_DIRECTION_M, PlanError, PlanSummary, TURN_BIN_EDGES_DEG, plan_errors};
 pub use record::{
     EpisodeResult, GoalEstimate, LocalizationRecord, SuccessCriterion, read_episodes, spl,
 };

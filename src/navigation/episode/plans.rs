@@ -32,6 +32,10 @@ pub struct PlanError {
     /// robot to the horizon's middle waypoint, degrees (0 to 180). `None` where either
     /// moves less than [`MIN_DIRECTION_M`] (a turn in place has no direction).
     pub direction_off_deg: Option<f32>,
+    /// How far the path turned from the decision to the horizon's middle waypoint's time,
+    /// degrees (0 to 180; 0 in files written before this field existed).
+    #[serde(default)]
+    pub path_turn_deg: f32,
 }
 
 /// Displacements shorter than this (metres) have no direction for
@@ -64,6 +68,7 @@ pub fn plan_errors(plans: &[Snapshot], stride: usize, poses: &[Pose2]) -> Vec<Pl
             w.iter().zip(&path).map(|(a, b)| gap(*a, *b)).sum::<f32>() / n as f32
         };
         let middle = horizon.div_ceil(2) - 1;
+        let then = poses[plan.step + (middle + 1) * stride];
         out.push(PlanError {
             step: plan.step,
             ade_m: ade(followed),
@@ -74,6 +79,7 @@ pub fn plan_errors(plans: &[Snapshot], stride: usize, poses: &[Pose2]) -> Vec<Pl
                 .map(|c| ade(c))
                 .fold(f32::INFINITY, f32::min),
             direction_off_deg: direction_between(followed[middle], path[middle]),
+            path_turn_deg: wrap_angle(then.yaw - origin.yaw).abs().to_degrees(),
         });
     }
     out
@@ -111,7 +117,32 @@ pub struct PlanSummary {
     pub direction_off_30_share: Option<f64>,
 }
 
+/// The edges of [`PlanSummary::by_turn`]'s bins, degrees of [`PlanError::path_turn_deg`].
+pub const TURN_BIN_EDGES_DEG: [f32; 3] = [20.0, 45.0, 90.0];
+
 impl PlanSummary {
+    /// The summaries of `errors` split by how far the path turned
+    /// ([`PlanError::path_turn_deg`]) at [`TURN_BIN_EDGES_DEG`]: `(lower, upper, summary)`
+    /// per bin that has plans, the last bin open-ended (`upper` infinite).
+    pub fn by_turn<'a>(
+        errors: impl IntoIterator<Item = &'a PlanError>,
+    ) -> Vec<(f32, f32, PlanSummary)> {
+        let errors: Vec<&PlanError> = errors.into_iter().collect();
+        let mut edges = vec![0.0];
+        edges.extend(TURN_BIN_EDGES_DEG);
+        edges.push(f32::INFINITY);
+        edges
+            .windows(2)
+            .filter_map(|w| {
+                let inside = errors
+                    .iter()
+                    .copied()
+                    .filter(|e| e.path_turn_deg >= w[0] && e.path_turn_deg < w[1]);
+                Self::of(inside).map(|s| (w[0], w[1], s))
+            })
+            .collect()
+    }
+
     /// The summary of `errors`; `None` when there are none.
     pub fn of<'a>(errors: impl IntoIterator<Item = &'a PlanError>) -> Option<Self> {
         let errors: Vec<&PlanError> = errors.into_iter().collect();
@@ -182,7 +213,7 @@ mod tests {
             e.ade_m < 1e-5 && e.fde_m < 1e-5 && e.best_ade_m < 1e-5,
             "{e:?}"
         );
-        assert!(e.direction_off_deg.unwrap() < 1e-3);
+        assert!(e.direction_off_deg.unwrap() < 1e-3 && e.path_turn_deg == 0.0);
     }
 
     #[test]
@@ -228,6 +259,8 @@ mod tests {
             (e.ade_m - 0.625).abs() < 1e-5 && e.direction_off_deg.is_none(),
             "{e:?}"
         );
+        // It turned 1 rad by the middle waypoint's time (step 10).
+        assert!((e.path_turn_deg - 1f32.to_degrees()).abs() < 1e-3, "{e:?}");
     }
 
     #[test]
@@ -238,6 +271,7 @@ mod tests {
             fde_m: 2.0 * ade,
             best_ade_m: 0.5 * ade,
             direction_off_deg: direction,
+            path_turn_deg: 10.0 * ade,
         };
         let errors = [e(0.1, Some(10.0)), e(0.2, Some(40.0)), e(0.6, None)];
         let s = PlanSummary::of(&errors).unwrap();
@@ -247,5 +281,14 @@ mod tests {
         assert_eq!(s.direction_off_deg_median, Some(25.0));
         assert_eq!(s.direction_off_30_share, Some(0.5));
         assert!(PlanSummary::of(&[]).is_none());
+        // By the path's turn (1°, 2° and 6°: two in the first bin, one in the second).
+        let bins = PlanSummary::by_turn(&errors);
+        assert_eq!(bins.len(), 1, "{bins:?}");
+        assert_eq!((bins[0].0, bins[0].1, bins[0].2.plans), (0.0, 20.0, 3));
+        let turned = [e(0.1, None), e(3.0, None), e(10.0, None)];
+        let bins = PlanSummary::by_turn(&turned);
+        let counts: Vec<(f32, usize)> = bins.iter().map(|b| (b.0, b.2.plans)).collect();
+        assert_eq!(counts, [(0.0, 1), (20.0, 1), (90.0, 1)]);
+        assert!(bins[2].1.is_infinite());
     }
 }
