@@ -84,9 +84,7 @@ pub fn write_folder(
     let index = serde_json::to_vec_pretty(&index)
         .map_err(|e| Error::checkpoint(dir, format!("{FOLDER_INDEX}: {e}")))?;
     let partial = sibling(dir, "partial");
-    if partial.exists() {
-        std::fs::remove_dir_all(&partial).map_err(|e| Error::io(&partial, e))?;
-    }
+    remove_any(&partial)?;
     let write = |name: &str, bytes: &[u8]| {
         crate::atomic::write_atomic(&partial.join(name), bytes).map_err(|(p, e)| Error::io(&p, e))
     };
@@ -96,16 +94,23 @@ pub fn write_folder(
     write(FOLDER_INDEX, &index)?;
     let old = sibling(dir, "old");
     if dir.exists() {
-        if old.exists() {
-            std::fs::remove_dir_all(&old).map_err(|e| Error::io(&old, e))?;
-        }
+        remove_any(&old)?;
         std::fs::rename(dir, &old).map_err(|e| Error::io(dir, e))?;
     }
     std::fs::rename(&partial, dir).map_err(|e| Error::io(dir, e))?;
-    if old.exists() {
-        std::fs::remove_dir_all(&old).map_err(|e| Error::io(&old, e))?;
-    }
-    Ok(())
+    remove_any(&old)
+}
+
+/// Removes what stands at `path` (a folder or a file), if anything.
+fn remove_any(path: &Path) -> Result<()> {
+    let removed = if path.is_dir() {
+        std::fs::remove_dir_all(path)
+    } else if path.exists() {
+        std::fs::remove_file(path)
+    } else {
+        return Ok(());
+    };
+    removed.map_err(|e| Error::io(path, e))
 }
 
 /// `<dir>.<suffix>` beside `dir`.
@@ -314,6 +319,11 @@ mod tests {
         assert_eq!(c.sections[1], b"adam state");
         assert_eq!(resumable_in(&tmp), dir);
         // ... and the next save replaces it.
+        save();
+        assert!(dir.is_dir() && !sibling(&dir, "old").exists());
+        // A file standing where the folder goes is replaced by the folder.
+        std::fs::remove_dir_all(&dir).unwrap();
+        std::fs::write(&dir, b"not a folder").unwrap();
         save();
         assert!(dir.is_dir() && !sibling(&dir, "old").exists());
         // Part names that are not plain file names are refused, and nothing is written.
