@@ -96,6 +96,10 @@ struct Args {
     /// Override the farthest subgoal, in waypoint strides.
     #[arg(long)]
     max_goal_strides: Option<usize>,
+    /// Not in the paper: draw each frame where the expert turns more than 45° within 2 s
+    /// this many extra times per epoch (0, the default: every frame once).
+    #[arg(long)]
+    turn_repeats: Option<usize>,
     /// Label imitated goals with the strides elapsed along the demonstration, as every run
     /// before 2026-12-19 did, instead of the pose distance that every other goal gets.
     #[arg(long)]
@@ -129,6 +133,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     config.evaluator_only |= args.evaluator_only;
     if let Some(p) = args.final_goal_prob {
         config.samples.final_goal_prob = p;
+    }
+    if let Some(k) = args.turn_repeats {
+        config.samples.turn_repeats = k;
     }
     if let Some(k) = args.max_goal_strides {
         config.samples.max_goal_strides = k;
@@ -207,6 +214,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         if args.goal_pose_weight.is_some()
             || args.final_goal_prob.is_some()
             || args.max_goal_strides.is_some()
+            || args.turn_repeats.is_some()
             || args.temporal_distance_label
             || args.init.is_some()
             || args.method.is_some()

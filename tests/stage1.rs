@@ -908,3 +908,53 @@ fn nomad_runs_on_rgb_only_and_older_checkpoints_keep_their_depth_backbone() {
     .unwrap();
     assert!(shipped.config.encoder.depth && shipped.encoder.depth.is_some());
 }
+
+#[test]
+fn turn_repeats_draw_the_turning_frames_more_often_and_only_them() {
+    use roamflow::stage1::samples::{
+        SampleConfig, TURN_LOOKAHEAD_STRIDES, sample_indices, training_indices,
+    };
+    let (_turn, _tmp, train, device) = tiny_run("turn-repeats", 2);
+    let stride = 5;
+    let off = SampleConfig::default();
+    assert_eq!(
+        training_indices(&train, &off, stride),
+        sample_indices(&train)
+    );
+    let on = SampleConfig {
+        turn_repeats: 2,
+        ..SampleConfig::default()
+    };
+    let drawn = training_indices(&train, &on, stride);
+    let mut turning = 0;
+    for index in sample_indices(&train) {
+        let poses = &train.trajectories[index.trajectory].poses;
+        let later = poses[(index.frame + stride * TURN_LOOKAHEAD_STRIDES).min(poses.len() - 1)];
+        let turn = roamflow_world::wrap_angle(later.yaw - poses[index.frame].yaw)
+            .abs()
+            .to_degrees();
+        let copies = drawn.iter().filter(|&&d| d == index).count();
+        assert_eq!(
+            copies,
+            if turn > 45.0 { 3 } else { 1 },
+            "{index:?} turns {turn}°"
+        );
+        turning += usize::from(turn > 45.0);
+    }
+    // The expert turns in place at the start of its episodes: some frames turn.
+    assert!(turning > 0);
+    assert_eq!(drawn.len(), sample_indices(&train).len() + 2 * turning);
+    // The trainer's epoch is the repeated set.
+    let config = Stage1Config {
+        samples: on,
+        ..Stage1Config::tiny()
+    };
+    let trainer = Stage1Trainer::new(config.clone(), &train, None, &device).unwrap();
+    assert_eq!(trainer.steps_per_epoch(), drawn.len() / config.batch_size);
+    // A bad threshold is refused.
+    let bad = SampleConfig {
+        turn_threshold_deg: 200.0,
+        ..SampleConfig::default()
+    };
+    assert!(bad.validate().is_err());
+}

@@ -77,7 +77,21 @@ pub struct SampleConfig {
     pub goal_pose_range_m: f32,
     /// Photometric and depth augmentation.
     pub augment: Augmentation,
+    /// Not in the paper (off by default): each training frame where the expert turns more
+    /// than [`Self::turn_threshold_deg`] within [`TURN_LOOKAHEAD_STRIDES`] strides is drawn
+    /// this many extra times per epoch. Hard turns are where the plans go wrong in closed
+    /// loop (`docs/results.md`, "shadow runs") and a minority of the frames. Default 0:
+    /// every frame once.
+    pub turn_repeats: usize,
+    /// The turn that makes a frame a turning one for [`Self::turn_repeats`], degrees.
+    /// Default 45.
+    pub turn_threshold_deg: f32,
 }
+
+/// How far ahead (in waypoint strides) a frame's turn is measured for
+/// [`SampleConfig::turn_repeats`]: the horizon's middle waypoint, as the plans' turn
+/// table does.
+pub const TURN_LOOKAHEAD_STRIDES: usize = 4;
 
 impl Default for SampleConfig {
     fn default() -> Self {
@@ -92,6 +106,8 @@ impl Default for SampleConfig {
             other_scene_goal_prob: 0.1,
             goal_pose_range_m: 5.0,
             augment: Augmentation::default(),
+            turn_repeats: 0,
+            turn_threshold_deg: 45.0,
         }
     }
 }
@@ -151,6 +167,8 @@ impl SampleConfig {
             other_scene_goal_prob: 0.1,
             goal_pose_range_m: 5.0,
             augment: Augmentation::default(),
+            turn_repeats: 0,
+            turn_threshold_deg: 45.0,
         }
     }
 
@@ -177,6 +195,14 @@ impl SampleConfig {
             return Err(Error::config(
                 "samples.nearby_radius_m / turn_per_stride / goal_pose_range_m",
                 "must be positive",
+            ));
+        }
+        if !(self.turn_threshold_deg.is_finite()
+            && (0.0..=180.0).contains(&self.turn_threshold_deg))
+        {
+            return Err(Error::config(
+                "samples.turn_threshold_deg",
+                "must be an angle in [0, 180] degrees",
             ));
         }
         if self.max_goal_strides == 0 {
@@ -215,6 +241,31 @@ pub fn sample_indices(dataset: &Dataset) -> Vec<SampleIndex> {
             })
         })
         .collect()
+}
+
+/// The training samples of a dataset: every usable frame ([`sample_indices`]), each
+/// turning one ([`SampleConfig::turn_repeats`]) repeated, in dataset order.
+/// `stride` is the control steps between waypoints.
+pub fn training_indices(
+    dataset: &Dataset,
+    samples: &SampleConfig,
+    stride: usize,
+) -> Vec<SampleIndex> {
+    let all = sample_indices(dataset);
+    if samples.turn_repeats == 0 {
+        return all;
+    }
+    let threshold = samples.turn_threshold_deg.to_radians();
+    let ahead = stride * TURN_LOOKAHEAD_STRIDES;
+    let mut out = Vec::with_capacity(all.len());
+    for index in all {
+        let poses = &dataset.trajectories[index.trajectory].poses;
+        let later = poses[(index.frame + ahead).min(poses.len() - 1)];
+        let turning = wrap_angle(later.yaw - poses[index.frame].yaw).abs() > threshold;
+        let copies = if turning { 1 + samples.turn_repeats } else { 1 };
+        out.extend(std::iter::repeat_n(index, copies));
+    }
+    out
 }
 
 /// What the goal of a sample is, and so which losses it trains.

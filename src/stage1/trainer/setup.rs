@@ -21,7 +21,7 @@ use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::policy::{RoamFlowPolicy, read_policy_checkpoint};
 use crate::stage1::config::Stage1Config;
-use crate::stage1::samples::{Sample, SampleIndex, sample_indices};
+use crate::stage1::samples::{Sample, SampleIndex, training_indices};
 
 /// Trains a [`RoamFlowPolicy`] on expert demonstrations (see the [module docs](super)).
 pub struct Stage1Trainer<'a> {
@@ -136,7 +136,12 @@ impl<'a> Stage1Trainer<'a> {
                 "training state and policy configuration disagree",
             ));
         }
-        let n = sample_indices(train).len();
+        let n = training_indices(
+            train,
+            &state.stage1.samples,
+            state.stage1.policy.actions.waypoint_stride,
+        )
+        .len();
         if n != state.train_samples {
             return Err(Error::checkpoint(
                 path,
@@ -193,7 +198,11 @@ impl<'a> Stage1Trainer<'a> {
                 ));
             }
         }
-        let indices = sample_indices(train);
+        let indices = training_indices(
+            train,
+            &config.samples,
+            config.policy.actions.waypoint_stride,
+        );
         if indices.len() < config.batch_size {
             return Err(Error::config(
                 "batch_size",
