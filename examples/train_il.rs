@@ -221,8 +221,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
-                 --init, --method, --goal-pose-weight, --final-goal-prob, --max-goal-strides \
-                 and --temporal-distance-label are ignored"
+                 --init, --method, --goal-pose-weight, --final-goal-prob, --max-goal-strides, \
+                 --turn-repeats and --temporal-distance-label are ignored"
             );
         }
         let mut t = Stage1Trainer::resume(&path, &train, val.as_ref(), &device)?;

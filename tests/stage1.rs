@@ -957,4 +957,9 @@ fn turn_repeats_draw_the_turning_frames_more_often_and_only_them() {
         ..SampleConfig::default()
     };
     assert!(bad.validate().is_err());
+    let too_many = SampleConfig {
+        turn_repeats: usize::MAX,
+        ..SampleConfig::default()
+    };
+    assert!(too_many.validate().is_err());
 }

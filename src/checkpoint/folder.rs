@@ -114,11 +114,13 @@ fn remove_any(path: &Path) -> Result<()> {
 }
 
 /// `<dir>.<suffix>` beside `dir`.
+/// Built from the last component, so that `RUN/checkpoint/` (a trailing slash) names
+/// `RUN/checkpoint.old`, not a folder inside the checkpoint.
 fn sibling(dir: &Path, suffix: &str) -> PathBuf {
-    let mut name = dir.as_os_str().to_owned();
+    let mut name = dir.file_name().map(|n| n.to_owned()).unwrap_or_default();
     name.push(".");
     name.push(suffix);
-    PathBuf::from(name)
+    dir.with_file_name(name)
 }
 
 /// The checkpoint folder `path` names: `path` itself if it is a folder, or the `.old` copy
@@ -321,6 +323,12 @@ mod tests {
         // ... and the next save replaces it.
         save();
         assert!(dir.is_dir() && !sibling(&dir, "old").exists());
+        // A trailing slash names the same folder and the same siblings.
+        let slashed = PathBuf::from(format!("{}/", dir.display()));
+        assert_eq!(sibling(&slashed, "old"), sibling(&dir, "old"));
+        write_folder(&slashed, r#"{"step":2}"#, "{}", pack_of(&[1.0]), &[]).unwrap();
+        assert_eq!(super::super::read(&dir).unwrap().header, r#"{"step":2}"#);
+        assert!(!dir.join(".partial").exists() && !sibling(&dir, "partial").exists());
         // A file standing where the folder goes is replaced by the folder.
         std::fs::remove_dir_all(&dir).unwrap();
         std::fs::write(&dir, b"not a folder").unwrap();

@@ -93,6 +93,10 @@ pub struct SampleConfig {
 /// table does.
 pub const TURN_LOOKAHEAD_STRIDES: usize = 4;
 
+/// The largest [`SampleConfig::turn_repeats`] taken (each repeat is a copy of an index in
+/// memory).
+pub const MAX_TURN_REPEATS: usize = 100;
+
 impl Default for SampleConfig {
     fn default() -> Self {
         Self {
@@ -197,6 +201,12 @@ impl SampleConfig {
                 "must be positive",
             ));
         }
+        if self.turn_repeats > MAX_TURN_REPEATS {
+            return Err(Error::config(
+                "samples.turn_repeats",
+                format!("at most {MAX_TURN_REPEATS}, got {}", self.turn_repeats),
+            ));
+        }
         if !(self.turn_threshold_deg.is_finite()
             && (0.0..=180.0).contains(&self.turn_threshold_deg))
         {
@@ -244,8 +254,11 @@ pub fn sample_indices(dataset: &Dataset) -> Vec<SampleIndex> {
 }
 
 /// The training samples of a dataset: every usable frame ([`sample_indices`]), each
-/// turning one ([`SampleConfig::turn_repeats`]) repeated, in dataset order.
-/// `stride` is the control steps between waypoints.
+/// turning one ([`SampleConfig::turn_repeats`]: the net heading change from the frame to
+/// [`TURN_LOOKAHEAD_STRIDES`] strides later, as the plans' turn table measures it)
+/// repeated, in dataset order. `stride` is the control steps between waypoints. A
+/// trajectory with fewer poses than frames counts as not turning (the sampler rejects it
+/// with an error).
 pub fn training_indices(
     dataset: &Dataset,
     samples: &SampleConfig,
@@ -260,9 +273,16 @@ pub fn training_indices(
     let mut out = Vec::with_capacity(all.len());
     for index in all {
         let poses = &dataset.trajectories[index.trajectory].poses;
-        let later = poses[(index.frame + ahead).min(poses.len() - 1)];
-        let turning = wrap_angle(later.yaw - poses[index.frame].yaw).abs() > threshold;
-        let copies = if turning { 1 + samples.turn_repeats } else { 1 };
+        let later = poses.get(index.frame + ahead).or(poses.last());
+        let turning = match (poses.get(index.frame), later) {
+            (Some(now), Some(later)) => wrap_angle(later.yaw - now.yaw).abs() > threshold,
+            _ => false,
+        };
+        let copies = if turning {
+            samples.turn_repeats.saturating_add(1)
+        } else {
+            1
+        };
         out.extend(std::iter::repeat_n(index, copies));
     }
     out
