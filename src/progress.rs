@@ -9,8 +9,8 @@
 //! ```
 //!
 //! The bar draws on stderr and only on a terminal (indicatif's default), so a job whose
-//! output goes to a log file writes no bar into it; the trainers print a log line now and
-//! then instead.
+//! output goes to a log file writes no bar into it (the Stage I trainer prints a log line
+//! now and then instead; Stage II's `rl.csv` gets a row per iteration).
 
 use indicatif::{ProgressBar, ProgressStyle};
 

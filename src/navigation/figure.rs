@@ -33,7 +33,8 @@ pub(crate) fn draw_episode(
             top.draw_path(&[pa.position(), pb.position()], EDGE, 1.5);
         }
     }
-    for snapshot in &log.snapshots {
+    // Every 8th decision (4 s apart at 2 Hz), at most 64: enough to read, not a smear.
+    for snapshot in log.plans.iter().step_by(8).take(64) {
         let Some(&pose) = poses.get(snapshot.step) else {
             continue;
         };

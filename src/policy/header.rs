@@ -69,9 +69,7 @@ impl PolicyHeader {
         };
         serde_json::to_string(&header).map_err(|e| Error::checkpoint(path, e.to_string()))
     }
-}
 
-impl PolicyHeader {
     /// The JSON header of a weights-only policy file of `config` at `stage` (what
     /// [`RoamFlowPolicy::save_stage`] writes, and a checkpoint folder's model file holds);
     /// `path` names the file in errors.

@@ -79,8 +79,8 @@ pub enum Command {
     Stop,
 }
 
-/// A decision as the figures show it: at which step, the candidates (robot frame) and the
-/// index of the chosen one.
+/// One decision: at which step, the candidates (robot frame, metres) and the index of the
+/// chosen one.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Snapshot {
     /// Control step of the decision.
@@ -103,11 +103,9 @@ pub struct AgentLog {
     pub goal_estimates: Vec<(usize, f32)>,
     /// Turns in place looking for the goal (a heuristic, not in the paper).
     pub look_arounds: usize,
-    /// Some decisions with their candidates, for the figures.
-    pub snapshots: Vec<Snapshot>,
     /// Every decision that ended in a trajectory to follow, with its candidates and the
     /// followed one: the benchmark scores them against the path the robot then drove
-    /// ([`PlanError`](crate::navigation::PlanError)).
+    /// ([`PlanError`](crate::navigation::PlanError)), and the figures draw some of them.
     pub plans: Vec<Snapshot>,
     /// Control steps between consecutive waypoints of [`Self::plans`] (the policy's
     /// [`ActionSpace::waypoint_stride`](crate::actions::ActionSpace::waypoint_stride); 0

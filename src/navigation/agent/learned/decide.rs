@@ -123,16 +123,12 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     .index
             }
         };
-        let snapshot = Snapshot {
+        let waypoints = action.candidates[chosen].clone();
+        state.log.plans.push(Snapshot {
             step,
             candidates: action.candidates,
             chosen,
-        };
-        if state.log.snapshots.len() < 64 && (step / c.replan_every).is_multiple_of(8) {
-            state.log.snapshots.push(snapshot.clone());
-        }
-        let waypoints = snapshot.candidates[chosen].clone();
-        state.log.plans.push(snapshot);
+        });
         Ok(Decision::Follow(waypoints))
     }
 }
