@@ -6,9 +6,10 @@
 //! cargo bench --bench stage1_step
 //! ```
 //!
-//! Three functions: the step as training runs it, the same step on burn's own ops for the
-//! layers `roamflow_encoder::training_ops` replaces (the reference path), and the
-//! observation encoder's forward and backward alone (its share of the step).
+//! Four functions: the step as training runs it (the batch cut into two shards, a thread
+//! each), the same step on one thread, the one-thread step on burn's own ops for the layers
+//! `roamflow_encoder::training_ops` replaces (the reference path), and the observation
+//! encoder's forward and backward alone (its share of the step).
 //!
 //! The data are a small collection made in a temporary folder at start-up (24 episodes).
 
@@ -39,25 +40,39 @@ fn stage1_step(c: &mut Criterion) {
     // The shipped checkpoint and its last run's settings (checkpoints/README.md): the
     // depth-scan evaluator, the goal pose head, nearer goals.
     let device = Device::flex().autodiff();
-    let policy = RoamFlowPolicy::load("checkpoints/roamflow-small-il.rfp", &device.clone().inner())
-        .expect("the shipped checkpoint");
+    // Loaded once per trainer: clones of a module share its BatchNorm running state.
+    let load = || {
+        RoamFlowPolicy::load("checkpoints/roamflow-small-il.rfp", &device.clone().inner())
+            .expect("the shipped checkpoint")
+    };
+    let policy = load();
     let mut config = Stage1Config::small();
     config.policy = policy.config.clone();
     config.goal_pose_weight = 1.0;
     config.samples.final_goal_prob = 0.1;
     config.samples.max_goal_strides = 12;
     config.epochs = 1_000;
+    assert_eq!(config.shards, 2, "the default the bench is named for");
+    let one_shard = Stage1Config {
+        shards: 1,
+        ..config.clone()
+    };
     let mut trainer =
         Stage1Trainer::from_policy(config, policy, &data, None, &device).expect("a trainer");
+    let mut single =
+        Stage1Trainer::from_policy(one_shard, load(), &data, None, &device).expect("a trainer");
     let mut group = c.benchmark_group("stage1");
     group.sample_size(10);
     group.bench_function("small_step_batch32_64px", |b| {
         b.iter(|| trainer.step().expect("a step"))
     });
-    // The same step with burn's own depthwise convolution and BatchNorm + SiLU in place of
-    // the encoder's training kernels (`roamflow_encoder::training_ops`), side by side.
+    group.bench_function("small_step_batch32_64px_one_shard", |b| {
+        b.iter(|| single.step().expect("a step"))
+    });
+    // The one-thread step with burn's own depthwise convolution and BatchNorm + SiLU in
+    // place of the encoder's training kernels (`roamflow_encoder::training_ops`).
     group.bench_function("small_step_batch32_64px_burn_ops", |b| {
-        b.iter(|| roamflow_encoder::training_ops::with_burn_ops(|| trainer.step().expect("a step")))
+        b.iter(|| roamflow_encoder::training_ops::with_burn_ops(|| single.step().expect("a step")))
     });
     // The observation encoder alone (three backbones and the Transformer, forward and
     // backward at the same batch and size, no optimizer): its share of the step.

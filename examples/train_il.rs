@@ -104,6 +104,10 @@ struct Args {
     /// before 2026-12-19 did, instead of the pose distance that every other goal gets.
     #[arg(long)]
     temporal_distance_label: bool,
+    /// Cut each batch into this many shards, a thread each (1 or 2; default 2, or the
+    /// configuration file's). A run's curve depends on it.
+    #[arg(long)]
+    shards: Option<usize>,
     /// The generator to train on the policy's network: `roamflow` (MeanFlow, the
     /// default), `nomad` (DDPM) or `flownav` (flow matching), each with its paper's
     /// settings. With `--init` it must be the checkpoint's own.
@@ -136,6 +140,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(k) = args.turn_repeats {
         config.samples.turn_repeats = k;
+    }
+    if let Some(k) = args.shards {
+        config.shards = k;
     }
     if let Some(k) = args.max_goal_strides {
         config.samples.max_goal_strides = k;
@@ -215,6 +222,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             || args.final_goal_prob.is_some()
             || args.max_goal_strides.is_some()
             || args.turn_repeats.is_some()
+            || args.shards.is_some()
             || args.temporal_distance_label
             || args.init.is_some()
             || args.method.is_some()
@@ -222,7 +230,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
                  --init, --method, --goal-pose-weight, --final-goal-prob, --max-goal-strides, \
-                 --turn-repeats and --temporal-distance-label are ignored"
+                 --turn-repeats, --shards and --temporal-distance-label are ignored"
             );
         }
         let mut t = Stage1Trainer::resume(&path, &train, val.as_ref(), &device)?;

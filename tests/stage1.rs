@@ -963,3 +963,123 @@ fn turn_repeats_draw_the_turning_frames_more_often_and_only_them() {
     };
     assert!(too_many.validate().is_err());
 }
+
+/// The largest difference between two policies' actions (candidates and scores) on one
+/// frame with the same noise.
+fn action_difference(a: &RoamFlowPolicy, b: &RoamFlowPolicy, data: &Dataset) -> f32 {
+    let (obs, goal) = frame_and_goal(data, 1, 5);
+    let act = |p: &RoamFlowPolicy| {
+        p.clone()
+            .valid()
+            .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(3))
+            .unwrap()
+    };
+    let (a, b) = (act(a), act(b));
+    a.candidates
+        .iter()
+        .flatten()
+        .flatten()
+        .zip(b.candidates.iter().flatten().flatten())
+        .map(|(x, y)| (x - y).abs())
+        .chain(a.scores.iter().zip(&b.scores).map(|(x, y)| (x - y).abs()))
+        .fold(0.0f32, f32::max)
+}
+
+/// Two shards on two threads: the same seed gives the same weights bit for bit (BatchNorm's
+/// running averages, dropout and stochastic depth included), and the shards' losses add up
+/// to the whole batch's where nothing random enters them.
+#[test]
+fn two_shard_steps_are_reproducible_and_add_up_to_the_whole_batch() {
+    let (_turn, _tmp, train, device) = tiny_run("shards", 2);
+    // BatchNorm, dropout and stochastic depth on, so that every shared state is exercised.
+    let mut config = Stage1Config {
+        max_steps: Some(5),
+        shards: 2,
+        ..Stage1Config::tiny()
+    };
+    config.policy.encoder.dropout = 0.1;
+    config.policy.encoder.stochastic_depth = 0.2;
+    let run = |config: &Stage1Config| {
+        let mut trainer = Stage1Trainer::new(config.clone(), &train, None, &device).unwrap();
+        let records = (0..5).map(|_| trainer.step().unwrap()).collect::<Vec<_>>();
+        (trainer.into_policy(), records)
+    };
+    let (a, ra) = run(&config);
+    let (b, rb) = run(&config);
+    let diff = action_difference(&a, &b, &train);
+    assert_eq!(
+        diff, 0.0,
+        "two runs of the same two-shard config differ by {diff}"
+    );
+    for (x, y) in ra.iter().zip(&rb) {
+        assert!(
+            (x.loss - y.loss).abs() <= 1e-6 * x.loss.abs().max(1.0),
+            "{x:?} vs {y:?}"
+        );
+    }
+    // One shard is another run (other noise streams, BatchNorm by shard).
+    let (c, _) = run(&Stage1Config {
+        shards: 1,
+        ..config.clone()
+    });
+    assert!(action_difference(&a, &c, &train) > 1e-4);
+
+    // Without BatchNorm and dropout a sample's distance prediction does not depend on the
+    // rest of its batch, so the distance loss of the first step (before any update) is the
+    // same whether the batch is cut or not.
+    let mut deterministic = Stage1Config {
+        max_steps: Some(1),
+        ..Stage1Config::tiny()
+    };
+    deterministic.policy.encoder.norm = roamflow_encoder::NormKind::Group;
+    let first = |shards: usize| {
+        let config = Stage1Config {
+            shards,
+            ..deterministic.clone()
+        };
+        let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
+        trainer.step().unwrap()
+    };
+    let (one, two) = (first(1), first(2));
+    assert!(one.distance_loss > 0.0);
+    assert!(
+        (one.distance_loss - two.distance_loss).abs() <= 1e-5 * one.distance_loss,
+        "distance loss {} whole, {} summed over two shards",
+        one.distance_loss,
+        two.distance_loss
+    );
+}
+
+#[test]
+fn shard_counts_are_checked_and_older_configurations_read_as_one_shard() {
+    let bad = |config: Stage1Config| {
+        let err = config.validate().unwrap_err().to_string();
+        assert!(
+            err.contains("shards") || err.contains("batch_size"),
+            "{err}"
+        );
+        err
+    };
+    for shards in [0, 3] {
+        let err = bad(Stage1Config {
+            shards,
+            ..Stage1Config::tiny()
+        });
+        assert!(err.contains("shards"), "{err}");
+    }
+    let err = bad(Stage1Config {
+        shards: 2,
+        batch_size: 3,
+        ..Stage1Config::tiny()
+    });
+    assert!(
+        err.contains("batch_size") && err.contains("per shard"),
+        "{err}"
+    );
+    assert_eq!(Stage1Config::small().shards, 2);
+
+    let mut json = serde_json::to_value(Stage1Config::small()).unwrap();
+    json.as_object_mut().unwrap().remove("shards").unwrap();
+    let old: Stage1Config = serde_json::from_value(json).unwrap();
+    assert_eq!(old.shards, 1);
+}

@@ -5,6 +5,7 @@ use roamflow_meanflow::MeanFlowConfig;
 use serde::{Deserialize, Serialize};
 
 use super::samples::SampleConfig;
+use super::trainer::shards::MAX_SHARDS;
 use crate::error::{Error, Result};
 use crate::policy::{PolicyConfig, named_scale};
 
@@ -77,6 +78,19 @@ pub struct Stage1Config {
     pub evaluator_only: bool,
     /// Seed of every random choice of the run (order, goals, noise, times, augmentation).
     pub seed: u64,
+    /// The batch is cut into this many shards, each run forward and backward on its own
+    /// thread, their gradients summed before the optimizer step ([`shards`]): 1 or 2.
+    /// Default 2 (both cores of a two-core machine; a fixed number, not the machine's, so
+    /// that the same seed gives the same run everywhere). Configurations written before the
+    /// field existed (2026-12-22) read as 1, the way they ran.
+    ///
+    /// [`shards`]: super::trainer::shards
+    #[serde(default = "one_shard")]
+    pub shards: usize,
+}
+
+fn one_shard() -> usize {
+    1
 }
 
 impl Default for Stage1Config {
@@ -114,6 +128,7 @@ impl Stage1Config {
             robot_radius: 0.18,
             evaluator_only: false,
             seed: 0,
+            shards: 2,
         }
     }
 
@@ -173,10 +188,25 @@ impl Stage1Config {
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return Err(Error::config("learning_rate", "must be positive"));
         }
-        if self.batch_size < 2 {
+        if !(1..=MAX_SHARDS).contains(&self.shards) {
+            return Err(Error::config(
+                "shards",
+                format!(
+                    "must be 1 to {MAX_SHARDS}, got {} (with more, BatchNorm's running \
+                     averages would depend on the order burn sums them in)",
+                    self.shards
+                ),
+            ));
+        }
+        if self.batch_size < 2 * self.shards {
             return Err(Error::config(
                 "batch_size",
-                "must be >= 2 (BatchNorm needs batch statistics)",
+                format!(
+                    "must be >= 2 per shard, {} for {} shards (BatchNorm needs batch \
+                     statistics)",
+                    2 * self.shards,
+                    self.shards
+                ),
             ));
         }
         if self.epochs == 0 || self.train_candidates < 2 || self.eval_candidates == 0 {

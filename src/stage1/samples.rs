@@ -513,6 +513,15 @@ pub struct BatchImages {
 }
 
 impl BatchImages {
+    /// The images of the samples in `range` (a shard of the batch).
+    pub fn range(&self, range: std::ops::Range<usize>) -> BatchImages {
+        BatchImages {
+            rgb: self.rgb[range.clone()].to_vec(),
+            depth: self.depth[range.clone()].to_vec(),
+            goal: self.goal[range].to_vec(),
+        }
+    }
+
     /// The observations and goals as the policy takes them.
     pub fn views(&self) -> (Vec<Observation<'_>>, Vec<&[u8]>) {
         let observations = self

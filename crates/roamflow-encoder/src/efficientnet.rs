@@ -26,7 +26,9 @@ use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, GroupNorm, GroupNormConfig, PaddingConfig2d};
 use burn::tensor::activation::{sigmoid, silu};
-use burn::tensor::{Device, Distribution, Tensor};
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EncoderError, Result, shape_err};
@@ -460,7 +462,9 @@ impl MbConv {
         }
     }
 
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+    /// With `drop_rng`, the stochastic depth mask is drawn from it on the host instead of
+    /// from the device's generator.
+    fn forward(&self, x: Tensor<4>, drop_rng: Option<&mut ChaCha8Rng>) -> Tensor<4> {
         let mut y = match &self.expand {
             Some(e) => e.forward(x.clone()),
             None => x.clone(),
@@ -474,8 +478,17 @@ impl MbConv {
         if self.drop_prob > 0.0 && x.device().is_autodiff() {
             let keep = 1.0 - self.drop_prob;
             let b = y.dims()[0];
-            let mask =
-                Tensor::<4>::random([b, 1, 1, 1], Distribution::Bernoulli(keep), &y.device());
+            let mask = match drop_rng {
+                Some(rng) => {
+                    let kept: Vec<f32> = (0..b)
+                        .map(|_| f32::from(u8::from(rng.random_bool(keep))))
+                        .collect();
+                    Tensor::<4>::from_data(TensorData::new(kept, [b, 1, 1, 1]), &y.device())
+                }
+                None => {
+                    Tensor::<4>::random([b, 1, 1, 1], Distribution::Bernoulli(keep), &y.device())
+                }
+            };
             y = y * mask.div_scalar(keep);
         }
         y + x
@@ -568,10 +581,20 @@ impl EfficientNet {
     }
 
     pub(crate) fn forward_unchecked(&self, x: Tensor<4>) -> Tensor<2> {
+        self.forward_drop_seeded(x, None)
+    }
+
+    /// [`forward`](Self::forward) unchecked, the stochastic depth masks (in training)
+    /// drawn from `drop_rng` when given.
+    pub(crate) fn forward_drop_seeded(
+        &self,
+        x: Tensor<4>,
+        mut drop_rng: Option<&mut ChaCha8Rng>,
+    ) -> Tensor<2> {
         let mut x = self.stem.forward(x);
         for stage in &self.stages {
             for block in &stage.blocks {
-                x = block.forward(x);
+                x = block.forward(x, drop_rng.as_deref_mut());
             }
         }
         let x = self.head.forward(x);

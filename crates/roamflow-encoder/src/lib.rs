@@ -87,6 +87,6 @@ pub use error::{EncoderError, Result};
 pub use folded::FoldedEfficientNet;
 pub use fusion::{
     DistanceHead, EncoderConfig, EncoderInput, EncoderOutput, EncoderParams, FoldedBackbones,
-    Frame, GoalPoseHead, InferenceEncoder, ObservationEncoder,
+    Frame, FusionTokens, GoalPoseHead, InferenceEncoder, ObservationEncoder,
 };
 pub use torchvision::{LoadReport, StemAdaptation, load_torchvision, torchvision_keys};

@@ -307,3 +307,42 @@ fn goal_pose_head_is_optional_and_added_without_touching_other_weights() {
     // A context of the wrong width is an error.
     assert!(with.goal_pose(Tensor::<2>::zeros([2, 5], &device)).is_err());
 }
+
+/// `tokens` then `fuse` is `forward`, and in training a `drop_path_seed` makes the
+/// backbones' stochastic depth a function of the seed alone (not of the device's
+/// generator), while the default keeps drawing from the device's.
+#[test]
+fn tokens_then_fuse_is_forward_and_drop_path_seeds_fix_stochastic_depth() {
+    let device = Device::flex().autodiff();
+    // Full depth: the tiny encoder's one block per stage has no residual to drop.
+    let config = EncoderConfig {
+        depth_mult: 1.0,
+        stochastic_depth: 0.5,
+        dropout: 0.0,
+        ..EncoderConfig::tiny()
+    };
+    let enc = config.init(&device).unwrap();
+    let mut input = random_input(&config, 4, 3, &device);
+    device.seed(11);
+    let whole = values(enc.forward(&input).unwrap().context);
+    device.seed(11);
+    let split = values(enc.fuse(enc.tokens(&input).unwrap()).context);
+    assert_eq!(whole, split);
+
+    // The device's generator decides the default masks: reseeding changes them.
+    device.seed(12);
+    let other = values(enc.forward(&input).unwrap().context);
+    assert_ne!(
+        whole, other,
+        "stochastic depth 0.5 on a tiny batch draws no new mask"
+    );
+
+    let seeded = |seed: u64, device_seed: u64, input: &mut EncoderInput| {
+        input.drop_path_seed = Some(seed);
+        device.seed(device_seed);
+        values(enc.forward(input).unwrap().context)
+    };
+    let a = seeded(5, 1, &mut input);
+    assert_eq!(a, seeded(5, 2, &mut input), "the device's seed leaked in");
+    assert_ne!(a, seeded(6, 1, &mut input));
+}

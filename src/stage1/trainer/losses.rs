@@ -5,15 +5,16 @@ use burn::module::Module;
 use burn::tensor::{Int, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use roamflow_baselines::Generator;
+use roamflow_baselines::{AnyGenerator, Generator};
 use roamflow_evaluator::{navdp_labels, rotate_about_start, target_scores};
 use roamflow_meanflow::Objective;
 use roamflow_world::DistanceField;
 
-use super::setup::Stage1Trainer;
+use super::shards::{BatchShare, EncoderTurn, share};
 use crate::dataset::Dataset;
 use crate::error::Result;
 use crate::policy::{GeneratorMethod, NavDpConfig, RoamFlowPolicy, to_vec};
+use crate::stage1::config::Stage1Config;
 use crate::stage1::metrics::RobotFrameClearance;
 use crate::stage1::samples::{BatchImages, Sample};
 
@@ -41,7 +42,18 @@ pub(super) struct Losses {
     pub(super) target_mean: f64,
 }
 
-impl<'a> Stage1Trainer<'a> {
+/// What the losses of a batch need from the trainer (borrowed by every shard's thread).
+#[derive(Clone, Copy)]
+pub(super) struct LossContext<'c> {
+    pub(super) config: &'c Stage1Config,
+    pub(super) objective: &'c AnyGenerator,
+}
+
+impl LossContext<'_> {
+    /// The losses of `samples`, each term a mean over its samples scaled by `share` (the
+    /// samples' part of the whole batch's; all ones for a whole batch). `turn` orders the
+    /// encoder pass among concurrent shards.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn losses(
         &self,
         policy: &RoamFlowPolicy,
@@ -50,8 +62,11 @@ impl<'a> Stage1Trainer<'a> {
         samples: &[Sample],
         images: &BatchImages,
         rng: &mut ChaCha8Rng,
+        share_of: &BatchShare,
+        turn: Option<&EncoderTurn>,
     ) -> Result<Losses> {
         let device = policy.device();
+        let fractions = share_of.fractions(samples);
         let b = samples.len();
         let t = self.config.policy.actions.horizon;
         let (observations, goals) = images.views();
@@ -68,8 +83,20 @@ impl<'a> Stage1Trainer<'a> {
                 context
             }
         } else {
-            let input = policy.encoder_input(&observations, &goals, &device)?;
-            policy.encoder.forward(&input)?.context
+            let mut input = policy.encoder_input(&observations, &goals, &device)?;
+            match turn {
+                None => policy.encoder.forward(&input)?.context,
+                Some(turn) => {
+                    // The backbones' stochastic depth from the shard's own seed, the
+                    // Transformer's dropout from the device's generator in turn.
+                    input.drop_path_seed = Some(turn.drop_path_seed);
+                    let tokens = policy.encoder.tokens(&input)?;
+                    turn.begin(&device);
+                    let context = policy.encoder.fuse(tokens).context;
+                    turn.end();
+                    context
+                }
+            }
         };
 
         // Imitation only where the expert's waypoints lead to the goal.
@@ -174,14 +201,23 @@ impl<'a> Stage1Trainer<'a> {
             }
         };
 
+        // Each term is a mean over its own samples; scaled by the shard's part of the
+        // batch, the shards' sums are the whole batch's means.
+        let distance = share(distance, fractions.samples);
+        let goal_pose = share(goal_pose, fractions.posed);
+        let evaluator_mse = share(evaluator.mse, fractions.samples);
+        let evaluator_ranking = share(evaluator.ranking, fractions.samples);
+        let meanflow = meanflow.map(|m| roamflow_meanflow::MeanFlowLoss {
+            loss: share(m.loss, fractions.imitated),
+            mse: share(m.mse, fractions.imitated),
+            ..m
+        });
         let mut total = distance.clone().mul_scalar(self.config.distance_weight)
             + goal_pose.clone().mul_scalar(self.config.goal_pose_weight)
-            + evaluator
-                .mse
+            + evaluator_mse
                 .clone()
                 .mul_scalar(self.config.evaluator_weight)
-            + evaluator
-                .ranking
+            + evaluator_ranking
                 .clone()
                 .mul_scalar(self.config.evaluator_ranking_weight);
         if let Some(m) = &meanflow {
@@ -191,10 +227,10 @@ impl<'a> Stage1Trainer<'a> {
             total,
             meanflow,
             distance,
-            evaluator: evaluator.mse,
-            evaluator_ranking: evaluator.ranking,
+            evaluator: evaluator_mse,
+            evaluator_ranking,
             goal_pose,
-            target_mean,
+            target_mean: target_mean * fractions.samples as f64,
         })
     }
 }

@@ -13,6 +13,10 @@
 //!    rank, the representation is shaped by imitation);
 //! 5. one AdamW step on the weighted sum.
 //!
+//! Steps 1–4 and the backward pass run on [`Stage1Config::shards`](super::Stage1Config::shards)
+//! threads, each on its part of the batch with its own autodiff graph; the gradients are
+//! summed before the optimizer step (see [`shards`]).
+//!
 //! With [`Stage1Config::evaluator_only`](super::Stage1Config::evaluator_only) only step 4
 //! runs, on the frozen encoder and generator in inference mode.
 //!
@@ -26,6 +30,7 @@ mod data;
 mod losses;
 mod records;
 mod setup;
+pub mod shards;
 mod step;
 
 pub use curves::write_curves;

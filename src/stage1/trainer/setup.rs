@@ -42,6 +42,8 @@ pub struct Stage1Trainer<'a> {
     pub(super) step: usize,
     pub(super) history: History,
     pub(super) order: Option<(usize, Vec<usize>)>,
+    /// One single-thread rayon pool per shard (none for one shard), kept for the run.
+    pub(super) shard_pools: Vec<rayon::ThreadPool>,
 }
 
 impl<'a> Stage1Trainer<'a> {
@@ -230,7 +232,13 @@ impl<'a> Stage1Trainer<'a> {
             Some(v) => (distance_fields(v)?, validation_samples(v, &config)?),
             None => (Vec::new(), Vec::new()),
         };
+        let shard_pools = if config.shards > 1 {
+            super::shards::shard_pools(config.shards)?
+        } else {
+            Vec::new()
+        };
         Ok(Self {
+            shard_pools,
             // MeanFlow's proposals take one step, as they always have (whatever the policy's
             // `sampler_steps`); a baseline's take its own sampler.
             objective: config.policy.method.build(&config.meanflow, 1)?,

@@ -6,19 +6,28 @@ use std::path::Path;
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{GradientsParams, ModuleOptimizer};
+use std::sync::mpsc::sync_channel;
+
+use burn::optim::{GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use roamflow_encoder::training_ops::{burn_ops_only, with_burn_ops};
+use roamflow_world::DistanceField;
 
 use super::curves::write_curves;
 use super::data::{STEP_STREAM, VAL_STREAM, stream};
+use super::losses::LossContext;
 use super::records::{EpochRecord, RunSummary, StepRecord, TrainingState};
 use super::setup::Stage1Trainer;
+use super::shards::{BatchShare, EncoderTurn, device_seed};
 use crate::checkpoint;
+use crate::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::policy::{PolicyHeader, to_vec};
+use crate::policy::{PolicyHeader, RoamFlowPolicy, to_vec};
 use crate::stage1::clip::clip_global_norm;
 use crate::stage1::metrics::evaluate;
-use crate::stage1::samples::{Sample, SampleIndex, batch_images, draw_sample};
+use crate::stage1::samples::{BatchImages, Sample, SampleIndex, batch_images, draw_sample};
 
 impl<'a> Stage1Trainer<'a> {
     /// Takes one optimiser step; returns its record (also appended to the history).
@@ -31,10 +40,6 @@ impl<'a> Stage1Trainer<'a> {
         let order = self.batch_order(epoch)[position * batch..(position + 1) * batch].to_vec();
         let picked: Vec<SampleIndex> = order.iter().map(|&i| self.indices[i]).collect();
         let mut rng = stream(self.config.seed, STEP_STREAM + self.step as u64);
-        // Dropout and stochastic depth draw from the device's generator. It is one per
-        // process: two trainers stepping concurrently in one process are not reproducible.
-        self.device
-            .seed(self.config.seed ^ (self.step as u64).wrapping_mul(0x9E37_79B9));
         let samples = picked
             .into_iter()
             .map(|i| {
@@ -54,48 +59,28 @@ impl<'a> Stage1Trainer<'a> {
             Some(&self.config.samples.augment),
             &mut rng,
         );
-        let policy = self
+        let mut policy = self
             .policy
             .take()
             .expect("the policy is put back after every step");
-        let losses = match self.losses(
-            &policy,
-            self.train,
-            &self.train_fields,
-            &samples,
-            &images,
-            &mut rng,
-        ) {
-            Ok(l) => l,
-            Err(e) => {
-                self.policy = Some(policy);
-                return Err(e);
-            }
-        };
-        let (mf_loss, mf_mse) = losses.meanflow_terms();
-        let values = to_vec(Tensor::cat(
-            vec![
-                losses.total.clone().detach().inner(),
-                mf_loss.detach().inner(),
-                mf_mse.inner(),
-                losses.distance.clone().detach().inner(),
-                losses.evaluator.clone().detach().inner(),
-                losses.evaluator_ranking.clone().detach().inner(),
-                losses.goal_pose.clone().detach().inner(),
-            ],
-            0,
-        ));
-        let values = match values {
-            Ok(v) if v.iter().all(|x| x.is_finite()) => v,
-            Ok(v) => {
+        if self.config.shards > 1 {
+            // A freshly built policy initialises some parameters on first use, from the
+            // device's generator: here, in order, not in the shards' threads.
+            self.device
+                .seed(device_seed(self.config.seed, self.step, 0));
+            policy = policy.materialize();
+        }
+        let pass = match self.passes(&policy, &samples, &images, &mut rng) {
+            Ok(p) if p.values.iter().all(|x| x.is_finite()) => p,
+            Ok(p) => {
                 self.policy = Some(policy);
                 return Err(Error::Input {
                     what: "training loss",
                     reason: format!(
                         "not finite at step {} (total, meanflow, mse, distance, evaluator, \
-                         ranking = {v:?}); \
+                         ranking = {:?}); \
                          lower the learning rate",
-                        self.step
+                        self.step, p.values
                     ),
                 });
             }
@@ -104,13 +89,9 @@ impl<'a> Stage1Trainer<'a> {
                 return Err(e);
             }
         };
+        let values = pass.values;
+        let (mut main_grads, mut evaluator_grads) = (pass.main, pass.evaluator);
         let lr = self.learning_rate();
-        // Two updates, as in Algorithm 1: θ (and the encoder, the distance head) by the
-        // imitation losses, φ by the regression, each with its own AdamW state and
-        // gradient clipping (the evaluator's larger gradients must not shrink the others').
-        let mut grads = losses.total.backward();
-        let mut evaluator_grads = GradientsParams::from_module(&mut grads, &policy.evaluator);
-        let mut main_grads = GradientsParams::from_module(&mut grads, &policy);
         if let Some(max_norm) = self
             .config
             .grad_clip_norm
@@ -129,20 +110,145 @@ impl<'a> Stage1Trainer<'a> {
         let record = StepRecord {
             step: self.step,
             epoch,
-            loss: values[0] as f64,
-            meanflow_loss: values[1] as f64,
-            meanflow_mse: values[2] as f64,
-            distance_loss: values[3] as f64,
-            evaluator_loss: values[4] as f64,
-            evaluator_ranking_loss: values[5] as f64,
-            goal_pose_loss: values[6] as f64,
-            target_mean: losses.target_mean,
+            loss: values[0],
+            meanflow_loss: values[1],
+            meanflow_mse: values[2],
+            distance_loss: values[3],
+            evaluator_loss: values[4],
+            evaluator_ranking_loss: values[5],
+            goal_pose_loss: values[6],
+            target_mean: pass.target_mean,
             learning_rate: lr,
             seconds: started.elapsed().as_secs_f64(),
         };
         self.history.steps.push(record.clone());
         self.step += 1;
         Ok(record)
+    }
+
+    /// What the losses need from the trainer.
+    fn loss_context(&self) -> LossContext<'_> {
+        LossContext {
+            config: &self.config,
+            objective: &self.objective,
+        }
+    }
+
+    /// The forward and backward passes of one step's batch: on this thread as one shard,
+    /// or cut into [`Stage1Config::shards`](crate::stage1::Stage1Config::shards) shards on
+    /// a thread each (see [`super::shards`]). `rng` continues the step's stream.
+    fn passes(
+        &self,
+        policy: &RoamFlowPolicy,
+        samples: &[Sample],
+        images: &BatchImages,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Pass> {
+        let context = self.loss_context();
+        let whole = BatchShare::of(samples);
+        let shards = self.config.shards;
+        let (dataset, fields) = (self.train, self.train_fields.as_slice());
+        if shards == 1 {
+            self.device
+                .seed(device_seed(self.config.seed, self.step, 0));
+            return shard_pass(
+                context, policy, dataset, fields, samples, images, rng, &whole, None,
+            );
+        }
+        let size = samples.len().div_ceil(shards);
+        // The reference-ops switch is per thread: the shards' threads take this one's.
+        let burn_ops = burn_ops_only();
+        let seeds: Vec<u64> = (0..shards).map(|_| rng.random()).collect();
+        let drop_path_seeds: Vec<u64> = (0..shards).map(|_| rng.random()).collect();
+        let mut waits = Vec::new();
+        let mut hand_overs = Vec::new();
+        for _ in 1..shards {
+            let (send, receive) = sync_channel(1);
+            hand_overs.push(Some(send));
+            waits.push(Some(receive));
+        }
+        hand_overs.push(None);
+        waits.insert(0, None);
+        let results: Vec<Result<Pass>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = samples
+                .chunks(size)
+                .enumerate()
+                .zip(waits.into_iter().zip(hand_overs))
+                .map(|((k, chunk), (wait, hand_over))| {
+                    // Its own leaves, so that each shard's graph is its own (and its
+                    // backward pass does not wait for another's lock).
+                    let fork = policy.clone().fork(&self.device);
+                    let chunk_images = images.range(k * size..k * size + chunk.len());
+                    let seed = seeds[k];
+                    let turn = EncoderTurn {
+                        seed: device_seed(self.config.seed, self.step, k),
+                        drop_path_seed: drop_path_seeds[k],
+                        wait,
+                        hand_over,
+                    };
+                    let whole = &whole;
+                    let pool = &self.shard_pools[k];
+                    scope.spawn(move || {
+                        let pass = move || {
+                            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                            shard_pass(
+                                context,
+                                &fork,
+                                dataset,
+                                fields,
+                                chunk,
+                                &chunk_images,
+                                &mut rng,
+                                whole,
+                                Some(&turn),
+                            )
+                        };
+                        // Every op of the shard runs on its pool's one thread: no other
+                        // shard's work is stolen into it half way.
+                        pool.install(move || {
+                            if burn_ops {
+                                with_burn_ops(pass)
+                            } else {
+                                pass()
+                            }
+                        })
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        Err(Error::Input {
+                            what: "training step",
+                            reason: "a shard's thread panicked".into(),
+                        })
+                    })
+                })
+                .collect()
+        });
+        // burn averages the shards' pending BatchNorm updates when they are next read;
+        // read them now, so that each step starts from one value.
+        let _ = policy.encoder.valid();
+        let mut main = GradientsAccumulator::new();
+        let mut evaluator = GradientsAccumulator::new();
+        let mut values = [0.0; 7];
+        let mut target_mean = 0.0;
+        for result in results {
+            let pass = result?;
+            for (v, p) in values.iter_mut().zip(pass.values) {
+                *v += p;
+            }
+            target_mean += pass.target_mean;
+            main.accumulate(policy, pass.main);
+            evaluator.accumulate(&policy.evaluator, pass.evaluator);
+        }
+        Ok(Pass {
+            values,
+            target_mean,
+            main: main.grads(),
+            evaluator: evaluator.grads(),
+        })
     }
 
     /// Validation losses and offline metrics on the held-out samples (`None` without a
@@ -161,7 +267,16 @@ impl<'a> Stage1Trainer<'a> {
         let (mut pose, mut pose_n) = (0.0, 0.0);
         for chunk in self.val_set.chunks(self.config.batch_size) {
             let images = batch_images(val, chunk, None, &mut rng);
-            let l = self.losses(&policy, val, &self.val_fields, chunk, &images, &mut rng)?;
+            let l = self.loss_context().losses(
+                &policy,
+                val,
+                &self.val_fields,
+                chunk,
+                &images,
+                &mut rng,
+                &BatchShare::of(chunk),
+                None,
+            )?;
             let imitated = chunk.iter().filter(|s| s.kind.imitated()).count() as f64;
             let v = to_vec(Tensor::cat(
                 vec![
@@ -328,4 +443,59 @@ impl<'a> Stage1Trainer<'a> {
             .map_err(|(p, e)| Error::io(&p, e))?;
         Ok(summary)
     }
+}
+
+/// One shard's part of a step: its loss values (total, MeanFlow loss, MSE, distance,
+/// evaluator, ranking, goal pose; each already scaled by the shard's share of the batch)
+/// and its gradients.
+struct Pass {
+    values: [f64; 7],
+    target_mean: f64,
+    main: GradientsParams,
+    evaluator: GradientsParams,
+}
+
+/// The losses of one shard and their gradients.
+#[allow(clippy::too_many_arguments)]
+fn shard_pass(
+    context: LossContext<'_>,
+    policy: &RoamFlowPolicy,
+    dataset: &Dataset,
+    fields: &[DistanceField],
+    samples: &[Sample],
+    images: &BatchImages,
+    rng: &mut ChaCha8Rng,
+    whole: &BatchShare,
+    turn: Option<&EncoderTurn>,
+) -> Result<Pass> {
+    let losses = context.losses(policy, dataset, fields, samples, images, rng, whole, turn)?;
+    let (mf_loss, mf_mse) = losses.meanflow_terms();
+    let values = to_vec(Tensor::cat(
+        vec![
+            losses.total.clone().detach().inner(),
+            mf_loss.detach().inner(),
+            mf_mse.inner(),
+            losses.distance.clone().detach().inner(),
+            losses.evaluator.clone().detach().inner(),
+            losses.evaluator_ranking.clone().detach().inner(),
+            losses.goal_pose.clone().detach().inner(),
+        ],
+        0,
+    ))?;
+    let mut out = [0.0; 7];
+    for (o, v) in out.iter_mut().zip(&values) {
+        *o = *v as f64;
+    }
+    // Two updates, as in Algorithm 1: θ (and the encoder, the distance head) by the
+    // imitation losses, φ by the regression, each with its own AdamW state and gradient
+    // clipping (the evaluator's larger gradients must not shrink the others').
+    let mut grads = losses.total.backward();
+    let evaluator = GradientsParams::from_module(&mut grads, &policy.evaluator);
+    let main = GradientsParams::from_module(&mut grads, policy);
+    Ok(Pass {
+        values: out,
+        target_mean: losses.target_mean,
+        main,
+        evaluator,
+    })
 }

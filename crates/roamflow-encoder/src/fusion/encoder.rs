@@ -4,11 +4,13 @@
 use burn::module::Module;
 use burn::nn::transformer::TransformerEncoderInput;
 use burn::tensor::{Bool, Tensor, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 use super::config::EncoderConfig;
 use super::heads::FusionHead;
 use super::inference::FoldedBackbones;
-use super::io::{EncoderInput, EncoderOutput, Frame};
+use super::io::{EncoderInput, EncoderOutput, Frame, FusionTokens};
 use super::positions::sinusoidal_positions;
 use crate::efficientnet::EfficientNet;
 use crate::error::{EncoderError, Result, shape_err};
@@ -104,6 +106,24 @@ impl ObservationEncoder {
         input: &EncoderInput,
         folded: Option<&FoldedBackbones>,
     ) -> Result<EncoderOutput> {
+        let tokens = self.tokens_with(input, folded)?;
+        Ok(self.fuse(tokens))
+    }
+
+    /// The first half of [`forward`](Self::forward): the backbones and the projections, up
+    /// to the Transformer's input tokens. With [`fuse`](Self::fuse) it is `forward`, split
+    /// where the training randomness changes hands: the backbones' stochastic depth can draw
+    /// from [`EncoderInput::drop_path_seed`], the Transformer's dropout only from the
+    /// device's generator.
+    pub fn tokens(&self, input: &EncoderInput) -> Result<FusionTokens> {
+        self.tokens_with(input, None)
+    }
+
+    fn tokens_with(
+        &self,
+        input: &EncoderInput,
+        folded: Option<&FoldedBackbones>,
+    ) -> Result<FusionTokens> {
         self.validate(input)?;
         let device = input.current.rgb.device();
         let b = input.current.rgb.dims()[0];
@@ -117,7 +137,8 @@ impl ObservationEncoder {
         let rgb = Tensor::cat(frames.iter().map(|f| f.rgb.clone()).collect(), 0);
         let depth = Tensor::cat(frames.iter().map(|f| f.depth.clone()).collect(), 0);
         let stacked = Tensor::cat(vec![input.current.rgb.clone(), input.goal.clone()], 1);
-        let (rgb_f, depth_f, goal_f) = self.backbone_features(rgb, depth, stacked, folded)?;
+        let (rgb_f, depth_f, goal_f) =
+            self.backbone_features(rgb, depth, stacked, folded, input.drop_path_seed)?;
         let obs = self
             .head
             .obs_proj
@@ -128,9 +149,18 @@ impl ObservationEncoder {
         let n = n_obs + 1;
         let tokens =
             Tensor::cat(vec![obs, goal], 1) + sinusoidal_positions(n, d, &device).unsqueeze::<3>();
+        let goal_mask = input.goal_mask.clone().filter(|m| m.iter().any(|&x| x));
+        Ok(FusionTokens { tokens, goal_mask })
+    }
+
+    /// The second half of [`forward`](Self::forward): the Transformer and the pooling into
+    /// `C_t` (see [`tokens`](Self::tokens)).
+    pub fn fuse(&self, input: FusionTokens) -> EncoderOutput {
+        let FusionTokens { tokens, goal_mask } = input;
+        let [b, n, d] = tokens.dims();
+        let device = tokens.device();
         let mut tin = TransformerEncoderInput::new(tokens);
-        let masked: Option<&Vec<bool>> = input.goal_mask.as_ref().filter(|m| m.iter().any(|&x| x));
-        if let Some(mask) = masked {
+        if let Some(mask) = &goal_mask {
             let pad: Vec<bool> = mask
                 .iter()
                 .flat_map(|&m| (0..n).map(move |i| m && i == n - 1))
@@ -141,7 +171,7 @@ impl ObservationEncoder {
             ));
         }
         let out = self.head.transformer.forward(tin);
-        let context = match masked {
+        let context = match &goal_mask {
             None => out.clone().mean_dim(1).reshape([b, d]),
             Some(mask) => {
                 // Zero the goal token where masked and rescale by n / (n - 1).
@@ -163,10 +193,10 @@ impl ObservationEncoder {
                 (out.clone() * w).mean_dim(1).reshape([b, d])
             }
         };
-        Ok(EncoderOutput {
+        EncoderOutput {
             context,
             tokens: out,
-        })
+        }
     }
 
     /// The contexts of one current frame (`rgb [1, 3, H, W]`, `depth [1, 1, H, W]`, no past
@@ -200,8 +230,13 @@ impl ObservationEncoder {
         let device = current.rgb.device();
         let d = self.config.d_model;
         let stacked = Tensor::cat(vec![current.rgb.clone().repeat_dim(0, g), goals], 1);
-        let (rgb_f, depth_f, goal_f) =
-            self.backbone_features(current.rgb.clone(), current.depth.clone(), stacked, folded)?;
+        let (rgb_f, depth_f, goal_f) = self.backbone_features(
+            current.rgb.clone(),
+            current.depth.clone(),
+            stacked,
+            folded,
+            None,
+        )?;
         let obs = self
             .head
             .obs_proj
@@ -231,12 +266,27 @@ impl ObservationEncoder {
         depth: Tensor<4>,
         stacked: Tensor<4>,
         folded: Option<&FoldedBackbones>,
+        drop_path_seed: Option<u64>,
     ) -> Result<(Tensor<2>, Option<Tensor<2>>, Tensor<2>)> {
         let Some(f) = folded else {
+            // One ChaCha stream per backbone when seeded.
+            let mut streams = drop_path_seed.map(|seed| {
+                [0, 1, 2].map(|stream| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                    rng.set_stream(stream);
+                    rng
+                })
+            });
+            let [s_rgb, s_depth, s_goal] = match streams.as_mut() {
+                Some([a, b, c]) => [Some(a), Some(b), Some(c)],
+                None => [None, None, None],
+            };
             return Ok((
-                self.rgb.forward_unchecked(rgb),
-                self.depth.as_ref().map(|net| net.forward_unchecked(depth)),
-                self.goal.forward_unchecked(stacked),
+                self.rgb.forward_drop_seeded(rgb, s_rgb),
+                self.depth
+                    .as_ref()
+                    .map(|net| net.forward_drop_seeded(depth, s_depth)),
+                self.goal.forward_drop_seeded(stacked, s_goal),
             ));
         };
         let device = rgb.device();

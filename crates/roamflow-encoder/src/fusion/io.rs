@@ -22,6 +22,10 @@ pub struct EncoderInput {
     pub past: Vec<Frame>,
     /// Per sample, whether the goal is hidden (NoMaD's goal masking; `None`: all visible).
     pub goal_mask: Option<Vec<bool>>,
+    /// Draw the backbones' stochastic depth masks (in training) from ChaCha streams of this
+    /// seed instead of the device's generator, which is one per process: what threads that
+    /// train concurrently need for reproducible runs. `None` (the default): the device's.
+    pub drop_path_seed: Option<u64>,
 }
 
 impl EncoderInput {
@@ -32,8 +36,23 @@ impl EncoderInput {
             goal,
             past: Vec::new(),
             goal_mask: None,
+            drop_path_seed: None,
         }
     }
+}
+
+/// The Transformer's input: what [`ObservationEncoder::tokens`] hands to
+/// [`ObservationEncoder::fuse`].
+///
+/// [`ObservationEncoder::tokens`]: super::ObservationEncoder::tokens
+/// [`ObservationEncoder::fuse`]: super::ObservationEncoder::fuse
+#[derive(Clone, Debug)]
+pub struct FusionTokens {
+    /// The observation tokens and the goal token, with positions, `[B, context_frames + 2,
+    /// d_model]`.
+    pub tokens: Tensor<3>,
+    /// The goal mask, where it hides at least one goal.
+    pub goal_mask: Option<Vec<bool>>,
 }
 
 /// What the encoder produces.

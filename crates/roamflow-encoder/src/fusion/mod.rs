@@ -21,6 +21,6 @@ pub use config::EncoderConfig;
 pub use encoder::ObservationEncoder;
 pub use heads::{DistanceHead, FusionHead, GoalPoseHead};
 pub use inference::{FoldedBackbones, InferenceEncoder};
-pub use io::{EncoderInput, EncoderOutput, Frame};
+pub use io::{EncoderInput, EncoderOutput, Frame, FusionTokens};
 pub use params::EncoderParams;
 pub use positions::sinusoidal_positions;

@@ -51,7 +51,7 @@ mod tensors;
 mod tests;
 
 pub use extension::TrainingOps;
-pub use selection::with_burn_ops;
+pub use selection::{burn_ops_only, with_burn_ops};
 
 pub(crate) use batch_norm_op::{batch_norm_act, batch_norm_applies};
 pub(crate) use depthwise_op::{depthwise_applies, depthwise_conv2d};

@@ -22,6 +22,12 @@ pub fn with_burn_ops<R>(f: impl FnOnce() -> R) -> R {
     f()
 }
 
+/// Whether the calling thread is inside [`with_burn_ops`] (to hand the setting on to
+/// threads it starts).
+pub fn burn_ops_only() -> bool {
+    BURN_OPS_ONLY.with(|b| b.get())
+}
+
 /// Whether the custom training ops are used for tensors on `device`: Flex with autodiff,
 /// outside [`with_burn_ops`]. (The callers also check that values are `f32`.)
 pub(crate) fn applies(device: &Device) -> bool {
