@@ -324,32 +324,11 @@ fn resumed_run_equals_uninterrupted_run() {
 
     // Same weights: identical actions from every part of the network (ParamIds differ
     // between the two runs, so the burnpack bytes are not compared).
-    let (obs, goal) = frame_and_goal(&train, 1, 7);
-    let a = straight
-        .policy()
-        .clone()
-        .valid()
-        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(9))
-        .unwrap();
-    let b = second
-        .policy()
-        .clone()
-        .valid()
-        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(9))
-        .unwrap();
     // Measured 0 in every run since the tests take turns on the device generator (before
     // that, concurrent tests gave differences up to 1.6). The bound leaves room for float
     // rounding only: a lost optimizer state, RNG stream, sample order or BatchNorm
     // statistic gives >= 1e-3.
-    let max_diff = a
-        .candidates
-        .iter()
-        .flatten()
-        .flatten()
-        .zip(b.candidates.iter().flatten().flatten())
-        .map(|(x, y)| (x - y).abs())
-        .chain(a.scores.iter().zip(&b.scores).map(|(x, y)| (x - y).abs()))
-        .fold(0.0f32, f32::max);
+    let max_diff = action_difference(straight.policy(), second.policy(), &train);
     eprintln!("largest difference between the resumed and the uninterrupted run: {max_diff:e}");
     assert!(
         max_diff < 1e-4,

@@ -42,6 +42,16 @@ pub(super) struct Losses {
     pub(super) target_mean: f64,
 }
 
+/// A batch (or a shard of one): its samples and images, and the dataset and distance
+/// fields they come from.
+#[derive(Clone, Copy)]
+pub(super) struct BatchRef<'b> {
+    pub(super) dataset: &'b Dataset,
+    pub(super) fields: &'b [DistanceField],
+    pub(super) samples: &'b [Sample],
+    pub(super) images: &'b BatchImages,
+}
+
 /// What the losses of a batch need from the trainer (borrowed by every shard's thread).
 #[derive(Clone, Copy)]
 pub(super) struct LossContext<'c> {
@@ -50,21 +60,23 @@ pub(super) struct LossContext<'c> {
 }
 
 impl LossContext<'_> {
-    /// The losses of `samples`, each term a mean over its samples scaled by `share` (the
+    /// The losses of `batch`, each term a mean over its samples scaled by `share_of` (the
     /// samples' part of the whole batch's; all ones for a whole batch). `turn` orders the
-    /// encoder pass among concurrent shards.
-    #[allow(clippy::too_many_arguments)]
+    /// Transformer's pass among concurrent shards.
     pub(super) fn losses(
         &self,
         policy: &RoamFlowPolicy,
-        dataset: &Dataset,
-        fields: &[DistanceField],
-        samples: &[Sample],
-        images: &BatchImages,
+        batch: BatchRef<'_>,
         rng: &mut ChaCha8Rng,
         share_of: &BatchShare,
         turn: Option<&EncoderTurn>,
     ) -> Result<Losses> {
+        let BatchRef {
+            dataset,
+            fields,
+            samples,
+            images,
+        } = batch;
         let device = policy.device();
         let fractions = share_of.fractions(samples);
         let b = samples.len();

@@ -13,16 +13,14 @@ use burn::tensor::Tensor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use roamflow_encoder::training_ops::{burn_ops_only, with_burn_ops};
-use roamflow_world::DistanceField;
 
 use super::curves::write_curves;
 use super::data::{STEP_STREAM, VAL_STREAM, stream};
-use super::losses::LossContext;
+use super::losses::{BatchRef, LossContext};
 use super::records::{EpochRecord, RunSummary, StepRecord, TrainingState};
 use super::setup::Stage1Trainer;
 use super::shards::{BatchShare, EncoderTurn, device_seed};
 use crate::checkpoint;
-use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::policy::{PolicyHeader, RoamFlowPolicy, to_vec};
 use crate::stage1::clip::clip_global_norm;
@@ -147,13 +145,16 @@ impl<'a> Stage1Trainer<'a> {
         let context = self.loss_context();
         let whole = BatchShare::of(samples);
         let shards = self.config.shards;
-        let (dataset, fields) = (self.train, self.train_fields.as_slice());
+        let batch = BatchRef {
+            dataset: self.train,
+            fields: &self.train_fields,
+            samples,
+            images,
+        };
         if shards == 1 {
             self.device
                 .seed(device_seed(self.config.seed, self.step, 0));
-            return shard_pass(
-                context, policy, dataset, fields, samples, images, rng, &whole, None,
-            );
+            return shard_pass(context, policy, batch, rng, &whole, None);
         }
         let size = samples.len().div_ceil(shards);
         // The reference-ops switch is per thread: the shards' threads take this one's.
@@ -191,17 +192,12 @@ impl<'a> Stage1Trainer<'a> {
                     scope.spawn(move || {
                         let pass = move || {
                             let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                            shard_pass(
-                                context,
-                                &fork,
-                                dataset,
-                                fields,
-                                chunk,
-                                &chunk_images,
-                                &mut rng,
-                                whole,
-                                Some(&turn),
-                            )
+                            let shard = BatchRef {
+                                samples: chunk,
+                                images: &chunk_images,
+                                ..batch
+                            };
+                            shard_pass(context, &fork, shard, &mut rng, whole, Some(&turn))
                         };
                         // Every op of the shard runs on its pool's one thread: no other
                         // shard's work is stolen into it half way.
@@ -267,12 +263,15 @@ impl<'a> Stage1Trainer<'a> {
         let (mut pose, mut pose_n) = (0.0, 0.0);
         for chunk in self.val_set.chunks(self.config.batch_size) {
             let images = batch_images(val, chunk, None, &mut rng);
+            let batch = BatchRef {
+                dataset: val,
+                fields: &self.val_fields,
+                samples: chunk,
+                images: &images,
+            };
             let l = self.loss_context().losses(
                 &policy,
-                val,
-                &self.val_fields,
-                chunk,
-                &images,
+                batch,
                 &mut rng,
                 &BatchShare::of(chunk),
                 None,
@@ -456,19 +455,15 @@ struct Pass {
 }
 
 /// The losses of one shard and their gradients.
-#[allow(clippy::too_many_arguments)]
 fn shard_pass(
     context: LossContext<'_>,
     policy: &RoamFlowPolicy,
-    dataset: &Dataset,
-    fields: &[DistanceField],
-    samples: &[Sample],
-    images: &BatchImages,
+    batch: BatchRef<'_>,
     rng: &mut ChaCha8Rng,
     whole: &BatchShare,
     turn: Option<&EncoderTurn>,
 ) -> Result<Pass> {
-    let losses = context.losses(policy, dataset, fields, samples, images, rng, whole, turn)?;
+    let losses = context.losses(policy, batch, rng, whole, turn)?;
     let (mf_loss, mf_mse) = losses.meanflow_terms();
     let values = to_vec(Tensor::cat(
         vec![
