@@ -296,31 +296,42 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
 #[test]
 fn resumed_run_equals_uninterrupted_run() {
     let (_turn, tmp, train, _) = tiny_run("resume", 2);
+    for shards in [1, 2] {
+        resumed_run_equals_uninterrupted_run_with(
+            shards,
+            &tmp.path().join(format!("{shards}")),
+            &train,
+        );
+    }
+}
+
+fn resumed_run_equals_uninterrupted_run_with(shards: usize, tmp: &Path, train: &Dataset) {
     let config = Stage1Config {
         // Crosses an epoch boundary (a new sample order) after the resume point.
         max_steps: None,
         epochs: 2,
+        shards,
         ..Stage1Config::tiny()
     };
     let device = Device::flex().autodiff();
 
-    let mut straight = Stage1Trainer::new(config.clone(), &train, None, &device).unwrap();
+    let mut straight = Stage1Trainer::new(config.clone(), train, None, &device).unwrap();
     let spe = straight.steps_per_epoch();
     let total = (spe + 4).min(straight.total_steps());
     let stop = spe - 3;
     assert!(stop > 0 && total > spe, "{spe} steps per epoch");
     straight.set_max_steps(Some(total));
-    straight.run(tmp.path().join("straight"), false).unwrap();
+    straight.run(tmp.join("straight"), false).unwrap();
 
-    let mut first = Stage1Trainer::new(config, &train, None, &device).unwrap();
+    let mut first = Stage1Trainer::new(config, train, None, &device).unwrap();
     first.set_max_steps(Some(stop));
-    first.run(tmp.path().join("split"), false).unwrap();
+    first.run(tmp.join("split"), false).unwrap();
     let mut second =
-        Stage1Trainer::resume(tmp.path().join("split/checkpoint"), &train, None, &device).unwrap();
+        Stage1Trainer::resume(tmp.join("split/checkpoint"), train, None, &device).unwrap();
     drop(first);
     assert_eq!(second.steps_done(), stop);
     second.set_max_steps(Some(total));
-    second.run(tmp.path().join("split"), false).unwrap();
+    second.run(tmp.join("split"), false).unwrap();
 
     // Same weights: identical actions from every part of the network (ParamIds differ
     // between the two runs, so the burnpack bytes are not compared).
@@ -328,11 +339,11 @@ fn resumed_run_equals_uninterrupted_run() {
     // that, concurrent tests gave differences up to 1.6). The bound leaves room for float
     // rounding only: a lost optimizer state, RNG stream, sample order or BatchNorm
     // statistic gives >= 1e-3.
-    let max_diff = action_difference(straight.policy(), second.policy(), &train);
+    let max_diff = action_difference(straight.policy(), second.policy(), train);
     eprintln!("largest difference between the resumed and the uninterrupted run: {max_diff:e}");
     assert!(
         max_diff < 1e-4,
-        "resumed weights differ from the uninterrupted run by {max_diff}"
+        "{shards} shard(s): resumed weights differ from the uninterrupted run by {max_diff}"
     );
     // The same curve. Flex's parallel reductions may round a reported loss differently in
     // the last bit from one run to the next (the weights above are bit-identical).
@@ -964,13 +975,38 @@ fn action_difference(a: &RoamFlowPolicy, b: &RoamFlowPolicy, data: &Dataset) -> 
         .fold(0.0f32, f32::max)
 }
 
+/// Every float tensor of `policy` (parameters and BatchNorm running averages), in module
+/// order.
+fn all_weights(policy: &RoamFlowPolicy) -> Vec<Vec<f32>> {
+    struct Collect(Vec<Vec<f32>>);
+    impl burn::module::ModuleVisitor for Collect {
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<D>>,
+        ) {
+            self.0.push(
+                param
+                    .val()
+                    .into_data()
+                    .convert::<f32>()
+                    .try_to_vec::<f32>()
+                    .unwrap(),
+            );
+        }
+    }
+    let mut c = Collect(Vec::new());
+    policy.clone().valid().visit(&mut c);
+    c.0
+}
+
 /// Two shards on two threads: the same seed gives the same weights bit for bit (BatchNorm's
 /// running averages, dropout and stochastic depth included), and the shards' losses add up
 /// to the whole batch's where nothing random enters them.
 #[test]
 fn two_shard_steps_are_reproducible_and_add_up_to_the_whole_batch() {
     let (_turn, _tmp, train, device) = tiny_run("shards", 2);
-    // BatchNorm, dropout and stochastic depth on, so that every shared state is exercised.
+    // BatchNorm, dropout and stochastic depth on (depth 0.5: the tiny encoder's one block
+    // per stage has no residual to drop), so that every shared state is exercised.
     let mut config = Stage1Config {
         max_steps: Some(5),
         shards: 2,
@@ -978,24 +1014,38 @@ fn two_shard_steps_are_reproducible_and_add_up_to_the_whole_batch() {
     };
     config.policy.encoder.dropout = 0.1;
     config.policy.encoder.stochastic_depth = 0.2;
+    config.policy.encoder.depth_mult = 0.5;
     let run = |config: &Stage1Config| {
         let mut trainer = Stage1Trainer::new(config.clone(), &train, None, &device).unwrap();
-        let records = (0..5).map(|_| trainer.step().unwrap()).collect::<Vec<_>>();
+        let records = (0..5)
+            .map(|_| {
+                let r = trainer.step().unwrap();
+                [
+                    r.loss,
+                    r.meanflow_loss,
+                    r.meanflow_mse,
+                    r.distance_loss,
+                    r.evaluator_loss,
+                    r.evaluator_ranking_loss,
+                    r.goal_pose_loss,
+                    r.target_mean,
+                ]
+            })
+            .collect::<Vec<_>>();
         (trainer.into_policy(), records)
     };
     let (a, ra) = run(&config);
     let (b, rb) = run(&config);
-    let diff = action_difference(&a, &b, &train);
     assert_eq!(
-        diff, 0.0,
-        "two runs of the same two-shard config differ by {diff}"
+        ra, rb,
+        "two runs of the same two-shard config report other losses"
     );
-    for (x, y) in ra.iter().zip(&rb) {
-        assert!(
-            (x.loss - y.loss).abs() <= 1e-6 * x.loss.abs().max(1.0),
-            "{x:?} vs {y:?}"
-        );
+    let (wa, wb) = (all_weights(&a), all_weights(&b));
+    assert_eq!(wa.len(), wb.len());
+    for (k, (x, y)) in wa.iter().zip(&wb).enumerate() {
+        assert!(x == y, "tensor {k} differs between two runs of one config");
     }
+    assert_eq!(action_difference(&a, &b, &train), 0.0);
     // One shard is another run (other noise streams, BatchNorm by shard).
     let (c, _) = run(&Stage1Config {
         shards: 1,
@@ -1003,14 +1053,16 @@ fn two_shard_steps_are_reproducible_and_add_up_to_the_whole_batch() {
     });
     assert!(action_difference(&a, &c, &train) > 1e-4);
 
-    // Without BatchNorm and dropout a sample's distance prediction does not depend on the
-    // rest of its batch, so the distance loss of the first step (before any update) is the
-    // same whether the batch is cut or not.
+    // Without BatchNorm and dropout a sample's distance and goal pose predictions do not
+    // depend on the rest of its batch, so those losses of the first step (before any
+    // update) are the same whether the batch is cut or not.
     let mut deterministic = Stage1Config {
         max_steps: Some(1),
+        goal_pose_weight: 1.0,
         ..Stage1Config::tiny()
     };
     deterministic.policy.encoder.norm = roamflow_encoder::NormKind::Group;
+    deterministic.policy.encoder.goal_pose_head = true;
     let first = |shards: usize| {
         let config = Stage1Config {
             shards,
@@ -1020,13 +1072,16 @@ fn two_shard_steps_are_reproducible_and_add_up_to_the_whole_batch() {
         trainer.step().unwrap()
     };
     let (one, two) = (first(1), first(2));
-    assert!(one.distance_loss > 0.0);
-    assert!(
-        (one.distance_loss - two.distance_loss).abs() <= 1e-5 * one.distance_loss,
-        "distance loss {} whole, {} summed over two shards",
-        one.distance_loss,
-        two.distance_loss
-    );
+    for (name, x, y) in [
+        ("distance", one.distance_loss, two.distance_loss),
+        ("goal pose", one.goal_pose_loss, two.goal_pose_loss),
+    ] {
+        assert!(x > 0.0, "{name} loss {x}");
+        assert!(
+            (x - y).abs() <= 1e-5 * x,
+            "{name} loss {x} whole, {y} summed over two shards"
+        );
+    }
 }
 
 #[test]

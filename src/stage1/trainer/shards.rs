@@ -11,15 +11,18 @@
 //!   it and runs its Transformer in turn ([`EncoderTurn`]), a few milliseconds of a step.
 //!   (Two trainers stepping at once in one process still interleave their draws.) Some
 //!   parameters of a freshly built policy initialise on first use, from the device's
-//!   generator too: the trainer materialises them before the shards start.
+//!   generator too: the trainer initialises them ([`initialise_lazy_parameters`]) before
+//!   the shards start.
 //! - Threads. Each shard's ops run in a rayon pool of one thread of its own, so kernels
 //!   split their work only within the shard.
 //! - BatchNorm's running averages: burn keeps one pending update per thread and averages
-//!   them when they are next read, so the shards' updates are averaged once per step (the
-//!   whole batch's mean; the variance is the shards' mean variance, as in data parallel
-//!   training without synchronised BatchNorm). With two shards the average of two values
-//!   does not depend on the order burn visits them in; with more, it would (burn keeps them
-//!   in a hash map), which is why at most [`MAX_SHARDS`] are allowed.
+//!   them when they are next read. The trainer applies what is pending before the shards
+//!   start and after they end ([`settle_running_averages`]), so each step averages exactly
+//!   the shards' two updates: the mean of the shards' batch means (the whole batch's mean
+//!   when the batch is even) and of their variances. (PyTorch's data parallel training
+//!   keeps the first replica's instead.) The average of two values does not depend on the
+//!   order burn visits them in; of more it would (burn keeps them in a hash map), which is
+//!   why at most [`MAX_SHARDS`] are allowed.
 //!
 //! Each term of the loss is a mean over its own samples (the MeanFlow loss over the
 //! imitated ones, the goal pose loss over the posed ones); a shard scales each by its share
@@ -32,6 +35,7 @@
 
 use std::sync::mpsc::{Receiver, SyncSender};
 
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Device, Tensor};
 
 use crate::error::{Error, Result};
@@ -39,6 +43,27 @@ use crate::stage1::samples::Sample;
 
 /// The most shards a step may be cut into (see the module docs for why).
 pub const MAX_SHARDS: usize = 2;
+
+/// Initialises every parameter of `module` that is still lazy (a freshly built policy
+/// initialises some on first use, from the device's generator), so that it happens here,
+/// in order, and not in the shards' threads.
+pub(crate) fn initialise_lazy_parameters<M: Module>(module: &M) {
+    struct Touch;
+    impl ModuleVisitor for Touch {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let _ = param.val();
+        }
+    }
+    module.visit(&mut Touch);
+}
+
+/// Applies the BatchNorm running-average updates still pending in `module` (burn keeps
+/// one per thread and averages them when they are next read): before the shards, so that
+/// no earlier update joins their average, and after them, so that the step ends with one
+/// value.
+pub(crate) fn settle_running_averages<M: Module>(module: &M) {
+    let _ = module.valid();
+}
 
 /// One rayon pool of one thread per shard. A shard's ops run inside its own pool, so that
 /// kernels split their work only within the shard (one pool shared by both shards measured
@@ -116,8 +141,8 @@ pub(crate) fn share(term: Tensor<1>, fraction: f32) -> Tensor<1> {
 
 /// One shard's turn at the device's random generator: waits for the previous shard's
 /// Transformer pass, seeds the generator, and hands over after its own. A shard that never
-/// takes its turn (an error, or the frozen encoder of evaluator-only runs) hands over when
-/// it is dropped.
+/// takes its turn (an error, or the frozen encoder of evaluator-only runs) drops its
+/// sender when it ends, which releases the next shard's wait.
 pub(crate) struct EncoderTurn {
     /// The device generator's seed for the shard's Transformer dropout.
     pub(crate) seed: u64,
@@ -205,6 +230,17 @@ mod tests {
         assert_eq!((fa.samples, fb.samples), (4.0 / 7.0, 3.0 / 7.0));
         assert_eq!((fa.imitated, fb.imitated), (0.5, 0.5));
         assert_eq!((fa.posed, fb.posed), (2.0 / 3.0, 1.0 / 3.0));
+        // A shard with none of a kind gets 0 of it.
+        let (c, d) = batch.split_at(3);
+        let (fc, fd) = (whole.fractions(c), whole.fractions(&d[..0]));
+        assert_eq!(
+            (fc.samples, fc.imitated, fc.posed),
+            (3.0 / 7.0, 0.5, 2.0 / 3.0)
+        );
+        assert_eq!((fd.samples, fd.imitated, fd.posed), (0.0, 0.0, 0.0));
+        let posed_first = BatchShare::of(&batch[..3]);
+        assert_eq!(posed_first.fractions(&batch[..1]).posed, 0.5);
+        assert_eq!(posed_first.fractions(&batch[1..2]).posed, 0.0);
         // A kind the batch lacks gives 1 (its term is zero), never NaN.
         let none = BatchShare::of(&batch[1..2]).fractions(&batch[1..2]);
         assert_eq!((none.imitated, none.posed), (1.0, 1.0));

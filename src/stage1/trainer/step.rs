@@ -19,7 +19,9 @@ use super::data::{STEP_STREAM, VAL_STREAM, stream};
 use super::losses::{BatchRef, LossContext};
 use super::records::{EpochRecord, RunSummary, StepRecord, TrainingState};
 use super::setup::Stage1Trainer;
-use super::shards::{BatchShare, EncoderTurn, device_seed};
+use super::shards::{
+    BatchShare, EncoderTurn, device_seed, initialise_lazy_parameters, settle_running_averages,
+};
 use crate::checkpoint;
 use crate::error::{Error, Result};
 use crate::policy::{PolicyHeader, RoamFlowPolicy, to_vec};
@@ -57,16 +59,15 @@ impl<'a> Stage1Trainer<'a> {
             Some(&self.config.samples.augment),
             &mut rng,
         );
-        let mut policy = self
+        let policy = self
             .policy
             .take()
             .expect("the policy is put back after every step");
         if self.config.shards > 1 {
-            // A freshly built policy initialises some parameters on first use, from the
-            // device's generator: here, in order, not in the shards' threads.
             self.device
                 .seed(device_seed(self.config.seed, self.step, 0));
-            policy = policy.materialize();
+            initialise_lazy_parameters(&policy);
+            settle_running_averages(&policy);
         }
         let pass = match self.passes(&policy, &samples, &images, &mut rng) {
             Ok(p) if p.values.iter().all(|x| x.is_finite()) => p,
@@ -223,9 +224,7 @@ impl<'a> Stage1Trainer<'a> {
                 })
                 .collect()
         });
-        // burn averages the shards' pending BatchNorm updates when they are next read;
-        // read them now, so that each step starts from one value.
-        let _ = policy.encoder.valid();
+        settle_running_averages(policy);
         let mut main = GradientsAccumulator::new();
         let mut evaluator = GradientsAccumulator::new();
         let mut values = [0.0; 7];
@@ -480,6 +479,15 @@ fn shard_pass(
     let mut out = [0.0; 7];
     for (o, v) in out.iter_mut().zip(&values) {
         *o = *v as f64;
+    }
+    if !out.iter().all(|v| v.is_finite()) {
+        // The step reports it; no backward pass for a step that is not taken.
+        return Ok(Pass {
+            values: out,
+            target_mean: losses.target_mean,
+            main: GradientsParams::new(),
+            evaluator: GradientsParams::new(),
+        });
     }
     // Two updates, as in Algorithm 1: θ (and the encoder, the distance head) by the
     // imitation losses, φ by the regression, each with its own AdamW state and gradient
