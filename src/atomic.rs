@@ -1,6 +1,7 @@
 //! One way to write a file so that an interrupted write leaves no half file: the bytes go
 //! to `<name>.partial` beside it, are synced to disk, and the temporary file is renamed
-//! over the target (a rename within one directory is atomic on the platforms we run on).
+//! over the target (a rename within one directory is atomic on the platforms we run on),
+//! and the folder is synced so that the rename itself is on disk.
 //! Every writer of checkpoints, configuration files and dataset metadata goes through it.
 
 use std::io::Write;
@@ -28,7 +29,38 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AtomicWriteError> {
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         (path.to_path_buf(), e)
-    })
+    })?;
+    // The rename is an entry of the parent folder: sync it too, or a crash may lose it.
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    sync_dir(parent).map_err(|e| (parent.to_path_buf(), e))
+}
+
+/// Syncs the folder `dir` itself to disk, so that files created, renamed or removed in it
+/// survive a crash (`fsync` of the directory on Unix). Elsewhere, and on file systems that
+/// cannot sync a folder, there is nothing to do and it returns `Ok`.
+pub fn sync_dir(dir: &Path) -> std::io::Result<()> {
+    #[cfg(unix)]
+    {
+        match std::fs::File::open(dir)?.sync_all() {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::InvalidInput | std::io::ErrorKind::Unsupported
+                ) =>
+            {
+                Ok(())
+            }
+            other => other,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = dir;
+        Ok(())
+    }
 }
 
 /// `<path>.partial`: the name appends, so `a.json` and `a.toml` never share one.
@@ -57,5 +89,18 @@ mod tests {
         assert!(blocked.join("inner").is_dir());
         assert!(!partial_path(&blocked).exists());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_folder_syncs_and_a_missing_one_is_an_error() {
+        let dir = std::env::temp_dir().join(format!("roamflow-sync-dir-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        sync_dir(&dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        #[cfg(unix)]
+        assert_eq!(
+            sync_dir(&dir).unwrap_err().kind(),
+            std::io::ErrorKind::NotFound
+        );
     }
 }

@@ -98,6 +98,12 @@ pub fn write_folder(
         std::fs::rename(dir, &old).map_err(|e| Error::io(dir, e))?;
     }
     std::fs::rename(&partial, dir).map_err(|e| Error::io(dir, e))?;
+    // The swap is two entries of the parent folder: on disk before the old one goes.
+    let parent = dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    crate::atomic::sync_dir(parent).map_err(|e| Error::io(parent, e))?;
     remove_any(&old)
 }
 
