@@ -67,7 +67,7 @@ pub(crate) fn settle_running_averages<M: Module>(module: &M) {
 
 /// One rayon pool of one thread per shard. A shard's ops run inside its own pool, so that
 /// kernels split their work only within the shard (one pool shared by both shards measured
-/// slower: 371–426 ms a `small` step against 315–341 ms).
+/// slower: 371–426 ms for a `small` step's passes against 313–341 ms).
 pub(crate) fn shard_pools(shards: usize) -> Result<Vec<rayon::ThreadPool>> {
     (0..shards)
         .map(|k| {
