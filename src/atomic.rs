@@ -31,6 +31,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AtomicWriteError> {
         (path.to_path_buf(), e)
     })?;
     // The rename is an entry of the parent folder: sync it too, or a crash may lose it.
+    sync_parent(path)
+}
+
+/// Syncs the folder that holds `path` ([`sync_dir`]), after a rename or a removal there.
+pub fn sync_parent(path: &Path) -> Result<(), AtomicWriteError> {
     let parent = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())

@@ -99,11 +99,7 @@ pub fn write_folder(
     }
     std::fs::rename(&partial, dir).map_err(|e| Error::io(dir, e))?;
     // The swap is two entries of the parent folder: on disk before the old one goes.
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    crate::atomic::sync_dir(parent).map_err(|e| Error::io(parent, e))?;
+    crate::atomic::sync_parent(dir).map_err(|(p, e)| Error::io(&p, e))?;
     remove_any(&old)
 }
 

@@ -1,5 +1,5 @@
-//! Data parallelism inside one step: the batch is cut into [`Stage1Config::shards`] equal
-//! shards, each runs its forward and backward pass on its own thread with its own autodiff
+//! Data parallelism inside one step: the batch is cut into [`Stage1Config::shards`] shards
+//! of equal size (the last one smaller for an odd batch), each runs its forward and backward pass on its own thread with its own autodiff
 //! graph (a fork of the policy), and the gradients are summed in shard order before the
 //! optimizer step.
 //!
@@ -8,7 +8,8 @@
 //!   `ChaCha8Rng` of its own, and the backbones' stochastic depth masks from ChaCha streams
 //!   of its own (`roamflow_encoder::EncoderInput::drop_path_seed`). The Transformer's
 //!   dropout can only draw from the device's generator, one per process: each shard seeds
-//!   it and runs its Transformer in turn ([`EncoderTurn`]), a few milliseconds of a step.
+//!   it and runs its Transformer in turn ([`EncoderTurn`]); the backbones, most of the
+//!   encoder's time, run concurrently.
 //!   (Two trainers stepping at once in one process still interleave their draws.) Some
 //!   parameters of a freshly built policy initialise on first use, from the device's
 //!   generator too: the trainer initialises them ([`initialise_lazy_parameters`]) before

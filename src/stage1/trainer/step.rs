@@ -5,9 +5,9 @@ use std::io::IsTerminal;
 use std::path::Path;
 use std::time::Instant;
 
-use burn::module::Module;
 use std::sync::mpsc::sync_channel;
 
+use burn::module::Module;
 use burn::optim::{GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
 use rand::{Rng, SeedableRng};
@@ -63,12 +63,6 @@ impl<'a> Stage1Trainer<'a> {
             .policy
             .take()
             .expect("the policy is put back after every step");
-        if self.config.shards > 1 {
-            self.device
-                .seed(device_seed(self.config.seed, self.step, 0));
-            initialise_lazy_parameters(&policy);
-            settle_running_averages(&policy);
-        }
         let pass = match self.passes(&policy, &samples, &images, &mut rng) {
             Ok(p) if p.values.iter().all(|x| x.is_finite()) => p,
             Ok(p) => {
@@ -152,30 +146,27 @@ impl<'a> Stage1Trainer<'a> {
             samples,
             images,
         };
+        self.device
+            .seed(device_seed(self.config.seed, self.step, 0));
         if shards == 1 {
-            self.device
-                .seed(device_seed(self.config.seed, self.step, 0));
             return shard_pass(context, policy, batch, rng, &whole, None);
         }
+        initialise_lazy_parameters(policy);
+        settle_running_averages(policy);
         let size = samples.len().div_ceil(shards);
         // The reference-ops switch is per thread: the shards' threads take this one's.
         let burn_ops = burn_ops_only();
         let seeds: Vec<u64> = (0..shards).map(|_| rng.random()).collect();
         let drop_path_seeds: Vec<u64> = (0..shards).map(|_| rng.random()).collect();
-        let mut waits = Vec::new();
-        let mut hand_overs = Vec::new();
-        for _ in 1..shards {
-            let (send, receive) = sync_channel(1);
-            hand_overs.push(Some(send));
-            waits.push(Some(receive));
-        }
-        hand_overs.push(None);
-        waits.insert(0, None);
+        // Shard k waits for shard k - 1's Transformer pass and hands over to shard k + 1.
+        let (senders, receivers): (Vec<_>, Vec<_>) = (1..shards).map(|_| sync_channel(1)).unzip();
+        let waits = std::iter::once(None).chain(receivers.into_iter().map(Some));
+        let hand_overs = senders.into_iter().map(Some).chain(std::iter::once(None));
         let results: Vec<Result<Pass>> = std::thread::scope(|scope| {
             let handles: Vec<_> = samples
                 .chunks(size)
                 .enumerate()
-                .zip(waits.into_iter().zip(hand_overs))
+                .zip(waits.zip(hand_overs))
                 .map(|((k, chunk), (wait, hand_over))| {
                     // Its own leaves, so that each shard's graph is its own (and its
                     // backward pass does not wait for another's lock).
