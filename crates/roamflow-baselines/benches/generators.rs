@@ -12,27 +12,16 @@
 
 use std::time::Duration;
 
-use burn::module::Module;
 use burn::tensor::Device;
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow_baselines::{DdpmConfig, DdpmSampler, FlowMatchingConfig, Generator, GeneratorConfig};
-use roamflow_meanflow::UnetConfig;
-use roamflow_meanflow::util::{randn, to_vec};
+use roamflow_meanflow::util::{paper_unet_and_condition, to_vec};
 
 fn generate_8(c: &mut Criterion) {
     let device = Device::flex();
-    let config = UnetConfig::default();
-    let model = config
-        .init(&device)
-        .expect("default config is valid")
-        .valid();
-    let cond = randn(
-        &mut ChaCha8Rng::seed_from_u64(0),
-        [1, config.cond_dim],
-        &device,
-    );
+    let (model, cond) = paper_unet_and_condition(&device).expect("default config is valid");
     let mut group = c.benchmark_group("generate_8");
     group
         .sample_size(30)

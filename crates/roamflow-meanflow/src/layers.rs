@@ -36,6 +36,41 @@ pub fn zero_linear(d_in: usize, d_out: usize, device: &Device) -> Linear {
     }
 }
 
+/// A kernel of `shape` and a bias of `c_out` values, uniform in `±1/sqrt(fan_in)`
+/// (PyTorch's default for convolutions), drawn in that order.
+fn seeded_kernel(
+    shape: [usize; 3],
+    c_out: usize,
+    fan_in: usize,
+    rng: &mut impl Rng,
+    device: &Device,
+) -> (Param<Tensor<3>>, Param<Tensor<1>>) {
+    let bound = 1.0 / (fan_in.max(1) as f32).sqrt();
+    let weight = param(
+        uniform_vec(rng, shape.iter().product(), bound),
+        shape,
+        device,
+    );
+    (
+        weight,
+        param(uniform_vec(rng, c_out, bound), [c_out], device),
+    )
+}
+
+/// `op(x, w, bias)`, linear in `x` but for the bias, over a dual: the tangent is the same
+/// map without the bias.
+fn affine_in_x(
+    x: Dual<3>,
+    weight: &Param<Tensor<3>>,
+    bias: &Param<Tensor<1>>,
+    op: impl Fn(Tensor<3>, Tensor<3>, Option<Tensor<1>>) -> Tensor<3>,
+) -> Dual<3> {
+    let w = weight.val();
+    let tangent = x.tangent.map(|dx| op(dx, w.clone(), None));
+    let primal = op(x.primal, w, Some(bias.val()));
+    Dual { primal, tangent }
+}
+
 /// 1-D convolution over `[B, C, L]` with symmetric zero padding.
 #[derive(Module, Debug)]
 pub struct Conv1dLayer {
@@ -60,31 +95,22 @@ impl Conv1dLayer {
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
-        let bound = 1.0 / ((c_in * kernel).max(1) as f32).sqrt();
+        let (weight, bias) =
+            seeded_kernel([c_out, c_in, kernel], c_out, c_in * kernel, rng, device);
         Self {
-            weight: param(
-                uniform_vec(rng, c_out * c_in * kernel, bound),
-                [c_out, c_in, kernel],
-                device,
-            ),
-            bias: param(uniform_vec(rng, c_out, bound), [c_out], device),
+            weight,
+            bias,
             stride,
             padding,
         }
     }
 
-    fn options(&self) -> ConvOptions<1> {
-        ConvOptions::new([self.stride], [self.padding], [1], 1)
-    }
-
     /// Forward over a dual; the tangent is the same convolution without bias.
     pub fn forward(&self, x: Dual<3>) -> Dual<3> {
-        let w = self.weight.val();
-        let tangent = x
-            .tangent
-            .map(|dx| conv1d(dx, w.clone(), None, self.options()));
-        let primal = conv1d(x.primal, w, Some(self.bias.val()), self.options());
-        Dual { primal, tangent }
+        let options = ConvOptions::new([self.stride], [self.padding], [1], 1);
+        affine_in_x(x, &self.weight, &self.bias, |x, w, b| {
+            conv1d(x, w, b, options.clone())
+        })
     }
 }
 
@@ -113,31 +139,22 @@ impl ConvTranspose1dLayer {
         device: &Device,
     ) -> Self {
         // PyTorch computes fan_in of a transposed conv from weight.size(1) * kernel.
-        let bound = 1.0 / ((c_out * kernel).max(1) as f32).sqrt();
+        let (weight, bias) =
+            seeded_kernel([c_in, c_out, kernel], c_out, c_out * kernel, rng, device);
         Self {
-            weight: param(
-                uniform_vec(rng, c_in * c_out * kernel, bound),
-                [c_in, c_out, kernel],
-                device,
-            ),
-            bias: param(uniform_vec(rng, c_out, bound), [c_out], device),
+            weight,
+            bias,
             stride,
             padding,
         }
     }
 
-    fn options(&self) -> ConvTransposeOptions<1> {
-        ConvTransposeOptions::new([self.stride], [self.padding], [0], [1], 1)
-    }
-
     /// Forward over a dual; the tangent is the same map without bias.
     pub fn forward(&self, x: Dual<3>) -> Dual<3> {
-        let w = self.weight.val();
-        let tangent = x
-            .tangent
-            .map(|dx| conv_transpose1d(dx, w.clone(), None, self.options()));
-        let primal = conv_transpose1d(x.primal, w, Some(self.bias.val()), self.options());
-        Dual { primal, tangent }
+        let options = ConvTransposeOptions::new([self.stride], [self.padding], [0], [1], 1);
+        affine_in_x(x, &self.weight, &self.bias, |x, w, b| {
+            conv_transpose1d(x, w, b, options.clone())
+        })
     }
 }
 

@@ -30,6 +30,18 @@ pub fn randn<const D: usize>(rng: &mut impl Rng, shape: [usize; D], device: &Dev
     Tensor::from_data(TensorData::new(randn_vec(rng, n), shape), device)
 }
 
+/// The paper-size UNet ([`UnetConfig::default`](crate::UnetConfig), its seeded weights)
+/// on `device` without autodiff, and one random condition row: what the generator
+/// benchmarks of this crate and of its users time.
+pub fn paper_unet_and_condition(device: &Device) -> Result<(crate::ConditionalUnet1D, Tensor<2>)> {
+    use burn::module::Module;
+    use rand::SeedableRng;
+    let config = crate::UnetConfig::default();
+    let model = config.init(device)?.valid();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    Ok((model, randn(&mut rng, [1, config.cond_dim], device)))
+}
+
 /// A tensor from host values (`values.len()` must equal the product of `shape`).
 pub fn tensor_from<const D: usize>(
     values: Vec<f32>,

@@ -15,6 +15,7 @@
 use rayon::prelude::*;
 
 use super::lanes::{affine_act, centered_squares, sum};
+use super::tensors::AffineGrads;
 use crate::kernels::{madd, sigmoid};
 
 /// The extents of one `[b, c, hw]` activation.
@@ -158,16 +159,6 @@ pub(crate) fn forward(
     }
 }
 
-/// The gradients of [`forward`].
-pub(crate) struct Backward {
-    /// With respect to the input, `[b, c, hw]`.
-    pub x: Vec<f32>,
-    /// With respect to `gamma`.
-    pub gamma: Vec<f32>,
-    /// With respect to `beta`.
-    pub beta: Vec<f32>,
-}
-
 /// Gradients of [`forward`] given the gradient of its output, from the input, the
 /// parameters and the statistics it returned. The gradient reaching the pre-activation is
 /// computed once per value, with each plane's sums, and the input gradient is formed in
@@ -183,7 +174,7 @@ pub(crate) fn backward(
     act: bool,
     dout: &[f32],
     p: Planes,
-) -> Backward {
+) -> AffineGrads {
     let n = (p.batch * p.hw) as f32;
     let inv_std: Vec<f32> = variance
         .iter()
@@ -232,7 +223,7 @@ pub(crate) fn backward(
                 g,
             );
         });
-    Backward {
+    AffineGrads {
         x: dx,
         gamma: gamma_grad,
         beta: beta_grad,

@@ -65,7 +65,7 @@ impl Backward<Flex, 3> for BatchNormActBackward {
         grads: &mut Gradients,
         checkpointer: &mut Checkpointer,
     ) {
-        let [node_x, node_gamma, node_beta] = ops.parents;
+        let parents = ops.parents.map(|n| n.map(|n| n.id));
         let grad: FlexTensor = grads.consume::<Flex>(&ops.node);
         let (x_state, gamma_state, beta_state, mean, variance, epsilon, act) = ops.state;
         let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
@@ -83,15 +83,7 @@ impl Backward<Flex, 3> for BatchNormActBackward {
             &values(&grad),
             p,
         );
-        if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, flex_tensor(b.x, x.shape()));
-        }
-        if let Some(node) = node_gamma {
-            grads.register::<Flex>(node.id, flex_tensor(b.gamma, [p.channels]));
-        }
-        if let Some(node) = node_beta {
-            grads.register::<Flex>(node.id, flex_tensor(b.beta, [p.channels]));
-        }
+        b.register(grads, parents, x.shape(), p.channels);
     }
 }
 

@@ -10,6 +10,7 @@
 use rayon::prelude::*;
 
 use super::lanes::{affine_act, centered_squares, dot, sum};
+use super::tensors::AffineGrads;
 use crate::kernels::{madd, sigmoid};
 
 /// The extents of one `[b, c, hw]` activation in `groups` groups.
@@ -116,16 +117,6 @@ pub(crate) fn forward(
     }
 }
 
-/// The gradients of [`forward`].
-pub(crate) struct Backward {
-    /// With respect to the input.
-    pub x: Vec<f32>,
-    /// With respect to `gamma`.
-    pub gamma: Vec<f32>,
-    /// With respect to `beta`.
-    pub beta: Vec<f32>,
-}
-
 /// Gradients of [`forward`] given the gradient of its output.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward(
@@ -137,7 +128,7 @@ pub(crate) fn backward(
     act: bool,
     dout: &[f32],
     p: Groups,
-) -> Backward {
+) -> AffineGrads {
     let (seg, pg) = (p.segment(), p.per_group());
     let n = seg as f32;
     let mut dx = vec![0.0f32; p.batch * p.channels * p.hw];
@@ -183,7 +174,7 @@ pub(crate) fn backward(
             *gg += sgx;
         }
     }
-    Backward {
+    AffineGrads {
         x: dx,
         gamma: gamma_grad,
         beta: beta_grad,

@@ -80,7 +80,7 @@ impl Backward<Flex, 3> for GroupNormActBackward {
         grads: &mut Gradients,
         checkpointer: &mut Checkpointer,
     ) {
-        let [node_x, node_gamma, node_beta] = ops.parents;
+        let parents = ops.parents.map(|n| n.map(|n| n.id));
         let grad: FlexTensor = grads.consume::<Flex>(&ops.node);
         let (x_state, gamma_state, beta_state, g, mean, inv_std, act) = ops.state;
         let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
@@ -96,15 +96,7 @@ impl Backward<Flex, 3> for GroupNormActBackward {
             &values(&grad),
             g,
         );
-        if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, flex_tensor(b.x, x.shape()));
-        }
-        if let Some(node) = node_gamma {
-            grads.register::<Flex>(node.id, flex_tensor(b.gamma, [g.channels]));
-        }
-        if let Some(node) = node_beta {
-            grads.register::<Flex>(node.id, flex_tensor(b.beta, [g.channels]));
-        }
+        b.register(grads, parents, x.shape(), g.channels);
     }
 }
 

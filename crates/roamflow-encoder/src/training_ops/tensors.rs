@@ -1,8 +1,11 @@
 //! The glue the ops share: a Flex tensor's values as an `f32` slice and back, the
-//! per-channel shape checks of the norms, and the autodiff tensor type.
+//! per-channel shape checks of the norms, their gradients and how they reach the graph,
+//! and the autodiff tensor type.
 
 use std::borrow::Cow;
 
+use burn::backend::autodiff::NodeId;
+use burn::backend::autodiff::grads::Gradients;
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Flex, TensorMetadata};
@@ -44,6 +47,39 @@ pub(super) fn assert_affine(gamma: &FlexTensor, beta: &FlexTensor, channels: usi
         gamma.shape(),
         beta.shape()
     );
+}
+
+/// The gradients of a normalization with a per-channel affine map (BatchNorm, GroupNorm).
+pub(crate) struct AffineGrads {
+    /// With respect to the input, `[b, c, hw]`.
+    pub x: Vec<f32>,
+    /// With respect to `gamma`.
+    pub gamma: Vec<f32>,
+    /// With respect to `beta`.
+    pub beta: Vec<f32>,
+}
+
+impl AffineGrads {
+    /// Hands each gradient to its parent (the input's of `shape`, then `gamma`'s and
+    /// `beta`'s of `channels` values), where the graph tracks that parent.
+    pub(super) fn register(
+        self,
+        grads: &mut Gradients,
+        parents: [Option<NodeId>; 3],
+        shape: Shape,
+        channels: usize,
+    ) {
+        let [x, gamma, beta] = parents;
+        for (node, values, shape) in [
+            (x, self.x, shape),
+            (gamma, self.gamma, [channels].into()),
+            (beta, self.beta, [channels].into()),
+        ] {
+            if let Some(id) = node {
+                grads.register::<Flex>(id, flex_tensor(values, shape));
+            }
+        }
+    }
 }
 
 pub(super) fn planes(x: &FlexTensor) -> Planes {
