@@ -60,6 +60,11 @@ struct Args {
     /// Candidate trajectories per decision.
     #[arg(long)]
     candidates: Option<usize>,
+    /// For a policy that predicts waypoint headings (`train_il --heading`, not in the
+    /// paper): a tracked waypoint closer than this (metres) turns the robot in place
+    /// toward its heading.
+    #[arg(long)]
+    turn_radius_m: Option<f32>,
     /// How a candidate is chosen (the paper's evaluator, or random: its ablation).
     #[arg(long, value_parser = choice::<Selection>(Selection::NAMES))]
     selection: Option<Selection>,
@@ -164,6 +169,7 @@ fn settings(args: &Args) -> Result<NavigateConfig, Box<dyn std::error::Error>> {
     }
     let a = &mut c.agent;
     set!(args.candidates => a.candidates);
+    set!(args.turn_radius_m => a.turn_radius_m);
     set!(args.selection => a.selection);
     if args.stop_heuristics {
         a.stop = StopConfig::heuristics();

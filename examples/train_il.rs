@@ -108,6 +108,11 @@ struct Args {
     /// configuration file's). A run's curve depends on it.
     #[arg(long)]
     shards: Option<usize>,
+    /// Not in the paper (GNM and ViNT's 4-D waypoints): predict the heading at every
+    /// waypoint as well as its position; with `--init`, the checkpoint's generator grows
+    /// the two channels, zero-initialised.
+    #[arg(long)]
+    heading: bool,
     /// The generator to train on the policy's network: `roamflow` (MeanFlow, the
     /// default), `nomad` (DDPM) or `flownav` (flow matching), each with its paper's
     /// settings. With `--init` it must be the checkpoint's own.
@@ -171,6 +176,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             } else {
                 policy
             };
+            let policy = if args.heading {
+                policy.with_headings()?
+            } else {
+                policy
+            };
             if let Some(method) = &args.method
                 && method.method_name() != policy.config.method.method_name()
             {
@@ -195,6 +205,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             config.policy.encoder.goal_pose_head |= goal_pose.is_some();
             if let Some(method) = &args.method {
                 config.policy = config.policy.clone().with_method(method.clone());
+            }
+            if args.heading {
+                config.policy = config.policy.clone().with_headings();
             }
             None
         }
@@ -226,10 +239,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             || args.temporal_distance_label
             || args.init.is_some()
             || args.method.is_some()
+            || args.heading
         {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
-                 --init, --method, --goal-pose-weight, --final-goal-prob, --max-goal-strides, \
+                 --init, --method, --heading, --goal-pose-weight, --final-goal-prob, --max-goal-strides, \
                  --turn-repeats, --shards and --temporal-distance-label are ignored"
             );
         }

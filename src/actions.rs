@@ -1,6 +1,12 @@
 //! The action representation: `T` future waypoints `(x, y)` in metres in the robot frame
 //! (x forward, y left), and the normalized form the generator works in.
 //!
+//! With [`ActionSpace::heading`] each waypoint also carries the robot's heading there (in
+//! the same frame), as GNM and ViNT's 4-D waypoints `(x, y, cos ψ, sin ψ)` do. Not in the
+//! paper, which (like NoMaD, `learn_angle: False`) predicts positions only: with positions
+//! alone an in-place turn is a trajectory that stays at the origin, and says neither which
+//! way nor how far to turn.
+//!
 //! As in NoMaD, the generator sees per-step *deltas* (waypoint `k` minus waypoint `k - 1`,
 //! the robot at the origin before the first), divided by a metric spacing and min-max
 //! scaled to `[-1, 1]`; decoding clips to `[-1, 1]`, un-scales and sums the deltas back.
@@ -43,6 +49,9 @@ pub struct ActionSpace {
     pub delta_min: [f32; 2],
     /// Upper end of the per-step delta `(dx, dy)` in spacings, mapped to +1.
     pub delta_max: [f32; 2],
+    /// Whether each waypoint also carries the heading there, as `(cos ψ, sin ψ)` after the
+    /// position delta (not in the paper; see the [module docs](self)). Default false.
+    pub heading: bool,
 }
 
 impl Default for ActionSpace {
@@ -53,6 +62,7 @@ impl Default for ActionSpace {
             spacing_m: 0.25,
             delta_min: [-0.5, -1.0],
             delta_max: [1.0, 1.0],
+            heading: false,
         }
     }
 }
@@ -89,9 +99,52 @@ impl ActionSpace {
         Ok(())
     }
 
+    /// Values per waypoint in the normalized form: 2, or 4 with [`heading`](Self::heading).
+    pub fn dims(&self) -> usize {
+        if self.heading { 4 } else { 2 }
+    }
+
     /// Normalized deltas (`horizon * 2` values in `[-1, 1]`, row-major `[T, 2]`) of
-    /// waypoints in metres. Deltas outside the range are clipped.
+    /// waypoints in metres. Deltas outside the range are clipped. A space with headings
+    /// takes [`encode_with_headings`](Self::encode_with_headings) instead.
     pub fn encode(&self, waypoints: &[[f32; 2]]) -> Result<Vec<f32>> {
+        if self.heading {
+            return Err(Error::Input {
+                what: "waypoints",
+                reason: "this action space predicts headings: use encode_with_headings".into(),
+            });
+        }
+        self.encode_parts(waypoints, None)
+    }
+
+    /// [`encode`](Self::encode) for a space with [`heading`](Self::heading): `horizon * 4`
+    /// values, row-major `[T, 4]`, each waypoint's delta followed by `(cos ψ, sin ψ)` of
+    /// its heading `ψ` (radians, robot frame). A space without headings ignores them.
+    pub fn encode_with_headings(
+        &self,
+        waypoints: &[[f32; 2]],
+        headings: &[f32],
+    ) -> Result<Vec<f32>> {
+        if headings.len() != waypoints.len() {
+            return Err(Error::Input {
+                what: "headings",
+                reason: format!(
+                    "expected one per waypoint ({}), got {}",
+                    waypoints.len(),
+                    headings.len()
+                ),
+            });
+        }
+        if let Some(h) = headings.iter().find(|h| !h.is_finite()) {
+            return Err(Error::Input {
+                what: "headings",
+                reason: format!("non-finite heading {h}"),
+            });
+        }
+        self.encode_parts(waypoints, self.heading.then_some(headings))
+    }
+
+    fn encode_parts(&self, waypoints: &[[f32; 2]], headings: Option<&[f32]>) -> Result<Vec<f32>> {
         if waypoints.len() != self.horizon {
             return Err(Error::Input {
                 what: "waypoints",
@@ -102,9 +155,9 @@ impl ActionSpace {
                 ),
             });
         }
-        let mut out = Vec::with_capacity(self.horizon * 2);
+        let mut out = Vec::with_capacity(self.horizon * self.dims());
         let mut previous = [0.0f32; 2];
-        for w in waypoints {
+        for (k, w) in waypoints.iter().enumerate() {
             if !(w[0].is_finite() && w[1].is_finite()) {
                 return Err(Error::Input {
                     what: "waypoints",
@@ -116,27 +169,22 @@ impl ActionSpace {
                 let unit = (delta - self.delta_min[d]) / (self.delta_max[d] - self.delta_min[d]);
                 out.push((2.0 * unit - 1.0).clamp(-1.0, 1.0));
             }
+            if let Some(h) = headings {
+                let (sin, cos) = h[k].sin_cos();
+                out.extend([cos, sin]);
+            }
             previous = *w;
         }
         Ok(out)
     }
 
-    /// Waypoints in metres from normalized deltas (`horizon * 2` values, clipped to
-    /// `[-1, 1]` first, as NoMaD's `clip_sample`).
+    /// Waypoints in metres from normalized deltas (`horizon * dims()` values, clipped to
+    /// `[-1, 1]` first, as NoMaD's `clip_sample`). Headings, if any, are left out.
     pub fn decode(&self, normalized: &[f32]) -> Result<Vec<[f32; 2]>> {
-        if normalized.len() != self.horizon * 2 {
-            return Err(Error::Input {
-                what: "normalized trajectory",
-                reason: format!(
-                    "expected {} values, got {}",
-                    self.horizon * 2,
-                    normalized.len()
-                ),
-            });
-        }
+        let dims = self.check_len(normalized)?;
         let mut out = Vec::with_capacity(self.horizon);
         let mut position = [0.0f32; 2];
-        for step in normalized.chunks_exact(2) {
+        for step in normalized.chunks_exact(dims) {
             for d in 0..2 {
                 position[d] += self.delta_metres(step[d], d);
             }
@@ -145,15 +193,50 @@ impl ActionSpace {
         Ok(out)
     }
 
+    /// The heading at each waypoint (radians in `(-π, π]`, robot frame) from a normalized
+    /// trajectory of a space with [`heading`](Self::heading); `None` without headings.
+    pub fn decode_headings(&self, normalized: &[f32]) -> Result<Option<Vec<f32>>> {
+        let dims = self.check_len(normalized)?;
+        if !self.heading {
+            return Ok(None);
+        }
+        Ok(Some(
+            normalized
+                .chunks_exact(dims)
+                .map(|step| step[3].atan2(step[2]))
+                .collect(),
+        ))
+    }
+
+    fn check_len(&self, normalized: &[f32]) -> Result<usize> {
+        let dims = self.dims();
+        if normalized.len() != self.horizon * dims {
+            return Err(Error::Input {
+                what: "normalized trajectory",
+                reason: format!(
+                    "expected {} values, got {}",
+                    self.horizon * dims,
+                    normalized.len()
+                ),
+            });
+        }
+        Ok(dims)
+    }
+
     fn delta_metres(&self, normalized: f32, d: usize) -> f32 {
         let unit = (normalized.clamp(-1.0, 1.0) + 1.0) * 0.5;
         (self.delta_min[d] + unit * (self.delta_max[d] - self.delta_min[d])) * self.spacing_m
     }
 
-    /// [`decode`](Self::decode) on a tensor `[..., T, 2]` of rank `R` (the last two axes
-    /// are the trajectory); the result has the same shape, in metres.
+    /// [`decode`](Self::decode) on a tensor `[..., T, dims()]` of rank `R` (the last two
+    /// axes are the trajectory): the positions, `[..., T, 2]`, in metres.
     pub fn decode_tensor<const R: usize>(&self, normalized: Tensor<R>) -> Tensor<R> {
         let device = normalized.device();
+        let normalized = if self.heading {
+            normalized.narrow(R - 1, 0, 2)
+        } else {
+            normalized
+        };
         let mut bshape = [1usize; R];
         bshape[R - 1] = 2;
         let lo = Tensor::<1>::from_floats(
@@ -176,6 +259,29 @@ impl ActionSpace {
         (unit * span + lo).cumsum(R - 2)
     }
 
+    /// The headings of every trajectory in `normalized` (`[..., T, dims()]`, flattened
+    /// row-major to `[n * T * dims()]`) as `n` lists of `T` angles; `None` without headings.
+    pub fn headings_of(&self, normalized: &[f32]) -> Result<Option<Vec<Vec<f32>>>> {
+        if !self.heading {
+            return Ok(None);
+        }
+        let per = self.horizon * self.dims();
+        if per == 0 || !normalized.len().is_multiple_of(per) {
+            return Err(Error::Input {
+                what: "normalized trajectories",
+                reason: format!(
+                    "{} values are not whole trajectories of {per}",
+                    normalized.len()
+                ),
+            });
+        }
+        normalized
+            .chunks_exact(per)
+            .map(|c| Ok(self.decode_headings(c)?.expect("heading space")))
+            .collect::<Result<Vec<_>>>()
+            .map(Some)
+    }
+
     /// The expert's next `horizon` waypoints from frame `i` of a demonstration with
     /// `poses` at 10 Hz, in metres in the robot frame at `poses[i]`. Past the end of the
     /// demonstration the final pose repeats (the robot has stopped at its goal).
@@ -190,6 +296,36 @@ impl ActionSpace {
         Ok((1..=self.horizon)
             .map(|k| to_robot_frame(poses[i], poses[(i + k * self.waypoint_stride).min(last)]))
             .collect())
+    }
+
+    /// The robot's heading at each of [`future_waypoints`](Self::future_waypoints)'
+    /// waypoints, relative to its heading at `poses[i]` (radians in `(-π, π]`).
+    pub fn future_headings(&self, poses: &[Pose2], i: usize) -> Result<Vec<f32>> {
+        if i >= poses.len() {
+            return Err(Error::Input {
+                what: "frame index",
+                reason: format!("{i} is past the {} poses", poses.len()),
+            });
+        }
+        let last = poses.len() - 1;
+        Ok((1..=self.horizon)
+            .map(|k| {
+                let yaw = poses[(i + k * self.waypoint_stride).min(last)].yaw;
+                roamflow_world::wrap_angle(yaw - poses[i].yaw)
+            })
+            .collect())
+    }
+
+    /// [`encode`](Self::encode) or [`encode_with_headings`](Self::encode_with_headings),
+    /// whichever the space takes, of the expert's next waypoints from frame `i`.
+    pub fn encode_future(&self, poses: &[Pose2], i: usize) -> Result<(Vec<[f32; 2]>, Vec<f32>)> {
+        let waypoints = self.future_waypoints(poses, i)?;
+        let normalized = if self.heading {
+            self.encode_with_headings(&waypoints, &self.future_headings(poses, i)?)?
+        } else {
+            self.encode(&waypoints)?
+        };
+        Ok((waypoints, normalized))
     }
 }
 
@@ -277,5 +413,63 @@ mod tests {
         assert!((w[7][0] - 0.55).abs() < 1e-6, "padded with the final pose");
         assert!(space.future_waypoints(&poses, 12).is_err());
         assert!(space.encode(&w[..3]).is_err());
+    }
+
+    #[test]
+    fn headings_encode_decode_and_turns_in_place_are_visible() {
+        let space = ActionSpace {
+            heading: true,
+            ..ActionSpace::default()
+        };
+        assert_eq!(space.dims(), 4);
+        // A turn in place by 0.5 rad a stride, then straight on: the positions alone are
+        // zero for the first three waypoints, the headings are not.
+        let poses: Vec<Pose2> = (0..60)
+            .map(|k| {
+                let yaw = (0.1 * k as f32).min(1.5);
+                let run = (k as f32 - 15.0).max(0.0) * 0.05;
+                Pose2::new(run * 1.5f32.cos(), run * 1.5f32.sin(), yaw)
+            })
+            .collect();
+        let (w, n) = space.encode_future(&poses, 0).unwrap();
+        assert_eq!(n.len(), 8 * 4);
+        assert!(w[1][0].abs() < 1e-6 && w[1][1].abs() < 1e-6);
+        let h = space.decode_headings(&n).unwrap().unwrap();
+        assert!(
+            (h[0] - 0.5).abs() < 1e-5 && (h[1] - 1.0).abs() < 1e-5,
+            "{h:?}"
+        );
+        assert!((h[7] - 1.5).abs() < 1e-5);
+        let back = space.decode(&n).unwrap();
+        for (a, b) in w.iter().zip(&back) {
+            assert!((a[0] - b[0]).abs() < 1e-5 && (a[1] - b[1]).abs() < 1e-5);
+        }
+        // The tensor decode gives positions only, equal to the host decode.
+        let t = Tensor::<3>::from_data(TensorData::new(n.clone(), [1, 8, 4]), &Device::flex());
+        let m = space.decode_tensor(t);
+        assert_eq!(m.dims(), [1, 8, 2]);
+        let m = m.into_data().try_to_vec::<f32>().unwrap();
+        for k in 0..8 {
+            assert!((m[2 * k] - back[k][0]).abs() < 1e-5);
+        }
+        let all = space
+            .headings_of(&[n.clone(), n.clone()].concat())
+            .unwrap()
+            .unwrap();
+        assert_eq!(all.len(), 2);
+        assert_eq!(all[1], h);
+        // Wrong entry points and bad input are errors.
+        assert!(space.encode(&w).is_err());
+        assert!(space.encode_with_headings(&w, &h[..7]).is_err());
+        let mut bad = h.clone();
+        bad[2] = f32::NAN;
+        assert!(space.encode_with_headings(&w, &bad).is_err());
+        assert!(space.decode(&n[..16]).is_err());
+        assert!(space.headings_of(&n[..30]).is_err());
+        // A space without headings ignores them and decodes none.
+        let plain = ActionSpace::default();
+        let (_, n2) = plain.encode_future(&poses, 0).unwrap();
+        assert_eq!(n2, plain.encode_with_headings(&w, &h).unwrap());
+        assert_eq!(plain.decode_headings(&n2).unwrap(), None);
     }
 }

@@ -13,7 +13,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow::dataset::{CollectConfig, Dataset, collect};
 use roamflow::policy::{GeneratorMethod, Observation, PolicyConfig, RoamFlowPolicy};
-use roamflow::stage1::{DistillConfig, Stage1Config, Stage1Trainer, distill};
+use roamflow::stage1::{DistillConfig, Stage1Config, Stage1Trainer, StepRecord, distill};
 use roamflow_baselines::{DdpmConfig, DdpmSampler, FlowMatchingConfig};
 use roamflow_world::{CameraConfig, Split};
 
@@ -75,6 +75,33 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
+/// Trains `start` under `config` into `dir` and returns the trainer.
+fn fit_from<'a>(
+    config: Stage1Config,
+    start: RoamFlowPolicy,
+    train: &'a Dataset,
+    device: &Device,
+    dir: &Path,
+) -> Stage1Trainer<'a> {
+    let mut fit = Stage1Trainer::from_policy(config, start, train, None, device).unwrap();
+    fit.run(dir, false).unwrap();
+    fit
+}
+
+/// Asserts that `loss` averaged over the steps from `late` on is below `factor` times its
+/// average over the first `early` steps.
+fn assert_falls(
+    steps: &[StepRecord],
+    loss: impl Fn(&StepRecord) -> f64,
+    what: &str,
+    [early, late]: [usize; 2],
+    factor: f64,
+) {
+    let average = |r: &[StepRecord]| mean(&r.iter().map(&loss).collect::<Vec<_>>());
+    let (before, after) = (average(&steps[..early]), average(&steps[late..]));
+    assert!(after < factor * before, "{what} {before} -> {after}");
+}
+
 #[test]
 fn tiny_stage1_learns_and_checkpoints_round_trip() {
     let (_turn, tmp, train, _) = tiny_run("e2e", 4);
@@ -93,24 +120,9 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
 
     // The losses fall: the first ten steps against the last ten.
     let steps = &trainer.history().steps;
-    let first = |f: fn(&roamflow::stage1::StepRecord) -> f64| {
-        mean(&steps[..10].iter().map(f).collect::<Vec<_>>())
-    };
-    let last = |f: fn(&roamflow::stage1::StepRecord) -> f64| {
-        mean(&steps[steps.len() - 10..].iter().map(f).collect::<Vec<_>>())
-    };
-    assert!(
-        last(|s| s.loss) < 0.6 * first(|s| s.loss),
-        "total loss {} -> {}",
-        first(|s| s.loss),
-        last(|s| s.loss)
-    );
-    assert!(
-        last(|s| s.meanflow_mse) < 0.9 * first(|s| s.meanflow_mse),
-        "meanflow mse {} -> {}",
-        first(|s| s.meanflow_mse),
-        last(|s| s.meanflow_mse)
-    );
+    let late = steps.len() - 10;
+    assert_falls(steps, |s| s.loss, "total loss", [10, late], 0.6);
+    assert_falls(steps, |s| s.meanflow_mse, "meanflow mse", [10, late], 0.9);
     // Validation ran at the end and its metrics are finite.
     let e = trainer
         .history()
@@ -140,8 +152,7 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     let csv = std::fs::read_to_string(out.join("train.csv")).unwrap();
     assert_eq!(csv.lines().count(), 61, "a header and one row per step");
     // The tables read back as the records they were written from.
-    let rows: Vec<roamflow::stage1::StepRecord> =
-        roamflow::table::read_csv(&out.join("train.csv")).unwrap();
+    let rows: Vec<StepRecord> = roamflow::table::read_csv(&out.join("train.csv")).unwrap();
     assert_eq!(&rows, &trainer.history().steps);
     let val: Vec<roamflow::stage1::ValRow> =
         roamflow::table::read_csv(&out.join("val.csv")).unwrap();
@@ -390,18 +401,9 @@ fn evaluator_only_fits_a_depth_scan_evaluator_and_freezes_the_rest() {
     assert!(
         Stage1Trainer::from_policy(config.clone(), trained.clone(), &train, None, &device).is_err()
     );
-    let mut fit = Stage1Trainer::from_policy(config, start, &train, None, &device).unwrap();
-    fit.run(tmp.path().join("fit"), false).unwrap();
+    let fit = fit_from(config, start, &train, &device, &tmp.path().join("fit"));
     let steps = &fit.history().steps;
-    let mean = |r: &[roamflow::stage1::StepRecord]| {
-        r.iter().map(|s| s.evaluator_loss).sum::<f64>() / r.len() as f64
-    };
-    assert!(
-        mean(&steps[30..]) < 0.7 * mean(&steps[..10]),
-        "evaluator loss {} -> {}",
-        mean(&steps[..10]),
-        mean(&steps[30..])
-    );
+    assert_falls(steps, |s| s.evaluator_loss, "evaluator loss", [10, 30], 0.7);
     assert!(
         steps
             .iter()
@@ -483,18 +485,9 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
         policy: start.config.clone(),
         ..without
     };
-    let mut fit = Stage1Trainer::from_policy(config, start, &train, None, &device).unwrap();
-    fit.run(tmp.path().join("fit"), false).unwrap();
+    let fit = fit_from(config, start, &train, &device, &tmp.path().join("fit"));
     let steps = &fit.history().steps;
-    let mean = |r: &[roamflow::stage1::StepRecord]| {
-        r.iter().map(|s| s.goal_pose_loss).sum::<f64>() / r.len() as f64
-    };
-    assert!(
-        mean(&steps[45..]) < 0.7 * mean(&steps[..10]),
-        "goal pose loss {} -> {}",
-        mean(&steps[..10]),
-        mean(&steps[45..])
-    );
+    assert_falls(steps, |s| s.goal_pose_loss, "goal pose loss", [10, 45], 0.7);
     let fitted = fit.into_policy();
     let path = tmp.path().join("goal-pose.rfp");
     fitted.save(&path).unwrap();
@@ -504,6 +497,99 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
         loaded.goal_poses(&[obs], &[goal]).unwrap(),
         fitted.valid().goal_poses(&[obs], &[goal]).unwrap()
     );
+}
+
+#[test]
+fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint() {
+    let (_turn, tmp, train, device) = tiny_run("headings", 4);
+    let base = Stage1Config {
+        max_steps: Some(5),
+        ..Stage1Config::tiny()
+    };
+    let mut first = Stage1Trainer::new(base.clone(), &train, None, &device).unwrap();
+    first.run(tmp.path().join("first"), false).unwrap();
+    let trained = first.into_policy();
+    let (obs, goal) = frame_and_goal(&train, 1, 4);
+    let plain = trained.clone().valid();
+    let plain = plain.act(&obs, goal, 2, &mut ChaCha8Rng::seed_from_u64(1));
+    assert!(plain.unwrap().headings.is_none());
+
+    let start = trained.clone().with_headings().unwrap();
+    assert!(start.config.actions.heading);
+    assert_eq!(start.config.generator.action_dim, 4);
+    let config = Stage1Config {
+        policy: start.config.clone(),
+        max_steps: Some(100),
+        ..base
+    };
+    let fit = fit_from(config, start, &train, &device, &tmp.path().join("fit"));
+    // The heading channels start at zero, so the first one-step samples' headings are
+    // the noise's; after training they follow the expert's.
+    let fitted = fit.into_policy().valid();
+    let error = |policy: &RoamFlowPolicy| {
+        let trajectory = &train.trajectories[1];
+        let actions = &policy.config.actions;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let frames: Vec<usize> = (0..trajectory.poses.len() - 1).step_by(3).collect();
+        let total: f32 = frames
+            .iter()
+            .map(|&k| {
+                let (obs, goal) = frame_and_goal(&train, 1, k);
+                let action = policy.act(&obs, goal, 1, &mut rng).unwrap();
+                let expert = actions.future_headings(&trajectory.poses, k).unwrap();
+                let predicted = action.chosen_headings().unwrap();
+                predicted
+                    .iter()
+                    .zip(&expert)
+                    .map(|(p, e)| roamflow_world::wrap_angle(p - e).abs())
+                    .sum::<f32>()
+                    / expert.len() as f32
+            })
+            .sum();
+        total / frames.len() as f32
+    };
+    let before = error(&trained.clone().with_headings().unwrap().valid());
+    let after = error(&fitted);
+    assert!(
+        after < 0.85 * before,
+        "heading error {before} -> {after} rad"
+    );
+    let action = fitted
+        .act(&obs, goal, 3, &mut ChaCha8Rng::seed_from_u64(5))
+        .unwrap();
+    let headings = action
+        .headings
+        .as_ref()
+        .expect("a heading policy predicts headings");
+    assert_eq!(headings.len(), 3);
+    assert!(headings.iter().all(|h| {
+        h.len() == 8
+            && h.iter()
+                .all(|a| a.is_finite() && a.abs() <= std::f32::consts::PI)
+    }));
+    assert_eq!(
+        action.chosen_headings(),
+        Some(headings[action.chosen].as_slice())
+    );
+    assert!(action.candidates.iter().all(|c| c.len() == 8));
+
+    let path = tmp.path().join("headings.rfp");
+    fitted.save(&path).unwrap();
+    let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
+    assert!(loaded.config.actions.heading);
+    assert_eq!(
+        loaded
+            .act(&obs, goal, 3, &mut ChaCha8Rng::seed_from_u64(5))
+            .unwrap(),
+        action
+    );
+
+    // Headings are RoamFlow's only: a baseline's configuration with them is an error.
+    let ddpm = PolicyConfig::tiny()
+        .with_method(GeneratorMethod::Ddpm(DdpmConfig::default()))
+        .with_headings();
+    let err = ddpm.validate().unwrap_err().to_string();
+    assert!(err.contains("heading"), "{err}");
 }
 
 #[test]

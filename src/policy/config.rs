@@ -115,6 +115,15 @@ impl PolicyConfig {
         self.with_depth_scan(bins)
     }
 
+    /// The same with a heading at every waypoint ([`ActionSpace::heading`], not in the
+    /// paper): the generator's trajectories grow to 4 values a waypoint, the evaluator
+    /// still scores positions.
+    pub fn with_headings(mut self) -> Self {
+        self.actions.heading = true;
+        self.generator.action_dim = self.actions.dims();
+        self
+    }
+
     /// Whether the evaluator is conditioned on `C_t` (all but NavDP's critic).
     pub fn evaluator_sees_context(&self) -> bool {
         !matches!(self.method, GeneratorMethod::NavDp(_))
@@ -191,7 +200,17 @@ impl PolicyConfig {
             self.evaluator.horizon,
             self.actions.horizon,
         )?;
-        check("generator.action_dim", self.generator.action_dim, 2)?;
+        check(
+            "generator.action_dim",
+            self.generator.action_dim,
+            self.actions.dims(),
+        )?;
+        if self.actions.heading && !matches!(self.method, GeneratorMethod::MeanFlow) {
+            return Err(Error::config(
+                "actions.heading",
+                "waypoint headings are built for RoamFlow's generator only",
+            ));
+        }
         check("evaluator.action_dim", self.evaluator.action_dim, 2)?;
         if self.sampler_steps == 0 {
             return Err(Error::config("sampler_steps", "must be >= 1"));

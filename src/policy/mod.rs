@@ -83,6 +83,9 @@ impl<'a> From<&'a roamflow_world::RgbdFrame> for Observation<'a> {
 pub struct Action {
     /// Every candidate: `T` waypoints `(x, y)` in metres in the robot frame.
     pub candidates: Vec<Vec<[f32; 2]>>,
+    /// The heading at each waypoint of each candidate (radians, robot frame), for a
+    /// policy whose actions carry one ([`ActionSpace::heading`](crate::actions::ActionSpace::heading)).
+    pub headings: Option<Vec<Vec<f32>>>,
     /// The evaluator's score of each candidate (higher is better).
     pub scores: Vec<f32>,
     /// The guidance cost of each candidate (NaviDiffusor's; `None` for the other
@@ -99,6 +102,11 @@ impl Action {
     /// The chosen trajectory.
     pub fn waypoints(&self) -> &[[f32; 2]] {
         &self.candidates[self.chosen]
+    }
+
+    /// The chosen trajectory's headings, where the policy predicts them.
+    pub fn chosen_headings(&self) -> Option<&[f32]> {
+        self.headings.as_ref().map(|h| h[self.chosen].as_slice())
     }
 }
 
@@ -205,6 +213,13 @@ impl RoamFlowPolicy {
                 (x, None)
             }
         };
+        let mut headings = if self.config.actions.heading {
+            self.config
+                .actions
+                .headings_of(&to_vec(normalized.clone())?)?
+        } else {
+            None
+        };
         let metres = self.config.actions.decode_tensor(normalized);
         let condition = self.evaluator_condition(context.clone(), observations)?;
         let scores = self.evaluator.forward(condition, metres.clone())?;
@@ -236,6 +251,7 @@ impl RoamFlowPolicy {
             };
             out.push(Action {
                 candidates: proposals,
+                headings: headings.as_mut().map(|h| h.drain(..candidates).collect()),
                 scores: s,
                 costs: own_costs,
                 chosen,
@@ -376,6 +392,26 @@ impl RoamFlowPolicy {
             config,
             ..self
         }
+    }
+
+    /// The same policy predicting a heading at every waypoint
+    /// ([`PolicyConfig::with_headings`], not in the paper), every weight kept: the
+    /// generator grows two zero-initialised channels
+    /// ([`ConditionalUnet1D::with_action_dim`]), so it starts as the trained one on the
+    /// positions. A policy that predicts headings is returned as it is; a baseline's
+    /// generator is an error.
+    pub fn with_headings(self) -> Result<Self> {
+        if self.config.actions.heading {
+            return Ok(self);
+        }
+        let config = self.config.clone().with_headings();
+        config.validate()?;
+        let generator = self.generator.with_action_dim(config.actions.dims())?;
+        Ok(Self {
+            generator,
+            config,
+            ..self
+        })
     }
 
     /// The goal pose head's estimate for each observation and goal image:

@@ -323,7 +323,8 @@ pub struct Sample {
     pub pose: Pose2,
     /// The expert's next waypoints in metres, robot frame.
     pub waypoints: Vec<[f32; 2]>,
-    /// The same, as normalized deltas (`T * 2` values).
+    /// The same, as normalized deltas (`T * dims()` values: with headings each delta is
+    /// followed by `(cos ψ, sin ψ)` of the heading there).
     pub normalized: Vec<f32>,
     /// Distance label in strides, capped: the pose distance (or, with
     /// [`DistanceLabel::Temporal`], the elapsed strides for imitated goals), the cap for
@@ -415,8 +416,7 @@ pub fn draw_sample(
         });
     }
     let stride = actions.waypoint_stride;
-    let waypoints = actions.future_waypoints(&traj.poses, index.frame)?;
-    let normalized = actions.encode(&waypoints)?;
+    let (waypoints, normalized) = actions.encode_future(&traj.poses, index.frame)?;
     let pose = traj.poses[index.frame];
     let mut sample = Sample {
         index,

@@ -86,10 +86,16 @@ impl Propose for StochasticProposer {
                 .ok_or_else(|| Error::config("transport", "a stochastic chain has a density"))?,
         )?;
         let [_, k1, t, dim] = chain.states.dims();
+        let headings = if p.config.actions.heading {
+            p.config.actions.headings_of(&to_vec(chain.action())?)?
+        } else {
+            None
+        };
+        // Positions only, `[n, T, 2]`, whatever the generator's `dim`.
         let metres = p.config.actions.decode_tensor(chain.action());
         let candidates_flat = to_vec(metres.clone())?;
         let candidates: Vec<Vec<[f32; 2]>> = candidates_flat
-            .chunks_exact(t * dim)
+            .chunks_exact(t * 2)
             .map(|c| c.chunks_exact(2).map(|w| [w[0], w[1]]).collect())
             .collect();
         let (scores, chosen) = match self.execute {
@@ -98,7 +104,7 @@ impl Propose for StochasticProposer {
                 let scores = p.score_candidates(
                     context.clone(),
                     &[request.observation],
-                    metres.reshape([1, n, t, dim]),
+                    metres.reshape([1, n, t, 2]),
                 )?;
                 let chosen = select_best(&scores)?.index;
                 (scores, chosen)
@@ -123,6 +129,7 @@ impl Propose for StochasticProposer {
         });
         Ok(Action {
             candidates,
+            headings,
             scores,
             costs: None,
             chosen,

@@ -30,7 +30,7 @@
 //! Every layer has a tangent pass ([`crate::dual`]), so the UNet gives MeanFlow the exact
 //! JVP.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::tensor::{Device, Tensor};
 use rand::{Rng, SeedableRng};
@@ -252,6 +252,24 @@ impl ConvBlock {
     }
 }
 
+/// Appends `extra` zero channels to `conv`'s weight along `axis` (0: outputs, with zero
+/// biases; 1: inputs).
+fn grow_conv(conv: &mut Conv1dLayer, axis: usize, extra: usize) {
+    let weight = conv.weight.val();
+    let mut shape = weight.dims();
+    shape[axis] = extra;
+    let device = weight.device();
+    let zeros = Tensor::<3>::zeros(shape, &device);
+    conv.weight = Param::from_tensor(Tensor::cat(vec![weight, zeros], axis));
+    if axis == 0 {
+        let bias = conv.bias.val();
+        conv.bias = Param::from_tensor(Tensor::cat(
+            vec![bias, Tensor::<1>::zeros([extra], &device)],
+            0,
+        ));
+    }
+}
+
 /// NoMaD's `ConditionalResidualBlock1D` with scale-and-bias FiLM.
 #[derive(Module, Debug)]
 pub struct ResBlock {
@@ -358,6 +376,39 @@ pub struct ConditionalUnet1D {
 }
 
 impl ConditionalUnet1D {
+    /// The same network over `action_dim >= D` values per step, for fine-tuning with
+    /// more action dimensions than it was trained on (say a heading after each position).
+    /// The new input channels enter through zero weights and the new outputs come from
+    /// zero weights and biases, so the first `D` outputs are the trained network's,
+    /// whatever the new inputs hold, and the new ones start at zero.
+    pub fn with_action_dim(mut self, action_dim: usize) -> Result<Self> {
+        let old = self.action_dim;
+        if action_dim < old {
+            return Err(MeanFlowError::config(
+                "action_dim",
+                format!("can only grow, from {old} to {action_dim}"),
+            ));
+        }
+        if action_dim == old {
+            return Ok(self);
+        }
+        let extra = action_dim - old;
+        let first = &mut self.down[0].block1;
+        grow_conv(&mut first.block1.conv, 1, extra);
+        match &mut first.residual {
+            Some(conv) => grow_conv(conv, 1, extra),
+            None => {
+                return Err(MeanFlowError::config(
+                    "action_dim",
+                    "the first block has no residual projection to grow",
+                ));
+            }
+        }
+        grow_conv(&mut self.final_conv, 0, extra);
+        self.action_dim = action_dim;
+        Ok(self)
+    }
+
     /// `z: [B * group, T, D]`, `r, t: [B]`, `cond: [B, C]`: the time and condition path
     /// runs once per condition row and is shared by the `group` rows of `z` after it.
     fn run(&self, z: Dual<3>, r: Dual<1>, t: Dual<1>, cond: Tensor<2>, group: usize) -> Dual<3> {

@@ -121,7 +121,8 @@ impl LossContext<'_> {
                 .flat_map(|&k| samples[k].normalized.iter().copied())
                 .collect();
             let m = imitated.len();
-            let x = Tensor::<3>::from_data(TensorData::new(expert, [m, t, 2]), &device);
+            let dims = self.config.policy.actions.dims();
+            let x = Tensor::<3>::from_data(TensorData::new(expert, [m, t, dims]), &device);
             let rows: Vec<i64> = imitated.iter().map(|&k| k as i64).collect();
             let rows = Tensor::<1, Int>::from_data(TensorData::new(rows, [m]), &device);
             let cond = if m == b {

@@ -57,6 +57,10 @@ pub struct LearnedConfig {
     pub localize_every: usize,
     /// Which waypoint of the chosen trajectory the controller tracks. Default 1.
     pub track_index: usize,
+    /// For a policy that predicts headings: a tracked waypoint closer than this (metres)
+    /// turns the robot in place toward the waypoint's heading. Default 0.1 m, a bit less
+    /// than half of what the robot drives in the 1 s to the default tracked waypoint.
+    pub turn_radius_m: f32,
     /// Localization window and close threshold. Default NoMaD's (radius 4 nodes, close
     /// threshold 3 strides).
     pub navigator: NavigatorConfig,
@@ -76,6 +80,7 @@ impl Default for LearnedConfig {
             replan_every: 5,
             localize_every: 10,
             track_index: 1,
+            turn_radius_m: 0.1,
             navigator: NavigatorConfig::default(),
             tracker: TrackerConfig::default(),
             stop: StopConfig::default(),
@@ -91,6 +96,12 @@ impl LearnedConfig {
             return Err(Error::config(
                 "agent",
                 "candidates, replan_every and localize_every must be >= 1",
+            ));
+        }
+        if !(self.turn_radius_m.is_finite() && self.turn_radius_m >= 0.0) {
+            return Err(Error::config(
+                "agent.turn_radius_m",
+                format!("must be non-negative, got {}", self.turn_radius_m),
             ));
         }
         self.navigator.validate().map_err(topo)?;

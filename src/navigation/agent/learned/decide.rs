@@ -8,7 +8,7 @@ use roamflow_world::RgbdFrame;
 use super::config::Selection;
 use super::localize::Localize;
 use super::propose::ProposalRequest;
-use super::state::{LearnedAgent, Target};
+use super::state::{LearnedAgent, Plan, Target};
 use crate::error::{Error, Result};
 use crate::navigation::agent::stop::{LOOK_AROUND_EVERY_STEPS, StopRule};
 use crate::navigation::agent::{Snapshot, Task, Truth};
@@ -123,13 +123,16 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     .index
             }
         };
-        let waypoints = action.candidates[chosen].clone();
+        let plan = Plan {
+            waypoints: action.candidates[chosen].clone(),
+            headings: action.headings.as_ref().map(|h| h[chosen].clone()),
+        };
         state.log.plans.push(Snapshot {
             step,
             candidates: action.candidates,
             chosen,
         });
-        Ok(Decision::Follow(waypoints))
+        Ok(Decision::Follow(plan))
     }
 }
 
@@ -137,5 +140,5 @@ pub(super) enum Decision {
     Stop,
     /// Turn once in place looking for the goal image; stop facing it if near enough.
     LookAround,
-    Follow(Vec<[f32; 2]>),
+    Follow(Plan),
 }

@@ -28,13 +28,21 @@ pub struct LearnedAgent<'p, L = HeadLocalization> {
     pub(super) state: Option<EpisodeState>,
 }
 
+/// The trajectory the agent follows: waypoints in metres in the robot frame it was planned
+/// in, and their headings where the policy predicts them.
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct Plan {
+    pub(super) waypoints: Vec<[f32; 2]>,
+    pub(super) headings: Option<Vec<f32>>,
+}
+
 /// What the agent remembers within an episode.
 pub(super) struct EpisodeState {
     pub(super) navigator: Navigator,
     pub(super) subgoal: Option<Subgoal>,
     pub(super) approaching: bool,
     /// The chosen trajectory and the odometry pose it was planned from.
-    pub(super) plan: Option<(Pose2, Vec<[f32; 2]>)>,
+    pub(super) plan: Option<(Pose2, Plan)>,
     /// Decide at the next step instead of waiting for the schedule (after a look around).
     pub(super) decide_now: bool,
     /// A turn in place in progress, and whether it ends in Stop whatever it sees.

@@ -2,11 +2,12 @@
 //! its schedule (localization, the subgoal, candidates), and tracking the chosen
 //! trajectory.
 
-use roamflow_world::{Pose2, Vec2};
+use roamflow_world::tracker::WaypointTracker;
+use roamflow_world::{Pose2, RobotConfig, Vec2, wrap_angle};
 
 use super::decide::Decision;
 use super::localize::Localize;
-use super::state::{LearnedAgent, Target};
+use super::state::{LearnedAgent, Plan, Target};
 use crate::actions::{to_robot_frame, to_world_frame};
 use crate::error::{Error, Result};
 use crate::navigation::agent::stop::{InPlaceLook, LookStep};
@@ -116,20 +117,22 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     state.stop_streak = 0;
                     return self.begin_look_or_stop(task, sensors, truth, false);
                 }
-                Decision::Follow(waypoints) => {
-                    self.state.as_mut().expect("begun").plan = Some((odometry, waypoints));
+                Decision::Follow(plan) => {
+                    self.state.as_mut().expect("begun").plan = Some((odometry, plan));
                 }
             }
         }
         let state = self.state.as_ref().expect("begun");
         let (v, omega) = match &state.plan {
-            Some((origin, waypoints)) => {
-                let w = waypoints[track_index.min(waypoints.len() - 1)];
-                let target = to_world_frame(*origin, w);
-                let local = to_robot_frame(odometry, Pose2::new(target[0], target[1], 0.0));
-                self.tracker
-                    .command(Vec2::new(local[0], local[1]), &robot)?
-            }
+            Some((origin, plan)) => track(
+                plan,
+                *origin,
+                odometry,
+                track_index,
+                self.config.turn_radius_m,
+                &self.tracker,
+                &robot,
+            )?,
             None => (0.0, 0.0),
         };
         Ok(Command::Drive { v, omega })
@@ -158,5 +161,76 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
             // A robot that cannot turn cannot look around: it goes on.
             None => Ok(Command::Drive { v: 0.0, omega: 0.0 }),
         }
+    }
+}
+
+/// The command that follows waypoint `track_index` of `plan`, made at `origin` and seen
+/// from `odometry` now.
+fn track(
+    plan: &Plan,
+    origin: Pose2,
+    odometry: Pose2,
+    track_index: usize,
+    turn_radius_m: f32,
+    tracker: &WaypointTracker,
+    robot: &RobotConfig,
+) -> Result<(f32, f32)> {
+    let k = track_index.min(plan.waypoints.len() - 1);
+    let target = to_world_frame(origin, plan.waypoints[k]);
+    let local = to_robot_frame(odometry, Pose2::new(target[0], target[1], 0.0));
+    let local = Vec2::new(local[0], local[1]);
+    Ok(match &plan.headings {
+        // A waypoint (nearly) where the robot is: an in-place turn, toward the waypoint's
+        // heading (NoMaD's rule for 4-D waypoints, with a radius instead of an exact zero
+        // since predicted positions never are 0).
+        Some(headings) if local.length() < turn_radius_m => {
+            let heading = wrap_angle(origin.yaw + headings[k] - odometry.yaw);
+            tracker.command_with_heading(Vec2::ZERO, heading, robot)?
+        }
+        _ => tracker.command(local, robot)?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plan_with_headings_turns_in_place_where_positions_alone_stop() {
+        let tracker = WaypointTracker::default();
+        let robot = RobotConfig::default();
+        let origin = Pose2::new(1.0, 2.0, 0.3);
+        // An in-place turn to the right: positions a centimetre off the origin.
+        let waypoints = vec![[0.01, 0.0]; 8];
+        let turning = Plan {
+            waypoints: waypoints.clone(),
+            headings: Some((1..=8).map(|k| -0.5 * k as f32).collect()),
+        };
+        let (v, omega) = track(&turning, origin, origin, 1, 0.1, &tracker, &robot).unwrap();
+        assert_eq!(v, 0.0);
+        assert!(omega < -0.5, "turns right, got {omega}");
+        // Halfway through the turn, the heading is relative to the plan's origin.
+        let turned = Pose2::new(1.0, 2.0, 0.3 - 1.2);
+        let (_, omega) = track(&turning, origin, turned, 1, 0.1, &tracker, &robot).unwrap();
+        assert!(
+            omega > 0.0 && omega < 1.0,
+            "0.2 rad past its target: {omega}"
+        );
+        // Without headings the same positions stop the robot.
+        let plain = Plan {
+            waypoints,
+            headings: None,
+        };
+        assert_eq!(
+            track(&plain, origin, origin, 1, 0.1, &tracker, &robot).unwrap(),
+            (0.0, 0.0)
+        );
+        // A waypoint beyond the radius is steered to by position, headings or not.
+        let ahead = Plan {
+            waypoints: vec![[0.5, 0.2]; 8],
+            headings: Some(vec![-2.0; 8]),
+        };
+        let (v, omega) = track(&ahead, origin, origin, 1, 0.1, &tracker, &robot).unwrap();
+        assert!(v > 0.0 && omega > 0.0, "left toward the point: {v} {omega}");
     }
 }

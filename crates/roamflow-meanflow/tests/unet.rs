@@ -1,0 +1,42 @@
+//! Growing a trained UNet's action dimensions keeps what it computes.
+
+use burn::tensor::{Device, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use roamflow_meanflow::util::{randn, to_vec};
+use roamflow_meanflow::{UnetConfig, VelocityModel};
+
+#[test]
+fn a_grown_unet_keeps_its_outputs_and_starts_the_new_ones_at_zero() {
+    let device = Device::flex();
+    let model = UnetConfig {
+        seed: 5,
+        ..UnetConfig::tiny()
+    }
+    .init(&device)
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let b = 3;
+    let z = randn(&mut rng, [b, 8, 2], &device);
+    let extra = randn(&mut rng, [b, 8, 2], &device);
+    let cond = randn(&mut rng, [b, 16], &device);
+    let r = Tensor::<1>::from_floats([0.1, 0.3, 0.0], &device);
+    let t = Tensor::<1>::from_floats([0.5, 0.9, 0.2], &device);
+    let before = to_vec(model.forward(z.clone(), r.clone(), t.clone(), cond.clone())).unwrap();
+
+    let grown = model.with_action_dim(4).unwrap();
+    assert_eq!(grown.shape().action_dim, 4);
+    // Whatever the new input channels hold, the old outputs are the same.
+    let wide = Tensor::cat(vec![z, extra], 2);
+    let after = to_vec(grown.forward(wide, r, t, cond)).unwrap();
+    assert_eq!(after.len(), b * 8 * 4);
+    for (row, old) in after.chunks_exact(4).zip(before.chunks_exact(2)) {
+        for d in 0..2 {
+            assert!((row[d] - old[d]).abs() < 1e-5, "{row:?} against {old:?}");
+        }
+        assert_eq!(&row[2..], &[0.0, 0.0]);
+    }
+    // Shrinking is refused, with the numbers in the message.
+    let err = grown.with_action_dim(3).unwrap_err().to_string();
+    assert!(err.contains("from 4 to 3"), "{err}");
+}
