@@ -573,6 +573,45 @@ fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint(
     );
     assert!(action.candidates.iter().all(|c| c.len() == 8));
 
+    // The offline metrics score the headings against the expert's and against the
+    // guess "no turn"; a policy without headings gets NaN.
+    let offline = |policy: &RoamFlowPolicy| {
+        let config = Stage1Config {
+            policy: policy.config.clone(),
+            val_samples: 24,
+            ..Stage1Config::tiny()
+        };
+        let samples: Vec<_> = roamflow::stage1::validation_samples(&train, &config)
+            .unwrap()
+            .into_iter()
+            .filter(|s| s.kind.imitated())
+            .collect();
+        roamflow::stage1::evaluate(
+            policy,
+            &train,
+            &roamflow::stage1::distance_fields(&train).unwrap(),
+            &samples,
+            2,
+            &config.target,
+            config.robot_radius,
+            8,
+            &mut ChaCha8Rng::seed_from_u64(4),
+        )
+        .unwrap()
+    };
+    let m = offline(&fitted);
+    assert!(m.waypoint_heading_error_deg.is_finite() && m.waypoint_heading_error_deg <= 180.0);
+    assert!(m.waypoint_heading_error_still_deg.is_finite());
+    assert!(
+        m.turned_waypoints == 0 || m.turned_heading_error_still_deg > 30.0,
+        "{m:?}"
+    );
+    assert!(
+        offline(&trained.clone().valid())
+            .waypoint_heading_error_deg
+            .is_nan()
+    );
+
     let path = tmp.path().join("headings.rfp");
     fitted.save(&path).unwrap();
     let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();

@@ -88,6 +88,25 @@ pub struct OfflineMetrics {
     /// without the head.
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub goal_heading_error_deg: f64,
+    /// For a policy that predicts waypoint headings ([`ActionSpace::heading`](crate::actions::ActionSpace::heading)):
+    /// the mean angle between the chosen candidate's heading at each waypoint and the
+    /// expert's, degrees; NaN without headings.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub waypoint_heading_error_deg: f64,
+    /// The same for the guess "the heading does not change" (the baseline headings must
+    /// beat); NaN without headings.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub waypoint_heading_error_still_deg: f64,
+    /// [`OfflineMetrics::waypoint_heading_error_deg`] over the waypoints where the expert
+    /// has turned more than 30°, where the "still" guess is worst.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub turned_heading_error_deg: f64,
+    /// The "still" guess on those waypoints.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub turned_heading_error_still_deg: f64,
+    /// Waypoints of the two figures above.
+    #[serde(default)]
+    pub turned_waypoints: usize,
 }
 
 fn nan() -> f64 {
@@ -161,6 +180,9 @@ pub fn evaluate(
     let has_pose_head = policy.config.encoder.goal_pose_head;
     let (mut bearing, mut bearing_ahead, mut bearing_n) = (0.0f64, 0.0f64, 0usize);
     let (mut heading, mut heading_n) = (0.0f64, 0usize);
+    let (mut waypoint_heading, mut still_heading, mut waypoint_heading_n) = (0.0f64, 0.0f64, 0);
+    let (mut turned_heading, mut turned_still) = (0.0f64, 0.0f64);
+    let space = &policy.config.actions;
     for chunk in samples.chunks(batch_size.max(1)) {
         let images = batch_images(dataset, chunk, None, rng);
         let (observations, goals) = images.views();
@@ -234,6 +256,26 @@ pub fn evaluate(
                 spearman_sum += rho as f64;
                 spearman_n += 1;
             }
+            if let Some(predicted) = a.chosen_headings() {
+                let poses = &dataset.trajectories[s.index.trajectory].poses;
+                for (p, e) in predicted
+                    .iter()
+                    .zip(space.future_headings(poses, s.index.frame)?)
+                {
+                    let (error, still) = (
+                        wrap_angle(p - e).abs().to_degrees() as f64,
+                        e.abs().to_degrees() as f64,
+                    );
+                    waypoint_heading += error;
+                    still_heading += still;
+                    waypoint_heading_n += 1;
+                    if still > 30.0 {
+                        turned_heading += error;
+                        turned_still += still;
+                        m.turned_waypoints += 1;
+                    }
+                }
+            }
             m.distance_mae += (a.distance - s.distance).abs() as f64;
             m.distance_mean += a.distance as f64;
             m.samples += 1;
@@ -263,6 +305,10 @@ pub fn evaluate(
     m.goal_bearing_error_deg = per(bearing, bearing_n);
     m.goal_bearing_error_ahead_deg = per(bearing_ahead, bearing_n);
     m.goal_heading_error_deg = per(heading, heading_n);
+    m.waypoint_heading_error_deg = per(waypoint_heading, waypoint_heading_n);
+    m.waypoint_heading_error_still_deg = per(still_heading, waypoint_heading_n);
+    m.turned_heading_error_deg = per(turned_heading, m.turned_waypoints);
+    m.turned_heading_error_still_deg = per(turned_still, m.turned_waypoints);
     m.spearman = if spearman_n > 0 {
         spearman_sum / spearman_n as f64
     } else {
@@ -340,5 +386,6 @@ mod tests {
         )
         .unwrap();
         assert!(old.shuffled_goal_ade_m.is_nan() && old.goal_bearing_error_deg.is_nan());
+        assert!(old.waypoint_heading_error_deg.is_nan());
     }
 }
