@@ -119,7 +119,8 @@ impl ActionSpace {
 
     /// [`encode`](Self::encode) for a space with [`heading`](Self::heading): `horizon * 4`
     /// values, row-major `[T, 4]`, each waypoint's delta followed by `(cos ψ, sin ψ)` of
-    /// its heading `ψ` (radians, robot frame). A space without headings ignores them.
+    /// its heading `ψ` (radians, robot frame). A space without headings checks them and
+    /// leaves them out.
     pub fn encode_with_headings(
         &self,
         waypoints: &[[f32; 2]],
@@ -193,7 +194,7 @@ impl ActionSpace {
         Ok(out)
     }
 
-    /// The heading at each waypoint (radians in `(-π, π]`, robot frame) from a normalized
+    /// The heading at each waypoint (radians in `[-π, π]`, robot frame) from a normalized
     /// trajectory of a space with [`heading`](Self::heading); `None` without headings.
     pub fn decode_headings(&self, normalized: &[f32]) -> Result<Option<Vec<f32>>> {
         let dims = self.check_len(normalized)?;
@@ -451,6 +452,7 @@ mod tests {
         let m = m.into_data().try_to_vec::<f32>().unwrap();
         for k in 0..8 {
             assert!((m[2 * k] - back[k][0]).abs() < 1e-5);
+            assert!((m[2 * k + 1] - back[k][1]).abs() < 1e-5);
         }
         let all = space
             .headings_of(&[n.clone(), n.clone()].concat())

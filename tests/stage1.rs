@@ -575,17 +575,17 @@ fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint(
 
     // The offline metrics score the headings against the expert's and against the
     // guess "no turn"; a policy without headings gets NaN.
+    let config = Stage1Config {
+        policy: fitted.config.clone(),
+        val_samples: 24,
+        ..Stage1Config::tiny()
+    };
+    let samples: Vec<_> = roamflow::stage1::validation_samples(&train, &config)
+        .unwrap()
+        .into_iter()
+        .filter(|s| s.kind.imitated())
+        .collect();
     let offline = |policy: &RoamFlowPolicy| {
-        let config = Stage1Config {
-            policy: policy.config.clone(),
-            val_samples: 24,
-            ..Stage1Config::tiny()
-        };
-        let samples: Vec<_> = roamflow::stage1::validation_samples(&train, &config)
-            .unwrap()
-            .into_iter()
-            .filter(|s| s.kind.imitated())
-            .collect();
         roamflow::stage1::evaluate(
             policy,
             &train,
@@ -600,12 +600,29 @@ fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint(
         .unwrap()
     };
     let m = offline(&fitted);
-    assert!(m.waypoint_heading_error_deg.is_finite() && m.waypoint_heading_error_deg <= 180.0);
-    assert!(m.waypoint_heading_error_still_deg.is_finite());
+    // The "no turn" guess is the mean size of the expert's heading change, by hand.
+    let expert: Vec<f64> = samples
+        .iter()
+        .flat_map(|s| {
+            let poses = &train.trajectories[s.index.trajectory].poses;
+            fitted
+                .config
+                .actions
+                .future_headings(poses, s.index.frame)
+                .unwrap()
+        })
+        .map(|h| h.abs().to_degrees() as f64)
+        .collect();
     assert!(
-        m.turned_waypoints == 0 || m.turned_heading_error_still_deg > 30.0,
+        (m.waypoint_heading_error_still_deg - mean(&expert)).abs() < 1e-3,
         "{m:?}"
     );
+    let turned: Vec<f64> = expert.iter().copied().filter(|&h| h > 30.0).collect();
+    assert!(!turned.is_empty(), "the tiny demonstrations turn");
+    assert_eq!(m.turned_waypoints, turned.len());
+    assert!((m.turned_heading_error_still_deg - mean(&turned)).abs() < 1e-3);
+    // The trained headings beat the noise they started from (their error, not the guess).
+    assert!(m.waypoint_heading_error_deg < 80.0, "{m:?}");
     assert!(
         offline(&trained.clone().valid())
             .waypoint_heading_error_deg

@@ -397,8 +397,9 @@ impl RoamFlowPolicy {
     /// The same policy predicting a heading at every waypoint
     /// ([`PolicyConfig::with_headings`], not in the paper), every weight kept: the
     /// generator grows two zero-initialised channels
-    /// ([`ConditionalUnet1D::with_action_dim`]), so it starts as the trained one on the
-    /// positions. A policy that predicts headings is returned as it is; a baseline's
+    /// ([`ConditionalUnet1D::with_action_dim`]), so its position outputs start as the
+    /// trained one's for the same inputs (its samples differ, since the noise now has four
+    /// values a waypoint). A policy that predicts headings is returned as it is; a baseline's
     /// generator is an error.
     pub fn with_headings(self) -> Result<Self> {
         if self.config.actions.heading {

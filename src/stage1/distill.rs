@@ -243,7 +243,8 @@ pub fn distill(
             .iter()
             .flat_map(|s| s.normalized.iter().copied())
             .collect();
-        let x = Tensor::<3>::from_data(TensorData::new(expert, [batch.len(), t, 2]), device);
+        let dims = actions.dims();
+        let x = Tensor::<3>::from_data(TensorData::new(expert, [batch.len(), t, dims]), device);
         let diagnostics = trainer.step(x, context)?;
         let record = DistillRecord {
             step,

@@ -118,15 +118,29 @@ impl WaypointTracker {
             });
         }
         if waypoint.length() < self.config.arrival_radius {
-            let error = wrap_angle(heading);
-            let omega = if error.abs() <= self.config.heading_tolerance {
-                0.0
-            } else {
-                error / self.config.horizon
-            };
-            return Ok(robot.clamp(0.0, omega));
+            return self.turn_in_place(heading, robot);
         }
         Ok(self.steer(waypoint, robot))
+    }
+
+    /// The in-place turn toward `heading` (robot frame, radians) of
+    /// [`WaypointTracker::command_with_heading`] at a reached waypoint: `v = 0`, and
+    /// `ω = heading / horizon` within the limits, 0 within the heading tolerance. A
+    /// non-finite heading is an error.
+    pub fn turn_in_place(&self, heading: f32, robot: &RobotConfig) -> Result<(f32, f32)> {
+        if !heading.is_finite() {
+            return Err(WorldError::NonFinite {
+                what: "waypoint heading",
+                value: format!("{heading}"),
+            });
+        }
+        let error = wrap_angle(heading);
+        let omega = if error.abs() <= self.config.heading_tolerance {
+            0.0
+        } else {
+            error / self.config.horizon
+        };
+        Ok(robot.clamp(0.0, omega))
     }
 
     fn steer(&self, waypoint: Vec2, robot: &RobotConfig) -> (f32, f32) {

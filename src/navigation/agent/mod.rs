@@ -103,6 +103,9 @@ pub struct AgentLog {
     pub goal_estimates: Vec<(usize, f32)>,
     /// Turns in place looking for the goal (a heuristic, not in the paper).
     pub look_arounds: usize,
+    /// Control steps turned in place toward a predicted waypoint heading (policies with
+    /// [`ActionSpace::heading`](crate::actions::ActionSpace::heading) only).
+    pub heading_turn_steps: usize,
     /// Every decision that ended in a trajectory to follow, with its candidates and the
     /// followed one: the benchmark scores them against the path the robot then drove
     /// ([`PlanError`](crate::navigation::PlanError)), and the figures draw some of them.

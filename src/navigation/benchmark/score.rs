@@ -83,6 +83,7 @@ impl Benchmark {
                 _ => Vec::new(),
             },
             look_arounds: log.look_arounds,
+            heading_turn_steps: log.heading_turn_steps,
             goal_estimates: log
                 .goal_estimates
                 .iter()

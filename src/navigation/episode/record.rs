@@ -122,6 +122,10 @@ pub struct EpisodeResult {
     /// [`StopConfig`](crate::navigation::StopConfig)).
     #[serde(default)]
     pub look_arounds: usize,
+    /// Control steps turned in place toward a predicted waypoint heading (policies that
+    /// predict headings; 0 for the others and in files written before this field).
+    #[serde(default)]
+    pub heading_turn_steps: usize,
     /// Each followed plan against the path driven after it (empty for agents that plan no
     /// waypoints, and in files written before this field existed).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

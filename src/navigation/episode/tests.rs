@@ -166,6 +166,7 @@ fn summary_counts() {
         route: Vec::new(),
         goal_estimates: Vec::new(),
         look_arounds: 0,
+        heading_turn_steps: 0,
         plan_errors: Vec::new(),
     };
     let s = Summary::of(

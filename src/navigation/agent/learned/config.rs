@@ -57,9 +57,10 @@ pub struct LearnedConfig {
     pub localize_every: usize,
     /// Which waypoint of the chosen trajectory the controller tracks. Default 1.
     pub track_index: usize,
-    /// For a policy that predicts headings: a tracked waypoint closer than this (metres)
-    /// turns the robot in place toward the waypoint's heading. Default 0.1 m, a bit less
-    /// than half of what the robot drives in the 1 s to the default tracked waypoint.
+    /// For a policy that predicts headings: a plan whose tracked waypoint lies closer than
+    /// this (metres) to where the plan was made is an in-place turn, and the robot turns
+    /// toward the waypoint's heading. Default 0.1 m, a fifth of what the robot drives at
+    /// full speed in the 1 s to the default tracked waypoint.
     pub turn_radius_m: f32,
     /// Localization window and close threshold. Default NoMaD's (radius 4 nodes, close
     /// threshold 3 strides).

@@ -122,17 +122,21 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                 }
             }
         }
-        let state = self.state.as_ref().expect("begun");
+        let state = self.state.as_mut().expect("begun");
         let (v, omega) = match &state.plan {
-            Some((origin, plan)) => track(
-                plan,
-                *origin,
-                odometry,
-                track_index,
-                self.config.turn_radius_m,
-                &self.tracker,
-                &robot,
-            )?,
+            Some((origin, plan)) => {
+                let (command, toward_heading) = track(
+                    plan,
+                    *origin,
+                    odometry,
+                    track_index,
+                    self.config.turn_radius_m,
+                    &self.tracker,
+                    &robot,
+                )?;
+                state.log.heading_turn_steps += usize::from(toward_heading);
+                command
+            }
             None => (0.0, 0.0),
         };
         Ok(Command::Drive { v, omega })
@@ -165,7 +169,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
 }
 
 /// The command that follows waypoint `track_index` of `plan`, made at `origin` and seen
-/// from `odometry` now.
+/// from `odometry` now, and whether it turns in place toward the waypoint's heading.
 fn track(
     plan: &Plan,
     origin: Pose2,
@@ -174,20 +178,23 @@ fn track(
     turn_radius_m: f32,
     tracker: &WaypointTracker,
     robot: &RobotConfig,
-) -> Result<(f32, f32)> {
+) -> Result<((f32, f32), bool)> {
     let k = track_index.min(plan.waypoints.len() - 1);
     let target = to_world_frame(origin, plan.waypoints[k]);
     let local = to_robot_frame(odometry, Pose2::new(target[0], target[1], 0.0));
     let local = Vec2::new(local[0], local[1]);
+    let planned = Vec2::new(plan.waypoints[k][0], plan.waypoints[k][1]);
     Ok(match &plan.headings {
-        // A waypoint (nearly) where the robot is: an in-place turn, toward the waypoint's
-        // heading (NoMaD's rule for 4-D waypoints, with a radius instead of an exact zero
-        // since predicted positions never are 0).
-        Some(headings) if local.length() < turn_radius_m => {
+        // A plan that keeps the robot (nearly) where it planned: an in-place turn, toward
+        // the waypoint's heading (NoMaD's rule for 4-D waypoints, with a radius instead of
+        // an exact zero since predicted positions never are 0). The test is on the plan,
+        // not on the robot's distance to the waypoint now, which shrinks as the robot
+        // drives toward it.
+        Some(headings) if planned.length() < turn_radius_m => {
             let heading = wrap_angle(origin.yaw + headings[k] - odometry.yaw);
-            tracker.command_with_heading(Vec2::ZERO, heading, robot)?
+            (tracker.turn_in_place(heading, robot)?, true)
         }
-        _ => tracker.command(local, robot)?,
+        _ => (tracker.command(local, robot)?, false),
     })
 }
 
@@ -206,12 +213,14 @@ mod tests {
             waypoints: waypoints.clone(),
             headings: Some((1..=8).map(|k| -0.5 * k as f32).collect()),
         };
-        let (v, omega) = track(&turning, origin, origin, 1, 0.1, &tracker, &robot).unwrap();
+        let ((v, omega), toward_heading) =
+            track(&turning, origin, origin, 1, 0.1, &tracker, &robot).unwrap();
+        assert!(toward_heading);
         assert_eq!(v, 0.0);
         assert!(omega < -0.5, "turns right, got {omega}");
         // Halfway through the turn, the heading is relative to the plan's origin.
         let turned = Pose2::new(1.0, 2.0, 0.3 - 1.2);
-        let (_, omega) = track(&turning, origin, turned, 1, 0.1, &tracker, &robot).unwrap();
+        let ((_, omega), _) = track(&turning, origin, turned, 1, 0.1, &tracker, &robot).unwrap();
         assert!(
             omega > 0.0 && omega < 1.0,
             "0.2 rad past its target: {omega}"
@@ -223,14 +232,26 @@ mod tests {
         };
         assert_eq!(
             track(&plain, origin, origin, 1, 0.1, &tracker, &robot).unwrap(),
-            (0.0, 0.0)
+            ((0.0, 0.0), false)
         );
+        // A robot that has nearly caught up with a waypoint it planned far away drives on
+        // to it: the turn rule looks at the plan, not at the distance left.
+        let forward = Plan {
+            waypoints: vec![[0.5, 0.0]; 8],
+            headings: Some(vec![0.0; 8]),
+        };
+        let near = Pose2::new(1.0 + 0.45 * 0.3f32.cos(), 2.0 + 0.45 * 0.3f32.sin(), 0.3);
+        let ((v, _), toward_heading) =
+            track(&forward, origin, near, 1, 0.1, &tracker, &robot).unwrap();
+        assert!(!toward_heading && v > 0.0, "stalled at {v}");
         // A waypoint beyond the radius is steered to by position, headings or not.
         let ahead = Plan {
             waypoints: vec![[0.5, 0.2]; 8],
             headings: Some(vec![-2.0; 8]),
         };
-        let (v, omega) = track(&ahead, origin, origin, 1, 0.1, &tracker, &robot).unwrap();
+        let ((v, omega), toward_heading) =
+            track(&ahead, origin, origin, 1, 0.1, &tracker, &robot).unwrap();
+        assert!(!toward_heading);
         assert!(v > 0.0 && omega > 0.0, "left toward the point: {v} {omega}");
     }
 }
