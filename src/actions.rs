@@ -287,34 +287,36 @@ impl ActionSpace {
     /// `poses` at 10 Hz, in metres in the robot frame at `poses[i]`. Past the end of the
     /// demonstration the final pose repeats (the robot has stopped at its goal).
     pub fn future_waypoints(&self, poses: &[Pose2], i: usize) -> Result<Vec<[f32; 2]>> {
-        if i >= poses.len() {
-            return Err(Error::Input {
-                what: "frame index",
-                reason: format!("{i} is past the {} poses", poses.len()),
-            });
-        }
-        let last = poses.len() - 1;
-        Ok((1..=self.horizon)
-            .map(|k| to_robot_frame(poses[i], poses[(i + k * self.waypoint_stride).min(last)]))
+        Ok(self
+            .future_poses(poses, i)?
+            .map(|p| to_robot_frame(poses[i], p))
             .collect())
     }
 
     /// The robot's heading at each of [`future_waypoints`](Self::future_waypoints)'
-    /// waypoints, relative to its heading at `poses[i]` (radians in `(-π, π]`).
+    /// waypoints, relative to its heading at `poses[i]` (radians in `[-π, π]`).
     pub fn future_headings(&self, poses: &[Pose2], i: usize) -> Result<Vec<f32>> {
+        Ok(self
+            .future_poses(poses, i)?
+            .map(|p| roamflow_world::wrap_angle(p.yaw - poses[i].yaw))
+            .collect())
+    }
+
+    /// The poses one stride, two strides, ... `horizon` strides after frame `i`, the
+    /// final pose repeated past the end.
+    fn future_poses<'a>(
+        &self,
+        poses: &'a [Pose2],
+        i: usize,
+    ) -> Result<impl Iterator<Item = Pose2> + 'a> {
         if i >= poses.len() {
             return Err(Error::Input {
                 what: "frame index",
                 reason: format!("{i} is past the {} poses", poses.len()),
             });
         }
-        let last = poses.len() - 1;
-        Ok((1..=self.horizon)
-            .map(|k| {
-                let yaw = poses[(i + k * self.waypoint_stride).min(last)].yaw;
-                roamflow_world::wrap_angle(yaw - poses[i].yaw)
-            })
-            .collect())
+        let (last, stride) = (poses.len() - 1, self.waypoint_stride);
+        Ok((1..=self.horizon).map(move |k| poses[(i + k * stride).min(last)]))
     }
 
     /// [`encode`](Self::encode) or [`encode_with_headings`](Self::encode_with_headings),
