@@ -75,6 +75,23 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
+/// The tiny configuration stopped after `steps` steps, and a policy trained from scratch
+/// under it into `dir`.
+fn tiny_trained(
+    train: &Dataset,
+    device: &Device,
+    dir: &Path,
+    steps: usize,
+) -> (Stage1Config, RoamFlowPolicy) {
+    let base = Stage1Config {
+        max_steps: Some(steps),
+        ..Stage1Config::tiny()
+    };
+    let mut first = Stage1Trainer::new(base.clone(), train, None, device).unwrap();
+    first.run(dir, false).unwrap();
+    (base, first.into_policy())
+}
+
 /// Trains `start` under `config` into `dir` and returns the trainer.
 fn fit_from<'a>(
     config: Stage1Config,
@@ -375,13 +392,7 @@ fn resumed_run_equals_uninterrupted_run_with(shards: usize, tmp: &Path, train: &
 #[test]
 fn evaluator_only_fits_a_depth_scan_evaluator_and_freezes_the_rest() {
     let (_turn, tmp, train, device) = tiny_run("evaluator-only", 4);
-    let base = Stage1Config {
-        max_steps: Some(10),
-        ..Stage1Config::tiny()
-    };
-    let mut first = Stage1Trainer::new(base.clone(), &train, None, &device).unwrap();
-    first.run(tmp.path().join("first"), false).unwrap();
-    let trained = first.into_policy();
+    let (base, trained) = tiny_trained(&train, &device, &tmp.path().join("first"), 10);
 
     // Only the evaluator and the scan may change on a trained policy.
     let scan = trained.config.clone().with_depth_scan(8);
@@ -502,13 +513,7 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
 #[test]
 fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint() {
     let (_turn, tmp, train, device) = tiny_run("headings", 4);
-    let base = Stage1Config {
-        max_steps: Some(5),
-        ..Stage1Config::tiny()
-    };
-    let mut first = Stage1Trainer::new(base.clone(), &train, None, &device).unwrap();
-    first.run(tmp.path().join("first"), false).unwrap();
-    let trained = first.into_policy();
+    let (base, trained) = tiny_trained(&train, &device, &tmp.path().join("first"), 5);
     let (obs, goal) = frame_and_goal(&train, 1, 4);
     let plain = trained.clone().valid();
     let plain = plain.act(&obs, goal, 2, &mut ChaCha8Rng::seed_from_u64(1));
