@@ -61,8 +61,8 @@ struct Args {
     #[arg(long)]
     candidates: Option<usize>,
     /// For a policy that predicts waypoint headings (`train_il --heading`, not in the
-    /// paper): a tracked waypoint closer than this (metres) turns the robot in place
-    /// toward its heading.
+    /// paper): a plan whose tracked waypoint lies within this many metres of where the
+    /// plan was made turns the robot in place toward that waypoint's heading (0: never).
     #[arg(long)]
     turn_radius_m: Option<f32>,
     /// How a candidate is chosen (the paper's evaluator, or random: its ablation).

@@ -260,27 +260,34 @@ impl ActionSpace {
         (unit * span + lo).cumsum(R - 2)
     }
 
-    /// The headings of every trajectory in `normalized` (`[..., T, dims()]`, flattened
-    /// row-major to `[n * T * dims()]`) as `n` lists of `T` angles; `None` without headings.
-    pub fn headings_of(&self, normalized: &[f32]) -> Result<Option<Vec<Vec<f32>>>> {
+    /// The headings of every trajectory in `normalized` (`[..., T, dims()]`, the
+    /// generator's output), in row-major order, as lists of `T` angles (radians in
+    /// `[-π, π]`); `None`, without reading the tensor, for a space without headings.
+    pub fn headings_of<const R: usize>(
+        &self,
+        normalized: Tensor<R>,
+    ) -> Result<Option<Vec<Vec<f32>>>> {
         if !self.heading {
             return Ok(None);
         }
-        let per = self.horizon * self.dims();
-        if per == 0 || !normalized.len().is_multiple_of(per) {
+        let shape = normalized.dims();
+        if R < 2 || shape[R - 1] != self.dims() || shape[R - 2] != self.horizon {
             return Err(Error::Input {
                 what: "normalized trajectories",
                 reason: format!(
-                    "{} values are not whole trajectories of {per}",
-                    normalized.len()
+                    "shape {shape:?} is not [..., {}, {}]",
+                    self.horizon,
+                    self.dims()
                 ),
             });
         }
-        normalized
-            .chunks_exact(per)
-            .map(|c| Ok(self.decode_headings(c)?.expect("heading space")))
-            .collect::<Result<Vec<_>>>()
-            .map(Some)
+        let cos_sin = crate::policy::to_vec(normalized.narrow(R - 1, 2, 2))?;
+        Ok(Some(
+            cos_sin
+                .chunks_exact(2 * self.horizon)
+                .map(|t| t.chunks_exact(2).map(|c| c[1].atan2(c[0])).collect())
+                .collect(),
+        ))
     }
 
     /// The expert's next `horizon` waypoints from frame `i` of a demonstration with
@@ -456,10 +463,11 @@ mod tests {
             assert!((m[2 * k] - back[k][0]).abs() < 1e-5);
             assert!((m[2 * k + 1] - back[k][1]).abs() < 1e-5);
         }
-        let all = space
-            .headings_of(&[n.clone(), n.clone()].concat())
-            .unwrap()
-            .unwrap();
+        let two = Tensor::<3>::from_data(
+            TensorData::new([n.clone(), n.clone()].concat(), [2, 8, 4]),
+            &Device::flex(),
+        );
+        let all = space.headings_of(two.clone()).unwrap().unwrap();
         assert_eq!(all.len(), 2);
         assert_eq!(all[1], h);
         // Wrong entry points and bad input are errors.
@@ -469,11 +477,12 @@ mod tests {
         bad[2] = f32::NAN;
         assert!(space.encode_with_headings(&w, &bad).is_err());
         assert!(space.decode(&n[..16]).is_err());
-        assert!(space.headings_of(&n[..30]).is_err());
+        assert!(space.headings_of(two.clone().narrow(2, 0, 2)).is_err());
         // A space without headings ignores them and decodes none.
         let plain = ActionSpace::default();
         let (_, n2) = plain.encode_future(&poses, 0).unwrap();
         assert_eq!(n2, plain.encode_with_headings(&w, &h).unwrap());
         assert_eq!(plain.decode_headings(&n2).unwrap(), None);
+        assert_eq!(plain.headings_of(two).unwrap(), None);
     }
 }

@@ -213,13 +213,7 @@ impl RoamFlowPolicy {
                 (x, None)
             }
         };
-        let mut headings = if self.config.actions.heading {
-            self.config
-                .actions
-                .headings_of(&to_vec(normalized.clone())?)?
-        } else {
-            None
-        };
+        let mut headings = self.config.actions.headings_of(normalized.clone())?;
         let metres = self.config.actions.decode_tensor(normalized);
         let condition = self.evaluator_condition(context.clone(), observations)?;
         let scores = self.evaluator.forward(condition, metres.clone())?;

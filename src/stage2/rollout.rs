@@ -86,11 +86,7 @@ impl Propose for StochasticProposer {
                 .ok_or_else(|| Error::config("transport", "a stochastic chain has a density"))?,
         )?;
         let [_, k1, t, dim] = chain.states.dims();
-        let headings = if p.config.actions.heading {
-            p.config.actions.headings_of(&to_vec(chain.action())?)?
-        } else {
-            None
-        };
+        let headings = p.config.actions.headings_of(chain.action())?;
         // Positions only, `[n, T, 2]`, whatever the generator's `dim`.
         let metres = p.config.actions.decode_tensor(chain.action());
         let candidates_flat = to_vec(metres.clone())?;

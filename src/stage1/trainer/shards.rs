@@ -1,7 +1,7 @@
 //! Data parallelism inside one step: the batch is cut into [`Stage1Config::shards`] shards
-//! of equal size (the last one smaller for an odd batch), each runs its forward and backward pass on its own thread with its own autodiff
-//! graph (a fork of the policy), and the gradients are summed in shard order before the
-//! optimizer step.
+//! of equal size (the last one smaller for an odd batch), each runs its forward and
+//! backward pass on its own thread with its own autodiff graph (a fork of the policy), and
+//! the gradients are summed in shard order before the optimizer step.
 //!
 //! What keeps a step bit-for-bit reproducible for a given shard count:
 //! - Randomness. Each shard draws its MeanFlow noise and times and its proposals from a

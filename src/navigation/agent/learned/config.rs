@@ -57,7 +57,8 @@ pub struct LearnedConfig {
     pub localize_every: usize,
     /// Which waypoint of the chosen trajectory the controller tracks. Default 1.
     pub track_index: usize,
-    /// For a policy that predicts headings: a plan whose tracked waypoint lies closer than
+    /// For a policy that predicts headings (not in the paper; NoMaD's controller has the
+    /// rule for 4-D waypoints at an exact zero): a plan whose tracked waypoint lies closer than
     /// this (metres) to where the plan was made is an in-place turn, and the robot turns
     /// toward the waypoint's heading. Default 0.1 m, a fifth of what the robot drives at
     /// full speed in the 1 s to the default tracked waypoint.

@@ -180,9 +180,6 @@ fn track(
     robot: &RobotConfig,
 ) -> Result<((f32, f32), bool)> {
     let k = track_index.min(plan.waypoints.len() - 1);
-    let target = to_world_frame(origin, plan.waypoints[k]);
-    let local = to_robot_frame(odometry, Pose2::new(target[0], target[1], 0.0));
-    let local = Vec2::new(local[0], local[1]);
     let planned = Vec2::new(plan.waypoints[k][0], plan.waypoints[k][1]);
     Ok(match &plan.headings {
         // A plan that keeps the robot (nearly) where it planned: an in-place turn, toward
@@ -194,7 +191,14 @@ fn track(
             let heading = wrap_angle(origin.yaw + headings[k] - odometry.yaw);
             (tracker.turn_in_place(heading, robot)?, true)
         }
-        _ => (tracker.command(local, robot)?, false),
+        _ => {
+            let target = to_world_frame(origin, plan.waypoints[k]);
+            let local = to_robot_frame(odometry, Pose2::new(target[0], target[1], 0.0));
+            (
+                tracker.command(Vec2::new(local[0], local[1]), robot)?,
+                false,
+            )
+        }
     })
 }
 
