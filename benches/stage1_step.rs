@@ -19,6 +19,7 @@ use burn::tensor::Device;
 use criterion::{Criterion, criterion_group, criterion_main};
 use roamflow::RoamFlowPolicy;
 use roamflow::dataset::{CollectConfig, Dataset, collect};
+use roamflow::progress::Silent;
 use roamflow::stage1::{Stage1Config, Stage1Trainer};
 use roamflow_world::CameraConfig;
 
@@ -35,7 +36,7 @@ fn stage1_step(c: &mut Criterion) {
         },
         ..CollectConfig::default()
     };
-    collect(&collection, &dir).expect("collect the bench data");
+    collect(&collection, &dir, &Silent).expect("collect the bench data");
     let data = Dataset::load(&dir).expect("load the bench data");
     // The shipped checkpoint and its last run's settings (checkpoints/README.md): the
     // depth-scan evaluator, the goal pose head, nearer goals.

@@ -14,6 +14,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use roamflow::device::DeviceSpec;
+use roamflow::progress::{Bar, Progress};
 use roamflow_baselines::toy::{GeneratorToyConfig, compare_generators};
 
 #[derive(Parser, Debug)]
@@ -60,16 +61,19 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 
     let generators = GeneratorToyConfig::generators();
     let steps = config.train_steps as u64;
-    let bar = roamflow::progress::bar(generators.len() as u64 * steps, "steps", true);
+    let bar = Bar::new("steps");
+    bar.start(generators.len() as u64 * steps, 0);
     // The distilled students' rounds come after their teachers: the bar shows each
     // generator's own training, and the message names whatever is training.
     let report = compare_generators(&config, &device, &mut |name, step, loss| {
-        if let Some(index) = generators.iter().position(|(n, _)| *n == name) {
-            bar.set_position(index as u64 * steps + step as u64);
-        }
-        bar.set_message(format!("{name} loss {loss:.4}"));
+        // A student's round has no bar of its own: it shows at its teacher's end.
+        let done = generators
+            .iter()
+            .position(|(n, _)| *n == name)
+            .map_or(bar.position(), |index| index as u64 * steps + step as u64);
+        bar.advance(done, &format!("{name} loss {loss:.4}"));
     })?;
-    bar.finish_and_clear();
+    bar.finish();
 
     println!(
         "eight Gaussians (radius {}, std {}); {} steps at batch {} per generator, seed {}",

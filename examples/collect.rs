@@ -28,6 +28,7 @@ use roamflow::cli::choice;
 use roamflow::config_file;
 use roamflow::dataset::{CollectConfig, Dataset, NearbyGoalConfig, collect, nearby_goal_starts};
 use roamflow::navigation::{Relabel, RelabelGoal, read_visited_starts};
+use roamflow::progress::Bar;
 use roamflow_world::{SceneFamily, Split};
 
 #[derive(Parser, Debug)]
@@ -152,8 +153,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     config.threads = args.threads;
-    config.progress = true;
-    let s = collect(&config, &args.out)?;
+    let s = collect(&config, &args.out, &Bar::new("trajectories").log_every(100))?;
     // Written last: the folder must be empty when the collection starts.
     config_file::save(&config, &args.out.join("config.toml"))?;
     println!("wrote {}", args.out.display());

@@ -21,6 +21,7 @@ use roamflow::RoamFlowPolicy;
 use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
+use roamflow::progress::{Bar, Progress};
 use roamflow::stage1::{DistillConfig, distill, student_method};
 
 #[derive(Parser, Debug)]
@@ -93,12 +94,12 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     );
     std::fs::create_dir_all(&args.out)?;
     config_file::save(&config, &args.out.join("config.toml"))?;
-    let bar = roamflow::progress::bar(config.steps as u64, "steps", true);
+    let bar = Bar::new("steps").log_every(100);
+    bar.start(config.steps as u64, 0);
     let (policy, records) = distill(&teacher, &data, &config, &spec.device(true)?, |r| {
-        bar.set_position(r.step as u64);
-        bar.set_message(format!("loss {:.4}", r.loss));
+        bar.advance(r.step as u64, &format!("loss {:.4}", r.loss));
     })?;
-    bar.finish_and_clear();
+    bar.finish();
     roamflow::table::write_csv(&args.out.join("distill.csv"), &records)?;
     let path = args.out.join("policy.rfp");
     policy.save(&path)?;

@@ -17,6 +17,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use roamflow::device::DeviceSpec;
+use roamflow::progress::{Bar, Progress};
 use roamflow_meanflow::JvpMethod;
 use roamflow_meanflow::toy::{ToyConfig, run_comparison, write_outputs};
 
@@ -90,13 +91,16 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     roamflow::config_file::save(&config, &args.out.join("config.toml"))?;
 
     let steps = config.train_steps as u64;
-    let bar = roamflow::progress::bar(2 * steps, "steps", true);
+    let bar = Bar::new("steps");
+    bar.start(2 * steps, 0);
     let report = run_comparison(&config, &device, &mut |name, step, diag| {
         let offset = if name == "MeanFlow" { 0 } else { steps };
-        bar.set_position(offset + step as u64);
-        bar.set_message(format!("{name} loss {:.4}", diag.loss));
+        bar.advance(
+            offset + step as u64,
+            &format!("{name} loss {:.4}", diag.loss),
+        );
     })?;
-    bar.finish_and_clear();
+    bar.finish();
 
     println!(
         "eight Gaussians (radius {}, std {}); {} steps at batch {} per model; MeanFlow with {:.0}% r != t, du/dt {:?}",

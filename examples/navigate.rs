@@ -21,6 +21,7 @@ use roamflow::navigation::{
     GraphKind, Method, NavigateConfig, Selection, StopConfig, StopRule, SuccessCriterion, evaluate,
     read_episodes, replay_stop_rule,
 };
+use roamflow::progress::{Bar, Progress};
 use roamflow_world::{SceneFamily, Split};
 
 /// The policy shipped with the repository (see `checkpoints/README.md`).
@@ -198,19 +199,15 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         return replay_stops(path);
     }
     let config = settings(&args)?;
-    let bar = roamflow::progress::bar(
-        (config.benchmark.episodes * config.methods.len()) as u64,
-        "episodes",
-        true,
-    );
+    let bar = Bar::new("episodes").log_every(10);
+    bar.start((config.benchmark.episodes * config.methods.len()) as u64, 0);
     let mut successes = std::collections::BTreeMap::<String, usize>::new();
     let summaries = evaluate(&config, &args.out, |method, r| {
         let n = successes.entry(method.to_string()).or_default();
         *n += usize::from(r.success);
-        bar.set_message(format!("{method}: {n} successes"));
-        bar.inc(1);
+        bar.advance(bar.position() + 1, &format!("{method}: {n} successes"));
     })?;
-    bar.finish_and_clear();
+    bar.finish();
     for s in &summaries {
         eprintln!("{}", serde_json::to_string(s)?);
     }

@@ -33,6 +33,7 @@ use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
 use roamflow::policy::GeneratorMethod;
+use roamflow::progress::Bar;
 use roamflow::stage1::{DistanceLabel, Stage1Config, Stage1Trainer};
 
 #[derive(Parser, Debug)]
@@ -268,7 +269,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     );
     std::fs::create_dir_all(&args.out)?;
     config_file::save(trainer.config(), &args.out.join("config.toml"))?;
-    let summary = trainer.run(&args.out, true)?;
+    let summary = trainer.run(&args.out, &Bar::new("steps").log_every(50))?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }

@@ -28,6 +28,7 @@ use roamflow::RoamFlowPolicy;
 use roamflow::cli::choice;
 use roamflow::config_file;
 use roamflow::device::DeviceSpec;
+use roamflow::progress::Bar;
 use roamflow::stage2::{Execute, Stage2Config, Stage2Trainer};
 use roamflow_world::SceneFamily;
 
@@ -137,7 +138,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         config_file::save(&config, &args.out.join("config.toml"))?;
         Stage2Trainer::new(config, stage1, &device)?
     };
-    trainer.run(&args.out, true)?;
+    trainer.run(&args.out, &Bar::new("iterations").log_every(1))?;
     if let Some(last) = trainer.history().last() {
         println!(
             "iteration {}: return {:.3}, SR {:.1}%, CR {:.1}%, {:.0} decisions/s; wrote {}",

@@ -1,28 +1,143 @@
-//! The progress bar of every long job: collecting demonstrations, training (Stage I and
-//! II, distillation), evaluating, the toys. One look for all of them, made here:
+//! How long jobs report their progress: collecting demonstrations, training (Stage I and
+//! II), evaluating, distillation and the toys.
+//!
+//! The library's jobs never draw anything. Each takes a [`Progress`] (or, for evaluation,
+//! a callback per episode) and tells it how far it has got; whoever called the job chooses
+//! what that looks like. The examples pass a [`Bar`], tests and embedding code pass
+//! [`Silent`] or their own implementation (a GUI, a channel, a metrics sink):
 //!
 //! ```
-//! let bar = roamflow::progress::bar(120, "episodes", true);
-//! bar.inc(1);
-//! bar.set_message("roamflow_il: 0 successes");
-//! bar.finish_and_clear();
+//! use roamflow::progress::{Bar, Progress};
+//!
+//! let bar = Bar::new("episodes").log_every(10);
+//! bar.start(120, 0);
+//! bar.advance(1, "roamflow_il: 0 successes");
+//! bar.note("a line kept above the bar");
+//! bar.finish();
 //! ```
 //!
-//! The bar draws on stderr and only on a terminal (indicatif's default), so a job whose
-//! output goes to a log file writes no bar into it (the Stage I trainer prints a log line
-//! now and then instead; Stage II's `rl.csv` gets a row per iteration).
+//! A [`Bar`] draws on stderr only when stderr is a terminal. In a log file it writes a
+//! `tracing` line every [`Bar::log_every`] units instead (and every note), so a
+//! background run's log shows how far it got without a bar's control characters.
 
-use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
 
-/// A bar of `total` `unit`s (a plural noun: "steps", "episodes"): elapsed time, the bar,
-/// the count, the time left and a message; hidden unless `visible`.
-pub fn bar(total: u64, unit: &'static str, visible: bool) -> ProgressBar {
-    if !visible {
-        return ProgressBar::hidden();
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// What a long job tells whoever watches it. Every method has a default that does
+/// nothing, so an implementation picks what it needs. `Sync`, because collection reports
+/// from several worker threads.
+pub trait Progress: Sync {
+    /// The job has `total` units, of which `done` are already done (a resumed run).
+    fn start(&self, total: u64, done: u64) {
+        let _ = (total, done);
     }
-    let bar = ProgressBar::new(total);
-    bar.set_style(style(unit));
-    bar
+
+    /// `done` units are done now; `message` says how the last one went.
+    fn advance(&self, done: u64, message: &str) {
+        let _ = (done, message);
+    }
+
+    /// A line worth keeping (a validation result), as opposed to the passing message.
+    fn note(&self, line: &str) {
+        let _ = line;
+    }
+
+    /// The job has ended (also when it stopped early).
+    fn finish(&self) {}
+}
+
+/// Reports nothing: for tests and for callers that do not watch.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Silent;
+
+impl Progress for Silent {}
+
+/// An indicatif bar on a terminal, `tracing` lines in a log file: elapsed time, the bar,
+/// the count, the time left and the last message, in one look for every job.
+#[derive(Debug)]
+pub struct Bar {
+    bar: ProgressBar,
+    unit: &'static str,
+    drawn: bool,
+    log_every: u64,
+}
+
+impl Bar {
+    /// A bar of `unit`s (a plural noun: "steps", "episodes"), drawn on stderr when it is
+    /// a terminal; in a log file it writes only the notes until [`Bar::log_every`] asks
+    /// for more.
+    pub fn new(unit: &'static str) -> Self {
+        let drawn = std::io::stderr().is_terminal();
+        let target = if drawn {
+            ProgressDrawTarget::stderr()
+        } else {
+            ProgressDrawTarget::hidden()
+        };
+        let bar = ProgressBar::with_draw_target(None, target);
+        bar.set_style(style(unit));
+        Self {
+            bar,
+            unit,
+            drawn,
+            log_every: 0,
+        }
+    }
+
+    /// Where the bar is not drawn, write a line every `units` units and at the last one
+    /// (0: never).
+    pub fn log_every(mut self, units: u64) -> Self {
+        self.log_every = units;
+        self
+    }
+
+    /// The units done so far.
+    pub fn position(&self) -> u64 {
+        self.bar.position()
+    }
+
+    /// The job's size, once started.
+    pub fn length(&self) -> Option<u64> {
+        self.bar.length()
+    }
+}
+
+impl Progress for Bar {
+    fn start(&self, total: u64, done: u64) {
+        self.bar.set_length(total);
+        self.bar.set_position(done);
+    }
+
+    fn advance(&self, done: u64, message: &str) {
+        let before = self.bar.position();
+        self.bar.set_position(done);
+        if self.drawn {
+            self.bar.set_message(message.to_string());
+            return;
+        }
+        let last = self.bar.length() == Some(done);
+        // A line each time the count crosses a multiple of `log_every`, so jumps of
+        // several units at a time (collection's workers) still log.
+        if self.log_every > 0
+            && done > before
+            && (done / self.log_every > before / self.log_every || last)
+        {
+            let total = self.bar.length().unwrap_or(done);
+            tracing::info!("{} {done}/{total}: {message}", self.unit);
+        }
+    }
+
+    fn note(&self, line: &str) {
+        if self.drawn {
+            self.bar.println(line);
+        } else {
+            tracing::info!("{line}");
+        }
+    }
+
+    fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
 }
 
 fn style(unit: &'static str) -> ProgressStyle {
@@ -36,17 +151,47 @@ fn style(unit: &'static str) -> ProgressStyle {
 
 #[cfg(test)]
 mod tests {
+    use std::sync::Mutex;
+
     use super::*;
 
     #[test]
-    fn bars_count_and_hidden_ones_draw_nothing() {
-        let b = bar(10, "steps", true);
-        b.inc(3);
+    fn a_bar_counts_from_where_a_resumed_job_starts() {
+        let b = Bar::new("steps").log_every(2);
+        b.start(10, 3);
         assert_eq!((b.position(), b.length()), (3, Some(10)));
-        assert!(bar(10, "steps", false).is_hidden());
+        b.advance(4, "loss 1.0");
+        b.advance(9, "loss 0.5");
+        assert_eq!(b.position(), 9);
+        b.finish();
         // A unit that is not a valid template still gives a bar.
-        let odd = bar(2, "{oops", true);
-        odd.inc(2);
+        let odd = Bar::new("{oops");
+        odd.start(2, 0);
+        odd.advance(2, "");
         assert_eq!(odd.position(), 2);
+    }
+
+    /// A watcher of its own, as an embedding application would write one.
+    #[derive(Default)]
+    struct Recorder(Mutex<Vec<String>>);
+
+    impl Progress for Recorder {
+        fn start(&self, total: u64, done: u64) {
+            self.0.lock().unwrap().push(format!("start {done}/{total}"));
+        }
+        fn advance(&self, done: u64, message: &str) {
+            self.0.lock().unwrap().push(format!("{done}: {message}"));
+        }
+    }
+
+    #[test]
+    fn the_defaults_do_nothing_and_an_implementation_sees_every_report() {
+        let r = Recorder::default();
+        r.start(3, 1);
+        r.advance(2, "a");
+        r.note("kept");
+        r.finish();
+        assert_eq!(*r.0.lock().unwrap(), ["start 1/3", "2: a"]);
+        Silent.advance(1, "nothing happens");
     }
 }

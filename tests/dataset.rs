@@ -7,6 +7,7 @@ use common::TempDir;
 use roamflow::dataset::{
     CollectConfig, Dataset, DatasetError, FORMAT_VERSION, collect, frame_file,
 };
+use roamflow::progress::Silent;
 use roamflow_world::{Camera, CameraConfig, ExpertConfig, expert};
 
 fn small_config(threads: usize) -> CollectConfig {
@@ -26,7 +27,8 @@ fn small_config(threads: usize) -> CollectConfig {
 
 fn collect_small(tag: &str, threads: usize) -> TempDir {
     let dir = TempDir::new(tag);
-    let summary = collect(&small_config(threads), dir.path()).expect("collection succeeds");
+    let summary =
+        collect(&small_config(threads), dir.path(), &Silent).expect("collection succeeds");
     assert_eq!(summary.trajectories, 3);
     assert!(summary.frames >= 3 * 2, "{summary:?}");
     assert!((1..=3).contains(&summary.scenes), "{summary:?}");
@@ -210,7 +212,7 @@ fn broken_files_are_errors_naming_them() {
     );
 
     // Collecting into a folder that holds files is refused.
-    let err = collect(&small_config(1), dir.path()).unwrap_err();
+    let err = collect(&small_config(1), dir.path(), &Silent).unwrap_err();
     assert!(matches!(err, DatasetError::OutputNotEmpty { .. }), "{err}");
 }
 
@@ -223,7 +225,7 @@ fn failed_plans_are_skipped_and_infeasible_settings_fail() {
     config.episodes_per_scene = 1;
     config.attempts_per_episode = 20;
     let dir = TempDir::new("rejects");
-    let summary = collect(&config, dir.path()).expect("collection succeeds");
+    let summary = collect(&config, dir.path(), &Silent).expect("collection succeeds");
     assert_eq!(summary.trajectories, 3);
     assert!(summary.rejected_episodes > 0, "{summary:?}");
     let dataset = Dataset::load(dir.path()).unwrap();
@@ -231,7 +233,7 @@ fn failed_plans_are_skipped_and_infeasible_settings_fail() {
     // The same rejections, counted the same way, with one thread.
     config.threads = 1;
     let again = TempDir::new("rejects1");
-    let summary1 = collect(&config, again.path()).unwrap();
+    let summary1 = collect(&config, again.path(), &Silent).unwrap();
     assert_eq!(summary1.rejected_episodes, summary.rejected_episodes);
     assert_eq!(
         std::fs::read(dir.path().join("dataset.json")).unwrap(),
@@ -244,7 +246,7 @@ fn failed_plans_are_skipped_and_infeasible_settings_fail() {
     config.episode.max_geodesic = 600.0;
     config.episode.max_attempts = 20;
     let dir = TempDir::new("infeasible");
-    let err = collect(&config, dir.path()).unwrap_err();
+    let err = collect(&config, dir.path(), &Silent).unwrap_err();
     assert!(
         matches!(
             err,
@@ -264,7 +266,7 @@ fn recovery_starts_begin_next_to_a_wall_facing_it() {
     let mut config = small_config(2);
     config.recovery_starts = 1.0;
     let dir = TempDir::new("recovery");
-    collect(&config, dir.path()).expect("collection succeeds");
+    collect(&config, dir.path(), &Silent).expect("collection succeeds");
     let dataset = Dataset::load(dir.path()).unwrap();
     assert_eq!(dataset.info.config.recovery_starts, 1.0);
     let tolerance = ExpertConfig::default().goal_position_tolerance;
@@ -301,7 +303,7 @@ fn recovery_starts_begin_next_to_a_wall_facing_it() {
     }
     // Out of range: a configuration error naming the field.
     config.recovery_starts = 1.5;
-    let err = collect(&config, TempDir::new("recovery-bad").path()).unwrap_err();
+    let err = collect(&config, TempDir::new("recovery-bad").path(), &Silent).unwrap_err();
     assert!(
         matches!(&err, DatasetError::Config { field, .. } if field == "recovery_starts"),
         "{err}"
@@ -314,7 +316,7 @@ fn datasets_append_with_their_scenes() {
     let b_dir = TempDir::new("append-b");
     let mut config = small_config(0);
     config.seed = 4;
-    collect(&config, b_dir.path()).unwrap();
+    collect(&config, b_dir.path(), &Silent).unwrap();
     let mut a = Dataset::load(a_dir.path()).unwrap();
     let b = Dataset::load(b_dir.path()).unwrap();
     let (na, frames) = (a.trajectories.len(), a.frames() + b.frames());
@@ -386,7 +388,7 @@ fn given_starts_are_moved_out_of_contact_and_bad_ones_are_counted_or_refused() {
     let mut config = small_config(1);
     config.starts = vec![state(episode.start), state(pinned), state(far_outside)];
     let dir = TempDir::new("starts");
-    let summary = collect(&config, dir.path()).unwrap();
+    let summary = collect(&config, dir.path(), &Silent).unwrap();
     assert_eq!((summary.trajectories, summary.rejected_episodes), (2, 1));
     let dataset = Dataset::load(dir.path()).unwrap();
     assert_eq!(dataset.trajectories[0].poses[0], episode.start);
@@ -395,7 +397,7 @@ fn given_starts_are_moved_out_of_contact_and_bad_ones_are_counted_or_refused() {
 
     // Every state failing is an error, and so is a scene outside the split.
     config.starts = vec![state(far_outside)];
-    let err = collect(&config, TempDir::new("starts-none").path()).unwrap_err();
+    let err = collect(&config, TempDir::new("starts-none").path(), &Silent).unwrap_err();
     assert!(
         matches!(err, DatasetError::NotEnoughTrajectories { got: 0, .. }),
         "{err}"
@@ -404,13 +406,13 @@ fn given_starts_are_moved_out_of_contact_and_bad_ones_are_counted_or_refused() {
         scene_seed: Split::Test.seed(0).unwrap(),
         ..state(episode.start)
     }];
-    let err = collect(&config, TempDir::new("starts-split").path()).unwrap_err();
+    let err = collect(&config, TempDir::new("starts-split").path(), &Silent).unwrap_err();
     assert!(
         matches!(&err, DatasetError::Config { field, .. } if field == "starts"),
         "{err}"
     );
     config.starts = vec![state(Pose2::new(f32::NAN, 0.0, 0.0))];
-    let err = collect(&config, TempDir::new("starts-nan").path()).unwrap_err();
+    let err = collect(&config, TempDir::new("starts-nan").path(), &Silent).unwrap_err();
     assert!(
         matches!(&err, DatasetError::Config { field, .. } if field == "starts"),
         "{err}"
@@ -476,7 +478,7 @@ fn nearby_goals_give_one_state_several_demonstrations() {
         starts: starts.clone(),
         ..small_config(2)
     };
-    let summary = collect(&collect_config, out.path()).unwrap();
+    let summary = collect(&collect_config, out.path(), &Silent).unwrap();
     assert!(summary.trajectories * 10 >= starts.len() * 9, "{summary:?}");
     let demos = Dataset::load(out.path()).unwrap();
     let first = &demos.trajectories[0];

@@ -747,6 +747,7 @@ fn relabel(
     name: &str,
 ) -> (TempDir, roamflow::dataset::Dataset) {
     use roamflow::dataset::{CollectConfig, Dataset, collect};
+    use roamflow::progress::Silent;
     let config = CollectConfig {
         split,
         camera: roamflow_world::CameraConfig {
@@ -759,7 +760,7 @@ fn relabel(
         ..CollectConfig::default()
     };
     let dir = TempDir::new(name);
-    let summary = collect(&config, dir.path()).unwrap();
+    let summary = collect(&config, dir.path(), &Silent).unwrap();
     assert_eq!(
         summary.trajectories + summary.rejected_episodes,
         starts.len()

@@ -7,6 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow::actions::ActionSpace;
 use roamflow::dataset::{CollectConfig, Dataset, collect};
+use roamflow::progress::Silent;
 use roamflow::stage1::{
     GoalKind, SampleConfig, draw_sample, pose_distance_strides, relative_goal_pose, sample_indices,
     scene_worlds,
@@ -23,7 +24,7 @@ fn collect_16px(tmp: &TempDir, config: CollectConfig) -> Dataset {
         },
         ..config
     };
-    collect(&config, tmp.path()).unwrap();
+    collect(&config, tmp.path(), &Silent).unwrap();
     Dataset::load(tmp.path()).unwrap()
 }
 

@@ -12,7 +12,8 @@ use common::TempDir;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow::dataset::{CollectConfig, Dataset, collect};
-use roamflow::policy::{GeneratorMethod, Observation, PolicyConfig, RoamFlowPolicy};
+use roamflow::policy::{Action, GeneratorMethod, Observation, PolicyConfig, RoamFlowPolicy};
+use roamflow::progress::Silent;
 use roamflow::stage1::{DistillConfig, Stage1Config, Stage1Trainer, StepRecord, distill};
 use roamflow_baselines::{DdpmConfig, DdpmSampler, FlowMatchingConfig};
 use roamflow_world::{CameraConfig, Split};
@@ -30,7 +31,7 @@ fn collect_tiny(dir: &Path, split: Split, episodes: usize) -> Dataset {
         },
         ..CollectConfig::default()
     };
-    collect(&config, dir).expect("collection succeeds");
+    collect(&config, dir, &Silent).expect("collection succeeds");
     Dataset::load(dir).expect("the dataset loads")
 }
 
@@ -51,6 +52,14 @@ fn tiny_run(
     let tmp = TempDir::new(name);
     let train = collect_tiny(&tmp.path().join("train"), Split::Train, episodes);
     (turn, tmp, train, Device::flex().autodiff())
+}
+
+/// `policy`'s action with the draw every compared policy gets (seed 5), so that two
+/// policies with the same weights must agree exactly.
+fn act_seeded(policy: &RoamFlowPolicy, obs: &Observation<'_>, goal: &[u8], n: usize) -> Action {
+    policy
+        .act(obs, goal, n, &mut ChaCha8Rng::seed_from_u64(5))
+        .unwrap()
 }
 
 /// Frame `k` of trajectory `t` of `data` as an observation, with that trajectory's goal
@@ -88,7 +97,7 @@ fn tiny_trained(
         ..Stage1Config::tiny()
     };
     let mut first = Stage1Trainer::new(base.clone(), train, None, device).unwrap();
-    first.run(dir, false).unwrap();
+    first.run(dir, &Silent).unwrap();
     (base, first.into_policy())
 }
 
@@ -101,7 +110,7 @@ fn fit_from<'a>(
     dir: &Path,
 ) -> Stage1Trainer<'a> {
     let mut fit = Stage1Trainer::from_policy(config, start, train, None, device).unwrap();
-    fit.run(dir, false).unwrap();
+    fit.run(dir, &Silent).unwrap();
     fit
 }
 
@@ -132,7 +141,7 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     let device = Device::flex().autodiff();
     let mut trainer = Stage1Trainer::new(config, &train, Some(&val), &device).unwrap();
     let out = tmp.path().join("run");
-    let summary = trainer.run(&out, false).unwrap();
+    let summary = trainer.run(&out, &Silent).unwrap();
     assert_eq!(summary.steps, 60);
 
     // The losses fall: the first ten steps against the last ten.
@@ -186,12 +195,8 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
     let (obs, goal) = frame_and_goal(&train, 0, 0);
     let frame = &train.trajectories[0].frames[0];
-    let a = policy
-        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
-        .unwrap();
-    let b = loaded
-        .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
-        .unwrap();
+    let a = act_seeded(&policy, &obs, goal, 8);
+    let b = act_seeded(&loaded, &obs, goal, 8);
     assert_eq!(a, b);
     assert_eq!(a.candidates.len(), 8);
     assert!(
@@ -207,9 +212,7 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     let model_file =
         RoamFlowPolicy::load(out.join("checkpoint/model.bpk"), &Device::flex()).unwrap();
     for policy in [&from_training, &model_file] {
-        let c = policy
-            .act(&obs, goal, 8, &mut ChaCha8Rng::seed_from_u64(5))
-            .unwrap();
+        let c = act_seeded(policy, &obs, goal, 8);
         assert_eq!(a, c);
     }
     // Prepared for inference (folded backbones): the same action up to float rounding.
@@ -349,17 +352,17 @@ fn resumed_run_equals_uninterrupted_run_with(shards: usize, tmp: &Path, train: &
     let stop = spe - 3;
     assert!(stop > 0 && total > spe, "{spe} steps per epoch");
     straight.set_max_steps(Some(total));
-    straight.run(tmp.join("straight"), false).unwrap();
+    straight.run(tmp.join("straight"), &Silent).unwrap();
 
     let mut first = Stage1Trainer::new(config, train, None, &device).unwrap();
     first.set_max_steps(Some(stop));
-    first.run(tmp.join("split"), false).unwrap();
+    first.run(tmp.join("split"), &Silent).unwrap();
     let mut second =
         Stage1Trainer::resume(tmp.join("split/checkpoint"), train, None, &device).unwrap();
     drop(first);
     assert_eq!(second.steps_done(), stop);
     second.set_max_steps(Some(total));
-    second.run(tmp.join("split"), false).unwrap();
+    second.run(tmp.join("split"), &Silent).unwrap();
 
     // Same weights: identical actions from every part of the network (ParamIds differ
     // between the two runs, so the burnpack bytes are not compared).
@@ -452,7 +455,7 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
         ..Stage1Config::tiny()
     };
     let mut first = Stage1Trainer::new(base.clone(), &train, None, &device).unwrap();
-    first.run(tmp.path().join("first"), false).unwrap();
+    first.run(tmp.path().join("first"), &Silent).unwrap();
     // Without the head (weight 0) no goal pose loss is recorded.
     assert!(
         first
@@ -483,12 +486,8 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
     assert!(start.config.encoder.goal_pose_head);
     let (obs, goal) = frame_and_goal(&train, 1, 4);
     // Adding the head changes nothing else.
-    let a = trained
-        .act(&obs, goal, 4, &mut ChaCha8Rng::seed_from_u64(5))
-        .unwrap();
-    let b = start
-        .act(&obs, goal, 4, &mut ChaCha8Rng::seed_from_u64(5))
-        .unwrap();
+    let a = act_seeded(&trained, &obs, goal, 4);
+    let b = act_seeded(&start, &obs, goal, 4);
     assert_eq!(a, b);
     assert!(trained.goal_poses(&[obs], &[goal]).is_err());
 
@@ -559,9 +558,7 @@ fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint(
         after < 0.85 * before,
         "heading error {before} -> {after} rad"
     );
-    let action = fitted
-        .act(&obs, goal, 3, &mut ChaCha8Rng::seed_from_u64(5))
-        .unwrap();
+    let action = act_seeded(&fitted, &obs, goal, 3);
     let headings = action
         .headings
         .as_ref()
@@ -638,12 +635,7 @@ fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint(
     fitted.save(&path).unwrap();
     let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
     assert!(loaded.config.actions.heading);
-    assert_eq!(
-        loaded
-            .act(&obs, goal, 3, &mut ChaCha8Rng::seed_from_u64(5))
-            .unwrap(),
-        action
-    );
+    assert_eq!(act_seeded(&loaded, &obs, goal, 3), action);
 
     // Headings are RoamFlow's only: a baseline's configuration with them is an error.
     let ddpm = PolicyConfig::tiny()
@@ -763,7 +755,7 @@ fn baseline_generators_train_through_stage1_and_their_checkpoints_name_them() {
         let device = Device::flex().autodiff();
         let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
         let out = tmp.path().join(name);
-        trainer.run(&out, false).unwrap();
+        trainer.run(&out, &Silent).unwrap();
         // The generator's loss is the baseline's own: a regression onto the noise (DDPM)
         // or the velocity (flow matching), of order one at the start.
         for s in &trainer.history().steps {
@@ -878,7 +870,7 @@ fn navdp_trains_a_goal_blind_critic_on_its_own_labels() {
     let device = Device::flex().autodiff();
     let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
     let out = tmp.path().join("run");
-    trainer.run(&out, false).unwrap();
+    trainer.run(&out, &Silent).unwrap();
     for s in &trainer.history().steps {
         assert!(
             s.evaluator_loss.is_finite() && s.evaluator_loss > 0.0,
@@ -932,7 +924,7 @@ fn navidiffusor_trains_exactly_as_nomads_ddpm_on_the_rgbd_encoder() {
         config.policy.encoder.depth = depth;
         let device = Device::flex().autodiff();
         let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
-        trainer.run(tmp.path().join(name), false).unwrap();
+        trainer.run(tmp.path().join(name), &Silent).unwrap();
         trainer
             .history()
             .steps
@@ -973,7 +965,7 @@ fn navibridger_trains_its_bridge_from_a_straight_line_ahead_on_rgb_only() {
     let device = Device::flex().autodiff();
     let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
     let out = tmp.path().join("run");
-    trainer.run(&out, false).unwrap();
+    trainer.run(&out, &Silent).unwrap();
     assert!(
         trainer
             .history()

@@ -17,6 +17,7 @@
 //!
 //! ```
 //! use roamflow::dataset::{CollectConfig, Dataset, collect};
+//! use roamflow::progress::Silent;
 //! use roamflow_world::CameraConfig;
 //!
 //! let out = std::env::temp_dir().join(format!("roamflow-doc-{}", std::process::id()));
@@ -25,7 +26,7 @@
 //!     camera: CameraConfig { width: 16, height: 16, ..CameraConfig::default() },
 //!     ..CollectConfig::default()
 //! };
-//! let summary = collect(&config, &out)?;
+//! let summary = collect(&config, &out, &Silent)?;
 //! assert_eq!(summary.trajectories, 1);
 //!
 //! let dataset = Dataset::load(&out)?;

@@ -12,6 +12,7 @@
 //! ```no_run
 //! use burn::tensor::Device;
 //! use roamflow::dataset::Dataset;
+//! use roamflow::progress::Bar;
 //! use roamflow::stage1::{Stage1Config, Stage1Trainer};
 //!
 //! let config = Stage1Config::small();
@@ -19,7 +20,7 @@
 //! let train = Dataset::load_resized("data/train", size)?;
 //! let val = Dataset::load_resized("data/val", size)?;
 //! let mut trainer = Stage1Trainer::new(config, &train, Some(&val), &Device::flex().autodiff())?;
-//! let summary = trainer.run("runs/small", true)?;
+//! let summary = trainer.run("runs/small", &Bar::new("steps").log_every(50))?;
 //! println!("{summary:?}");
 //! # Ok::<(), roamflow::Error>(())
 //! ```

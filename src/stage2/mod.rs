@@ -23,11 +23,12 @@
 //! ```no_run
 //! use burn::tensor::Device;
 //! use roamflow::RoamFlowPolicy;
+//! use roamflow::progress::Bar;
 //! use roamflow::stage2::{Stage2Config, Stage2Trainer};
 //!
 //! let stage1 = RoamFlowPolicy::load("checkpoints/roamflow-small-il.rfp", &Device::flex())?;
 //! let mut trainer = Stage2Trainer::new(Stage2Config::default(), stage1, &Device::flex().autodiff())?;
-//! trainer.run("runs/stage2", true)?;
+//! trainer.run("runs/stage2", &Bar::new("iterations"))?;
 //! # Ok::<(), roamflow::Error>(())
 //! ```
 

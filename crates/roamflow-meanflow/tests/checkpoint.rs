@@ -1,5 +1,7 @@
 //! Saving and loading weights; reproducible initialisation and training.
 
+mod common;
+
 use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -11,8 +13,7 @@ use roamflow_meanflow::{
 
 fn outputs<M: VelocityModel>(model: &M, device: &Device) -> Vec<f32> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let z = randn(&mut rng, [3, 8, 2], device);
-    let c = randn(&mut rng, [3, 16], device);
+    let (z, c) = common::tiny_inputs(&mut rng, 3, device);
     let r = Tensor::from_floats([0.1, 0.2, 0.3], device);
     let t = Tensor::from_floats([0.5, 0.9, 0.3], device);
     to_vec(model.forward(z, r, t, c)).unwrap()
@@ -47,12 +48,7 @@ fn a_save_load_round_trip_reproduces_outputs_exactly() {
     save_weights(&trained, &path).unwrap();
 
     // A fresh network from another seed, loaded from the file.
-    let fresh = UnetConfig {
-        seed: 99,
-        ..UnetConfig::tiny()
-    }
-    .init(&device)
-    .unwrap();
+    let fresh = common::tiny_unet(99, &device);
     assert_ne!(outputs(&fresh, &device), outputs(&trained, &device));
     let loaded = load_weights(fresh, &path).unwrap();
     assert_eq!(outputs(&loaded, &device), outputs(&trained, &device));
@@ -76,12 +72,7 @@ fn same_seed_same_network_and_same_training_curve() {
     let device = Device::flex();
     let a = UnetConfig::tiny().init(&device).unwrap();
     let b = UnetConfig::tiny().init(&device).unwrap();
-    let c = UnetConfig {
-        seed: 1,
-        ..UnetConfig::tiny()
-    }
-    .init(&device)
-    .unwrap();
+    let c = common::tiny_unet(1, &device);
     assert_eq!(outputs(&a, &device), outputs(&b, &device));
     assert_ne!(outputs(&a, &device), outputs(&c, &device));
 

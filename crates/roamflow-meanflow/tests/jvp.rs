@@ -1,5 +1,7 @@
 //! The time derivative `du/dt = v · ∂u/∂z + ∂u/∂t` of MeanFlow's target.
 
+mod common;
+
 use burn::tensor::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -141,16 +143,10 @@ fn finite_difference_and_exact_match_a_hand_derivative() {
 #[test]
 fn unet_exact_tangent_matches_finite_difference() {
     let device = Device::flex();
-    let model = UnetConfig {
-        seed: 3,
-        ..UnetConfig::tiny()
-    }
-    .init(&device)
-    .unwrap();
+    let model = common::tiny_unet(3, &device);
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let b = 6;
-    let z = randn(&mut rng, [b, 8, 2], &device);
-    let cond = randn(&mut rng, [b, 16], &device);
+    let (z, cond) = common::tiny_inputs(&mut rng, b, &device);
     let (_, _, r, t) = times(&mut rng, b, &device);
     let dz = randn(&mut rng, [b, 8, 2], &device);
     let dr = randn::<1>(&mut rng, [b], &device).mul_scalar(0.5);
@@ -229,8 +225,7 @@ fn tangent_follows_the_time_input_choice() {
         let model = config.init(&device).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let b = 4;
-        let z = randn(&mut rng, [b, 8, 2], &device);
-        let cond = randn(&mut rng, [b, 16], &device);
+        let (z, cond) = common::tiny_inputs(&mut rng, b, &device);
         let (_, _, r, t) = times(&mut rng, b, &device);
         // Only r moves: with (t, t - r) and with (r, t) the derivative must match a
         // difference in r alone.

@@ -1,20 +1,17 @@
 //! Growing a trained UNet's action dimensions keeps what it computes.
 
+mod common;
+
 use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use roamflow_meanflow::VelocityModel;
 use roamflow_meanflow::util::{randn, to_vec};
-use roamflow_meanflow::{UnetConfig, VelocityModel};
 
 #[test]
 fn a_grown_unet_keeps_its_outputs_and_starts_the_new_ones_at_zero() {
     let device = Device::flex();
-    let model = UnetConfig {
-        seed: 5,
-        ..UnetConfig::tiny()
-    }
-    .init(&device)
-    .unwrap();
+    let model = common::tiny_unet(5, &device);
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let b = 3;
     let z = randn(&mut rng, [b, 8, 2], &device);

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::dataset::error::DatasetError;
 
-/// What to collect. Serialized into `dataset.json` (without `threads` and `progress`).
+/// What to collect. Serialized into `dataset.json` (without `threads`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct CollectConfig {
@@ -49,9 +49,6 @@ pub struct CollectConfig {
     /// output.
     #[serde(skip)]
     pub threads: usize,
-    /// Show an indicatif progress bar on stderr. Default `false`.
-    #[serde(skip)]
-    pub progress: bool,
 }
 
 impl Default for CollectConfig {
@@ -70,7 +67,6 @@ impl Default for CollectConfig {
             recovery_starts: 0.0,
             starts: Vec::new(),
             threads: 0,
-            progress: false,
         }
     }
 }

@@ -107,9 +107,11 @@ fn record(
         rejected_before: outcome.rejected,
     });
     let written = shared.written.fetch_add(1, Ordering::Relaxed) + 1;
-    shared
-        .bar
-        .set_position(written.min(shared.config.target()) as u64);
+    let target = shared.config.target();
+    shared.progress.advance(
+        written.min(target) as u64,
+        &format!("{} of {target} trajectories written", written.min(target)),
+    );
     Ok(())
 }
 

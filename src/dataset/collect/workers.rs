@@ -5,7 +5,6 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
-use indicatif::ProgressBar;
 use roamflow_world::HybridAStar;
 
 use super::config::{CollectConfig, config_error};
@@ -16,6 +15,7 @@ use crate::dataset::error::DatasetError;
 use crate::dataset::format::{
     CREATED_BY, DatasetInfo, FORMAT_VERSION, INDEX_FILE, SCENES_DIR, to_json, write_atomic,
 };
+use crate::progress::Progress;
 
 pub(super) struct Shared<'a> {
     pub(super) config: &'a CollectConfig,
@@ -27,7 +27,7 @@ pub(super) struct Shared<'a> {
     pub(super) abort: AtomicBool,
     pub(super) written: AtomicUsize,
     outcomes: Mutex<Vec<Option<SceneOutcome>>>,
-    pub(super) bar: ProgressBar,
+    pub(super) progress: &'a dyn Progress,
 }
 
 impl Shared<'_> {
@@ -68,10 +68,12 @@ impl Shared<'_> {
 /// episodes come from a generator keyed by `(seed, family, scene seed)`, and the dataset is
 /// the first `episodes` trajectories in (scene, episode) order; so a configuration gives
 /// byte-identical files for any number of threads. Failed plans and colliding replays are
-/// skipped and counted; scenes that fail to build are skipped.
+/// skipped and counted; scenes that fail to build are skipped. The trajectories written
+/// so far are reported to `progress` (from the worker threads).
 pub fn collect(
     config: &CollectConfig,
     out_dir: impl AsRef<Path>,
+    progress: &dyn Progress,
 ) -> Result<CollectSummary, DatasetError> {
     let started = Instant::now();
     config.validate()?;
@@ -97,7 +99,7 @@ pub fn collect(
     }
     .min(scenes_needed)
     .max(1);
-    let bar = crate::progress::bar(config.target() as u64, "trajectories", config.progress);
+    progress.start(config.target() as u64, 0);
 
     let shared = Shared {
         config,
@@ -109,7 +111,7 @@ pub fn collect(
         abort: AtomicBool::new(false),
         written: AtomicUsize::new(0),
         outcomes: Mutex::new(vec![None; max_scenes]),
-        bar,
+        progress,
     };
     let results: Vec<Result<(), DatasetError>> = std::thread::scope(|s| {
         let workers: Vec<_> = (0..threads).map(|_| s.spawn(|| worker(&shared))).collect();
@@ -125,7 +127,7 @@ pub fn collect(
             })
             .collect()
     });
-    shared.bar.finish_and_clear();
+    progress.finish();
     for r in results {
         r?;
     }

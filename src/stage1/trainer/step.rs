@@ -1,7 +1,6 @@
 //! The training loop: one optimiser step, validation, the resumable checkpoint and the
 //! run to the end.
 
-use std::io::IsTerminal;
 use std::path::Path;
 use std::time::Instant;
 
@@ -25,6 +24,7 @@ use super::shards::{
 use crate::checkpoint;
 use crate::error::{Error, Result};
 use crate::policy::{PolicyHeader, RoamFlowPolicy, to_vec};
+use crate::progress::Progress;
 use crate::stage1::clip::clip_global_norm;
 use crate::stage1::metrics::evaluate;
 use crate::stage1::samples::{BatchImages, Sample, SampleIndex, batch_images, draw_sample};
@@ -358,43 +358,36 @@ impl<'a> Stage1Trainer<'a> {
     /// Runs to the end (or to `max_steps`), writing into `out`:
     /// `checkpoint/` (resumable, every `checkpoint_every` steps and at each epoch end),
     /// `train.csv` and `val.csv` (curves), `curves.png` (and `curves.svg`), and at the end `policy.rfp`
-    /// (weights only) and `metrics.json` (the last validation).
-    pub fn run(&mut self, out: impl AsRef<Path>, progress: bool) -> Result<RunSummary> {
+    /// (weights only) and `metrics.json` (the last validation). Each step and each
+    /// validation is reported to `progress`.
+    pub fn run(&mut self, out: impl AsRef<Path>, progress: &dyn Progress) -> Result<RunSummary> {
         let out = out.as_ref();
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
         let total = self.total_steps();
         let spe = self.steps_per_epoch();
-        let bar = crate::progress::bar(total as u64, "steps", progress);
-        bar.set_position(self.step as u64);
-        // In a log file the bar does not draw: print a line now and then instead.
-        let log_lines = progress && !std::io::stderr().is_terminal();
+        progress.start(total as u64, self.step as u64);
         let checkpoint_path = out.join("checkpoint");
         while self.step < total {
             let record = self.step()?;
-            let message = format!(
-                "epoch {} loss {:.4} mf {:.4} dist {:.2} eval {:.3}",
-                record.epoch,
-                record.loss,
-                record.meanflow_mse,
-                record.distance_loss,
-                record.evaluator_loss
+            progress.advance(
+                self.step as u64,
+                &format!(
+                    "{:.2} s/step, epoch {} loss {:.4} mf {:.4} dist {:.2} eval {:.3}",
+                    record.seconds,
+                    record.epoch,
+                    record.loss,
+                    record.meanflow_mse,
+                    record.distance_loss,
+                    record.evaluator_loss
+                ),
             );
-            if log_lines && (self.step.is_multiple_of(50) || self.step == total) {
-                tracing::info!(
-                    "step {}/{total} ({:.2} s/step): {message}",
-                    self.step,
-                    record.seconds
-                );
-            }
-            bar.set_message(message);
-            bar.inc(1);
             let epoch_end = self.step.is_multiple_of(spe) || self.step == total;
             let val_due =
                 self.config.val_every > 0 && self.step.is_multiple_of(self.config.val_every);
             if (epoch_end || val_due)
                 && let Some(e) = self.validate(record.epoch)?
             {
-                let line = format!(
+                progress.note(&format!(
                     "epoch {}: val mf {:.4}, ADE chosen {:.3} m / best {:.3} m / first with another goal {:.3} m, spearman {:.3}, close {:.1}%",
                     e.epoch,
                     e.val_meanflow_mse,
@@ -403,12 +396,7 @@ impl<'a> Stage1Trainer<'a> {
                     e.metrics.shuffled_goal_ade_m,
                     e.metrics.spearman,
                     100.0 * e.metrics.chosen_close_share
-                );
-                if log_lines {
-                    tracing::info!("{line}");
-                } else if progress {
-                    bar.println(line);
-                }
+                ));
                 self.history.epochs.push(e);
             }
             if epoch_end || self.step.is_multiple_of(self.config.checkpoint_every) {
@@ -416,7 +404,7 @@ impl<'a> Stage1Trainer<'a> {
                 write_curves(&self.history, out)?;
             }
         }
-        bar.finish_and_clear();
+        progress.finish();
         write_curves(&self.history, out)?;
         let policy_path = out.join("policy.rfp");
         self.policy().clone().valid().save(&policy_path)?;

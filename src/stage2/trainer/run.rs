@@ -11,6 +11,7 @@ use super::setup::Stage2Trainer;
 use crate::checkpoint::{self, module_bytes};
 use crate::error::{Error, Result};
 use crate::policy::PolicyHeader;
+use crate::progress::Progress;
 
 impl Stage2Trainer {
     /// Writes the resumable checkpoint folder at `path`: weights (the policy with its
@@ -53,24 +54,26 @@ impl Stage2Trainer {
 
     /// Runs to `config.iterations`, writing into `out`: `checkpoint/` (resumable, every
     /// `checkpoint_every` iterations and at the end), `policy.rfp` (weights only, marked
-    /// Stage II, with it), `rl.csv` and `rewards.png` (and `.svg`). `progress` shows a bar.
-    pub fn run(&mut self, out: impl AsRef<Path>, progress: bool) -> Result<()> {
+    /// Stage II, with it), `rl.csv` and `rewards.png` (and `.svg`). Each iteration is
+    /// reported to `progress`.
+    pub fn run(&mut self, out: impl AsRef<Path>, progress: &dyn Progress) -> Result<()> {
         let out = out.as_ref();
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
         let total = self.config.iterations;
-        let bar = crate::progress::bar(total as u64, "iterations", progress);
-        bar.set_position(self.iteration as u64);
+        progress.start(total as u64, self.iteration as u64);
         while self.iteration < total {
             let r = self.run_iteration()?;
-            bar.set_message(format!(
-                "return {:.2} SR {:.0}% CR {:.0}% kl {:.4} {:.0} dec/s",
-                r.mean_return,
-                100.0 * r.sr,
-                100.0 * r.cr,
-                r.approx_kl,
-                r.decisions_per_s
-            ));
-            bar.inc(1);
+            progress.advance(
+                self.iteration as u64,
+                &format!(
+                    "return {:.2} SR {:.0}% CR {:.0}% kl {:.4} {:.0} dec/s",
+                    r.mean_return,
+                    100.0 * r.sr,
+                    100.0 * r.cr,
+                    r.approx_kl,
+                    r.decisions_per_s
+                ),
+            );
             if self.iteration.is_multiple_of(self.config.checkpoint_every)
                 || self.iteration == total
             {
@@ -79,7 +82,7 @@ impl Stage2Trainer {
                 write_curves(&self.history, out)?;
             }
         }
-        bar.finish();
+        progress.finish();
         Ok(())
     }
 }
