@@ -71,9 +71,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
     let reference = &runs[0].1;
     println!(
-        "| run | method | episodes | SR [95%] | SPL | CR [95%] | reached | ms per decision (mean / p95) | paired with ref | SR - ref [95%] | CR - ref [95%] |"
+        "| run | method | episodes | SR [95%] | SPL | CR [95%] | reached | pose reached | ms per decision (mean / p95) | paired with ref | SR - ref [95%] | CR - ref [95%] |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     let rate = |k: usize, n: usize| {
         let [lo, hi] = wilson95(k, n);
         format!(
@@ -104,7 +104,7 @@ fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
             (diff(run, |r| r.success), diff(run, |r| r.collisions > 0))
         };
         println!(
-            "| {} | {} | {n} | {} | {:.3} | {} | {:.0}% | {:.1} / {:.1} | {paired} | {dsr} | {dcr} |",
+            "| {} | {} | {n} | {} | {:.3} | {} | {:.0}% | {:.0}% | {:.1} / {:.1} | {paired} | {dsr} | {dcr} |",
             dir.file_name()
                 .map_or_else(|| dir.display().to_string(), |f| f.to_string_lossy().into()),
             s.method,
@@ -112,6 +112,7 @@ fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
             s.spl,
             rate(collided, n),
             100.0 * s.reached_rate,
+            100.0 * s.reached_pose_rate,
             s.inference_ms_mean,
             s.inference_ms_p95,
         );
@@ -133,13 +134,15 @@ fn compare_pair(
     );
     let reach = args.reach_m;
     type Outcome = Box<dyn Fn(&EpisodeResult) -> bool>;
-    let rows: [(&str, Outcome); 3] = [
+    let rows: [(&str, Outcome); 4] = [
         ("SR", Box::new(|r: &EpisodeResult| r.success)),
         ("CR", Box::new(|r: &EpisodeResult| r.collisions > 0)),
         (
             "reached",
             Box::new(move |r: &EpisodeResult| r.closest_distance_m <= reach),
         ),
+        // Within the success distance and heading at some step: a perfect Stop's SR.
+        ("pose reached", Box::new(|r: &EpisodeResult| r.reached_pose)),
     ];
     println!("| metric | episodes | a | b | b - a [95%] | only a / only b |");
     println!("| --- | --- | --- | --- | --- | --- |");

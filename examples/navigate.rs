@@ -123,7 +123,7 @@ struct Args {
     /// `collect --starts` to relabel with the expert (0: off).
     #[arg(long)]
     visit_every: Option<usize>,
-    /// Instead of running episodes: replay Stop rules (2–5 strides, 1–4 decisions in a row)
+    /// Instead of running episodes: replay Stop rules (1–5 strides, 1–4 decisions in a row)
     /// on the `goal_estimates` of this `episodes.jsonl`, from a run with Stop disabled
     /// (`--stop-rule every-decision --stop-distance=-1e9`), and print what each would have
     /// done.
@@ -231,7 +231,7 @@ fn replay_stops(path: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let criterion = SuccessCriterion::default();
     println!("stop_distance confirmations    sr  stops  stops_beyond_1m");
     let mut rows = Vec::new();
-    for tenths in (20..=50).step_by(5) {
+    for tenths in (10..=50).step_by(5) {
         for confirmations in 1..=4 {
             let r = replay_stop_rule(&results, tenths as f32 / 10.0, confirmations, &criterion)?;
             println!(

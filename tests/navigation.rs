@@ -86,10 +86,13 @@ fn the_references_reach_their_bars_on_both_protocols() {
         assert!(s.sr >= 0.95, "{graph:?}: expert SR {}", s.sr);
         assert!(s.spl >= 0.9, "{graph:?}: expert SPL {}", s.spl);
         assert_eq!(s.cr, 0.0, "the expert's plans are collision-free");
-        // SPL is geodesic over travelled: the expert's path is never shorter.
+        // SPL is geodesic over travelled: the expert's path is never shorter. A success
+        // stood at the goal pose, so it counts as having reached it.
         for r in &results {
             assert!(r.path_m + 1e-3 >= r.geodesic_m, "{r:?}");
+            assert!(!r.success || r.reached_pose, "{r:?}");
         }
+        assert!(s.reached_pose_rate >= s.sr);
     }
     // On route graphs the straight agent follows the chain the expert recorded.
     let (bench, scenes) = bench(6, GraphKind::Route);

@@ -66,6 +66,11 @@ impl Benchmark {
                 .iter()
                 .map(|p| p.distance(&e.goal))
                 .fold(end.distance(&e.goal), f32::min),
+            reached_pose: trace
+                .poses
+                .iter()
+                .chain([&end])
+                .any(|&p| self.config.success.is_success(true, p, e.goal)),
             final_heading_error_deg: wrap_angle(end.yaw - e.goal.yaw).abs().to_degrees(),
             steps: trace.steps,
             collisions: trace.collisions,

@@ -83,6 +83,12 @@ pub struct EpisodeResult {
     /// Closest the agent came to the goal position during the episode, metres.
     #[serde(default)]
     pub closest_distance_m: f32,
+    /// Whether the robot stood where a Stop would have succeeded (within the success
+    /// criterion's distance **and** heading of the goal pose) at some control step: the
+    /// episodes a perfect Stop decision would win. `false` in files written before
+    /// 2026-12-22, which did not record it.
+    #[serde(default)]
+    pub reached_pose: bool,
     /// Heading error at the end, degrees.
     pub final_heading_error_deg: f32,
     /// Steps taken.

@@ -32,9 +32,14 @@ pub struct Summary {
     pub final_distance_m_mean: f64,
     /// Share of episodes where the agent issued Stop.
     pub stop_rate: f64,
-    /// Share of episodes where the agent came within the success distance of the goal at
-    /// some step, stopping or not (what SR would be with a perfect Stop decision).
+    /// Share of episodes where the agent came within the success distance of the goal
+    /// position at some step, stopping or not, facing any way.
     pub reached_rate: f64,
+    /// Share of episodes where the agent stood within the success distance and heading of
+    /// the goal pose at some step ([`EpisodeResult::reached_pose`]): what SR would be with
+    /// a perfect Stop decision. 0 for files written before 2026-12-22.
+    #[serde(default)]
+    pub reached_pose_rate: f64,
     /// Which part of the loop lost the failed episodes.
     pub losses: LossBreakdown,
     /// Localization accuracy by the robot's distance from the graph's edges (from
@@ -188,8 +193,13 @@ pub struct LossBreakdown {
     /// Failed episodes.
     pub failures: usize,
     /// Came within the success distance but did not succeed: the Stop decision (never
-    /// stopped there, stopped elsewhere, or stopped facing away).
+    /// stopped there, stopped elsewhere, or stopped facing away), or the arrival's heading.
     pub stop: usize,
+    /// Of `stop`: never stood within the success heading there either, so no Stop
+    /// decision could have won them ([`EpisodeResult::reached_pose`]; all of `stop` in
+    /// files written before 2026-12-22).
+    #[serde(default)]
+    pub arrival_heading: usize,
     /// Of the rest: stopped early, beyond the success distance, without ever reaching it.
     pub early_stop: usize,
     /// Of the rest: at least one collision.
@@ -210,6 +220,7 @@ impl LossBreakdown {
             b.failures += 1;
             if r.closest_distance_m <= success_m {
                 b.stop += 1;
+                b.arrival_heading += usize::from(!r.reached_pose);
             } else if r.stopped {
                 b.early_stop += 1;
             } else if r.collisions > 0 {
@@ -271,6 +282,7 @@ impl Summary {
                 .filter(|r| r.closest_distance_m <= success_m)
                 .count() as f64
                 / n,
+            reached_pose_rate: results.iter().filter(|r| r.reached_pose).count() as f64 / n,
             losses: LossBreakdown::of(results, success_m),
             localization_by_offset: OffsetBin::of(results),
             route_departures: RouteDepartures::of(results),

@@ -154,6 +154,7 @@ fn summary_counts() {
         path_m: 2.0,
         final_distance_m: 0.0,
         closest_distance_m: if success { 0.5 } else { 1.5 },
+        reached_pose: success,
         final_heading_error_deg: 0.0,
         steps: 1,
         collisions,
@@ -175,6 +176,7 @@ fn summary_counts() {
         1.0,
     );
     assert_eq!(s.reached_rate, 0.5);
+    assert_eq!(s.reached_pose_rate, 0.5);
     assert_eq!(s.sr, 0.5);
     assert_eq!(s.spl, 0.25);
     assert_eq!(s.cr, 0.5);
@@ -192,6 +194,17 @@ fn summary_counts() {
     );
     // No episode has a localization log: no bins.
     assert!(s.localization_by_offset.is_empty());
+
+    // Two failures that came within the success distance: one stood at the goal pose
+    // (a Stop decision lost it), one only passed its position facing away.
+    let near = |reached_pose: bool| EpisodeResult {
+        closest_distance_m: 0.3,
+        reached_pose,
+        ..r(false, 0, Vec::new())
+    };
+    let s = Summary::of("m", &[near(true), near(false)], 1.0);
+    assert_eq!((s.reached_rate, s.reached_pose_rate), (1.0, 0.5));
+    assert_eq!((s.losses.stop, s.losses.arrival_heading), (2, 1));
 
     let record = |off_route_m: f32, correct: bool| LocalizationRecord {
         step: 0,
