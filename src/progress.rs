@@ -110,6 +110,8 @@ impl Progress for Bar {
 
     fn advance(&self, done: u64, message: &str) {
         let before = self.bar.position();
+        // Worker threads may report out of order: the count never goes back.
+        let done = done.max(before);
         self.bar.set_position(done);
         if self.drawn {
             self.bar.set_message(message.to_string());
@@ -162,6 +164,9 @@ mod tests {
         assert_eq!((b.position(), b.length()), (3, Some(10)));
         b.advance(4, "loss 1.0");
         b.advance(9, "loss 0.5");
+        assert_eq!(b.position(), 9);
+        // A late report from another thread does not move it back.
+        b.advance(8, "late");
         assert_eq!(b.position(), 9);
         b.finish();
         // A unit that is not a valid template still gives a bar.

@@ -107,10 +107,9 @@ fn record(
         rejected_before: outcome.rejected,
     });
     let written = shared.written.fetch_add(1, Ordering::Relaxed) + 1;
-    let target = shared.config.target();
     shared.progress.advance(
-        written.min(target) as u64,
-        &format!("{} of {target} trajectories written", written.min(target)),
+        written.min(shared.config.target()) as u64,
+        &format!("last from {}", outcome.name),
     );
     Ok(())
 }
