@@ -19,7 +19,7 @@ use roamflow::cli::choice;
 use roamflow::config_file;
 use roamflow::navigation::{
     GraphKind, Method, NavigateConfig, Selection, StopConfig, StopRule, SuccessCriterion, evaluate,
-    read_episodes, replay_stop_rule,
+    goal_estimate_bins, read_episodes, replay_stop_rule,
 };
 use roamflow::progress::{Bar, Progress};
 use roamflow_world::{SceneFamily, Split};
@@ -125,8 +125,9 @@ struct Args {
     visit_every: Option<usize>,
     /// Instead of running episodes: replay Stop rules (1–5 strides, 1–4 decisions in a row)
     /// on the `goal_estimates` of this `episodes.jsonl`, from a run with Stop disabled
-    /// (`--stop-rule every-decision --stop-distance=-1e9`), and print what each would have
-    /// done.
+    /// (`--stop-distance=-1e9`; with `--stop-rule every-decision` for estimates at every
+    /// decision), print what each would have done, and the estimates by where they were
+    /// made.
     #[arg(long)]
     replay_stops: Option<PathBuf>,
 }
@@ -246,5 +247,26 @@ fn replay_stops(path: &Path) -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     println!("{}", serde_json::to_string(&rows)?);
+    let stop_distance = StopConfig::default().stop_distance;
+    let (bins, stoppable) = goal_estimate_bins(&results, &criterion, stop_distance);
+    println!(
+        "{stoppable} of {} episodes have an estimate made within {} m and {} deg of the goal pose",
+        results.len(),
+        criterion.distance_m,
+        criterion.heading_deg
+    );
+    println!("distance      facing  estimates  median    p10    p90  below {stop_distance}");
+    for b in &bins {
+        println!(
+            "{:<12} {:>7} {:>10} {:>7.1} {:>6.1} {:>6.1} {:>7.0}%",
+            b.distance,
+            b.facing,
+            b.count,
+            b.median,
+            b.p10,
+            b.p90,
+            100.0 * b.share_below
+        );
+    }
     Ok(())
 }

@@ -1,9 +1,10 @@
 //! How long jobs report their progress: collecting demonstrations, training (Stage I and
 //! II), evaluating, distillation and the toys.
 //!
-//! The library's jobs never draw anything. Each takes a [`Progress`] (or, for evaluation,
-//! a callback per episode) and tells it how far it has got; whoever called the job chooses
-//! what that looks like. The examples pass a [`Bar`], tests and embedding code pass
+//! The library's jobs never draw anything. Collection and the two trainers take a
+//! [`Progress`] and tell it how far they have got; evaluation, distillation and the toys
+//! call a closure with each episode's or step's typed record instead. Whoever called the
+//! job chooses what that looks like. The examples pass a [`Bar`], tests and embedding code pass
 //! [`Silent`] or their own implementation (a GUI, a channel, a metrics sink):
 //!
 //! ```
@@ -21,6 +22,7 @@
 //! background run's log shows how far it got without a bar's control characters.
 
 use std::io::IsTerminal;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
@@ -43,7 +45,8 @@ pub trait Progress: Sync {
         let _ = line;
     }
 
-    /// The job has ended (also when it stopped early).
+    /// The job has ended: it reached its end or its step limit (a job that returns an
+    /// error does not call it).
     fn finish(&self) {}
 }
 
@@ -61,6 +64,8 @@ pub struct Bar {
     unit: &'static str,
     drawn: bool,
     log_every: u64,
+    /// The count, kept here so that reports from several threads only ever raise it.
+    done: AtomicU64,
 }
 
 impl Bar {
@@ -81,6 +86,7 @@ impl Bar {
             unit,
             drawn,
             log_every: 0,
+            done: AtomicU64::new(0),
         }
     }
 
@@ -93,7 +99,7 @@ impl Bar {
 
     /// The units done so far.
     pub fn position(&self) -> u64 {
-        self.bar.position()
+        self.done.load(Ordering::Relaxed)
     }
 
     /// The job's size, once started.
@@ -104,15 +110,20 @@ impl Bar {
 
 impl Progress for Bar {
     fn start(&self, total: u64, done: u64) {
+        self.done.store(done, Ordering::Relaxed);
         self.bar.set_length(total);
         self.bar.set_position(done);
     }
 
     fn advance(&self, done: u64, message: &str) {
-        let before = self.bar.position();
-        // Worker threads may report out of order: the count never goes back.
-        let done = done.max(before);
-        self.bar.set_position(done);
+        // Worker threads may report out of order: the count never goes back, and only
+        // the report that raised it past a multiple of `log_every` logs.
+        let before = self.done.fetch_max(done, Ordering::Relaxed);
+        if done <= before {
+            return;
+        }
+        // Two raisers may set the drawn bar out of order; the next report mends it.
+        self.bar.set_position(self.done.load(Ordering::Relaxed));
         if self.drawn {
             self.bar.set_message(message.to_string());
             return;
@@ -120,10 +131,7 @@ impl Progress for Bar {
         let last = self.bar.length() == Some(done);
         // A line each time the count crosses a multiple of `log_every`, so jumps of
         // several units at a time (collection's workers) still log.
-        if self.log_every > 0
-            && done > before
-            && (done / self.log_every > before / self.log_every || last)
-        {
+        if self.log_every > 0 && (done / self.log_every > before / self.log_every || last) {
             let total = self.bar.length().unwrap_or(done);
             tracing::info!("{} {done}/{total}: {message}", self.unit);
         }
@@ -174,6 +182,23 @@ mod tests {
         odd.start(2, 0);
         odd.advance(2, "");
         assert_eq!(odd.position(), 2);
+    }
+
+    #[test]
+    fn reports_from_several_threads_end_at_the_highest_count() {
+        let b = Bar::new("trajectories").log_every(10);
+        b.start(400, 0);
+        std::thread::scope(|s| {
+            for t in 0..4u64 {
+                let b = &b;
+                s.spawn(move || {
+                    for k in 0..100 {
+                        b.advance(4 * k + t + 1, "");
+                    }
+                });
+            }
+        });
+        assert_eq!(b.position(), 400);
     }
 
     /// A watcher of its own, as an embedding application would write one.

@@ -13,7 +13,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roamflow::dataset::{CollectConfig, Dataset, collect};
 use roamflow::policy::{Action, GeneratorMethod, Observation, PolicyConfig, RoamFlowPolicy};
-use roamflow::progress::Silent;
+use roamflow::progress::{Progress, Silent};
 use roamflow::stage1::{DistillConfig, Stage1Config, Stage1Trainer, StepRecord, distill};
 use roamflow_baselines::{DdpmConfig, DdpmSampler, FlowMatchingConfig};
 use roamflow_world::{CameraConfig, Split};
@@ -52,6 +52,34 @@ fn tiny_run(
     let tmp = TempDir::new(name);
     let train = collect_tiny(&tmp.path().join("train"), Split::Train, episodes);
     (turn, tmp, train, Device::flex().autodiff())
+}
+
+/// What a job told its [`Progress`].
+#[derive(Debug, PartialEq)]
+enum Event {
+    Start(u64, u64),
+    Advance(u64),
+    Note(String),
+    Finish,
+}
+
+/// A watcher that keeps every report, as an embedding application would.
+#[derive(Default)]
+struct Recorder(std::sync::Mutex<Vec<Event>>);
+
+impl Progress for Recorder {
+    fn start(&self, total: u64, done: u64) {
+        self.0.lock().unwrap().push(Event::Start(total, done));
+    }
+    fn advance(&self, done: u64, _message: &str) {
+        self.0.lock().unwrap().push(Event::Advance(done));
+    }
+    fn note(&self, line: &str) {
+        self.0.lock().unwrap().push(Event::Note(line.to_string()));
+    }
+    fn finish(&self) {
+        self.0.lock().unwrap().push(Event::Finish);
+    }
 }
 
 /// `policy`'s action with the draw every compared policy gets (seed 5), so that two
@@ -141,8 +169,26 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     let device = Device::flex().autodiff();
     let mut trainer = Stage1Trainer::new(config, &train, Some(&val), &device).unwrap();
     let out = tmp.path().join("run");
-    let summary = trainer.run(&out, &Silent).unwrap();
+    let watcher = Recorder::default();
+    let summary = trainer.run(&out, &watcher).unwrap();
     assert_eq!(summary.steps, 60);
+    // The run reported its size, every step in order, the validation and its end.
+    let events = watcher.0.into_inner().unwrap();
+    assert_eq!(events.first(), Some(&Event::Start(60, 0)));
+    let steps: Vec<u64> = events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Advance(done) => Some(*done),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(steps, (1..=60).collect::<Vec<_>>());
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, Event::Note(l) if l.contains("val mf")))
+    );
+    assert_eq!(events.last(), Some(&Event::Finish));
 
     // The losses fall: the first ten steps against the last ten.
     let steps = &trainer.history().steps;
@@ -362,7 +408,12 @@ fn resumed_run_equals_uninterrupted_run_with(shards: usize, tmp: &Path, train: &
     drop(first);
     assert_eq!(second.steps_done(), stop);
     second.set_max_steps(Some(total));
-    second.run(tmp.join("split"), &Silent).unwrap();
+    let watcher = Recorder::default();
+    second.run(tmp.join("split"), &watcher).unwrap();
+    // The resumed run reports where it started from.
+    let events = watcher.0.into_inner().unwrap();
+    assert_eq!(events[0], Event::Start(total as u64, stop as u64));
+    assert_eq!(events[1], Event::Advance(stop as u64 + 1));
 
     // Same weights: identical actions from every part of the network (ParamIds differ
     // between the two runs, so the burnpack bytes are not compared).

@@ -23,7 +23,7 @@ pub use relabel::{
     ROUTE_NODES_AHEAD, Relabel, RelabelGoal, read_visited_starts, route_nodes_ahead,
 };
 pub use stats::{PairedDifference, paired_difference, wilson95};
-pub use stop_replay::{StopReplay, replay_stop_rule};
+pub use stop_replay::{EstimateBin, StopReplay, goal_estimate_bins, replay_stop_rule};
 pub use summary::{
     DEPARTURE_M, LossBreakdown, OFFSET_BIN_EDGES_M, OffsetBin, RouteDepartures, Summary,
 };

@@ -84,9 +84,10 @@ pub struct EpisodeResult {
     #[serde(default)]
     pub closest_distance_m: f32,
     /// Whether the robot stood where a Stop would have succeeded (within the success
-    /// criterion's distance **and** heading of the goal pose) at some control step: the
-    /// episodes a perfect Stop decision would win. `false` in files written before
-    /// 2026-12-22, which did not record it.
+    /// criterion's distance **and** heading of the goal pose) at some control step: an
+    /// upper bound on the episodes a perfect Stop decision could win (an agent decides only
+    /// every few steps). `false` in files written before 2026-12-22, which did not record
+    /// it.
     #[serde(default)]
     pub reached_pose: bool,
     /// Heading error at the end, degrees.

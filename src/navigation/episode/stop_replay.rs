@@ -32,8 +32,11 @@ impl StopReplay {
 }
 
 /// Replays a Stop rule on the recorded [`EpisodeResult::goal_estimates`] of episodes that
-/// ran with Stop disabled and no turn in place (`navigate --stop-rule every-decision
-/// --stop-distance=-1e9`, the other Stop options at their defaults). The path up to a Stop does not depend on the rule, so the first decision at which
+/// ran with Stop disabled and no turn in place (`navigate --stop-distance=-1e9`, the other
+/// Stop options at their defaults). With the paper's rule (`goal-node`) the estimates are
+/// recorded once the navigator has reached the goal's node, so the replay is that rule's
+/// with each threshold; with `--stop-rule every-decision` they are recorded at every
+/// decision, so it is the every-decision rule's. The path up to a Stop does not depend on the rule, so the first decision at which
 /// the rule fires is exactly where it would have stopped: one run measures every threshold.
 /// An episode that stopped or looked around is refused: its path after that point depends
 /// on the rule it ran with.
@@ -80,4 +83,78 @@ pub fn replay_stop_rule(
         }
     }
     Ok(replay)
+}
+
+/// The distance head's estimates of the goal image in a run, grouped by where the robot
+/// stood when it made them ([`goal_estimate_bins`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EstimateBin {
+    /// `"within"` the success distance, `"to 3 m"`, or `"beyond 3 m"`.
+    pub distance: &'static str,
+    /// Whether the heading error was within the success heading.
+    pub facing: bool,
+    /// Estimates in the bin.
+    pub count: usize,
+    /// Their median, 10th and 90th percentile, strides.
+    pub median: f32,
+    /// 10th percentile, strides.
+    pub p10: f32,
+    /// 90th percentile, strides.
+    pub p90: f32,
+    /// Share of them below `below` strides.
+    pub share_below: f64,
+}
+
+/// Groups every recorded goal estimate of `results` by distance (within the criterion's,
+/// to 3 m, beyond) and heading (within the criterion's or not), with each group's spread
+/// and its share below `below` strides; empty groups are left out. Also returns how many
+/// episodes have an estimate made where a Stop would have succeeded: with estimates at
+/// every decision, what a perfect Stop decision could win at the decisions' rate.
+pub fn goal_estimate_bins(
+    results: &[EpisodeResult],
+    criterion: &SuccessCriterion,
+    below: f32,
+) -> (Vec<EstimateBin>, usize) {
+    let bin = |distance_m: f32| {
+        if distance_m <= criterion.distance_m {
+            0
+        } else if distance_m <= 3.0 {
+            1
+        } else {
+            2
+        }
+    };
+    let mut groups: [[Vec<f32>; 2]; 3] = Default::default();
+    let mut stoppable = 0;
+    for r in results {
+        let mut here = false;
+        for g in &r.goal_estimates {
+            let facing = g.heading_error_deg <= criterion.heading_deg;
+            groups[bin(g.distance_m)][usize::from(facing)].push(g.strides);
+            here |= facing && g.distance_m <= criterion.distance_m;
+        }
+        stoppable += usize::from(here);
+    }
+    let names = ["within", "to 3 m", "beyond 3 m"];
+    let mut bins = Vec::new();
+    for (name, pair) in names.iter().zip(&mut groups) {
+        for (facing, values) in [true, false].into_iter().zip([1, 0]) {
+            let v = &mut pair[values];
+            if v.is_empty() {
+                continue;
+            }
+            v.sort_by(f32::total_cmp);
+            let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+            bins.push(EstimateBin {
+                distance: name,
+                facing,
+                count: v.len(),
+                median: at(0.5),
+                p10: at(0.1),
+                p90: at(0.9),
+                share_below: v.iter().filter(|&&x| x < below).count() as f64 / v.len() as f64,
+            });
+        }
+    }
+    (bins, stoppable)
 }

@@ -36,8 +36,8 @@ pub struct Summary {
     /// position at some step, stopping or not, facing any way.
     pub reached_rate: f64,
     /// Share of episodes where the agent stood within the success distance and heading of
-    /// the goal pose at some step ([`EpisodeResult::reached_pose`]): what SR would be with
-    /// a perfect Stop decision. 0 for files written before 2026-12-22.
+    /// the goal pose at some step ([`EpisodeResult::reached_pose`]): at most what SR would
+    /// be with a perfect Stop decision. 0 for files written before 2026-12-22.
     #[serde(default)]
     pub reached_pose_rate: f64,
     /// Which part of the loop lost the failed episodes.
@@ -195,9 +195,10 @@ pub struct LossBreakdown {
     /// Came within the success distance but did not succeed: the Stop decision (never
     /// stopped there, stopped elsewhere, or stopped facing away), or the arrival's heading.
     pub stop: usize,
-    /// Of `stop`: never stood within the success heading there either, so no Stop
-    /// decision could have won them ([`EpisodeResult::reached_pose`]; all of `stop` in
-    /// files written before 2026-12-22).
+    /// Of `stop`: never stood within the success distance and heading of the goal pose
+    /// ([`EpisodeResult::reached_pose`], by the run's own success criterion), so no Stop
+    /// decision could have won them. Recomputed from an `episodes.jsonl` written before
+    /// 2026-12-22 it is all of `stop`; read from an older `summary.json` it is 0.
     #[serde(default)]
     pub arrival_heading: usize,
     /// Of the rest: stopped early, beyond the success distance, without ever reaching it.

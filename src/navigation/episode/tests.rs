@@ -135,6 +135,28 @@ fn stop_rules_replay_at_the_first_decision_they_fire() {
     stopped[2].stopped = true;
     let err = replay_stop_rule(&stopped, 3.0, 1, &c).unwrap_err();
     assert!(err.to_string().contains("Stop disabled"), "{err}");
+
+    // The same estimates by where they were made: two at the goal facing it (2.5 and 2.0
+    // strides), one there facing away, one 3 m out, three beyond it.
+    let (bins, stoppable) = goal_estimate_bins(&results, &c, 3.0);
+    assert_eq!(stoppable, 1, "only the first episode faced the goal there");
+    let key = |b: &EstimateBin| (b.distance, b.facing, b.count);
+    assert_eq!(
+        bins.iter().map(key).collect::<Vec<_>>(),
+        [
+            ("within", true, 2),
+            ("within", false, 1),
+            ("to 3 m", true, 1),
+            ("beyond 3 m", true, 3),
+        ]
+    );
+    let at_goal = &bins[0];
+    assert_eq!(
+        (at_goal.p10, at_goal.p90, at_goal.share_below),
+        (2.0, 2.5, 1.0)
+    );
+    let far = &bins[3];
+    assert_eq!((far.median, far.share_below), (8.0, 1.0 / 3.0));
 }
 
 #[test]
