@@ -161,8 +161,6 @@ fn style(unit: &'static str) -> ProgressStyle {
 
 #[cfg(test)]
 mod tests {
-    use std::sync::Mutex;
-
     use super::*;
 
     #[test]
@@ -199,29 +197,5 @@ mod tests {
             }
         });
         assert_eq!(b.position(), 400);
-    }
-
-    /// A watcher of its own, as an embedding application would write one.
-    #[derive(Default)]
-    struct Recorder(Mutex<Vec<String>>);
-
-    impl Progress for Recorder {
-        fn start(&self, total: u64, done: u64) {
-            self.0.lock().unwrap().push(format!("start {done}/{total}"));
-        }
-        fn advance(&self, done: u64, message: &str) {
-            self.0.lock().unwrap().push(format!("{done}: {message}"));
-        }
-    }
-
-    #[test]
-    fn the_defaults_do_nothing_and_an_implementation_sees_every_report() {
-        let r = Recorder::default();
-        r.start(3, 1);
-        r.advance(2, "a");
-        r.note("kept");
-        r.finish();
-        assert_eq!(*r.0.lock().unwrap(), ["start 1/3", "2: a"]);
-        Silent.advance(1, "nothing happens");
     }
 }

@@ -12,6 +12,7 @@
 use roamflow_world::{Pose2, wrap_angle};
 use serde::{Deserialize, Serialize};
 
+use super::stats::median;
 use crate::actions::to_robot_frame;
 use crate::navigation::agent::Snapshot;
 
@@ -168,19 +169,6 @@ impl PlanSummary {
             direction_off_deg_median: median(&mut directions),
         })
     }
-}
-
-fn median(values: &mut [f64]) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    Some(if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
-    })
 }
 
 #[cfg(test)]

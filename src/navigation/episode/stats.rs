@@ -1,9 +1,33 @@
 //! Intervals for rates: Wilson's for one proportion, Newcombe's for the difference of two
-//! paired ones.
+//! paired ones; and the order statistics the summaries quote.
 
 use serde::{Deserialize, Serialize};
 
 use super::record::EpisodeResult;
+
+/// The median of `values` (sorted in place; the mean of the middle two for an even count),
+/// `None` when empty.
+pub(super) fn median(values: &mut [f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    Some(if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    })
+}
+
+/// The nearest-rank `q` quantile of the ascending `sorted` (0 when empty): the smallest
+/// value with at least a share `q` of the values at or below it.
+pub(super) fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((sorted.len() as f64 * q).ceil() as usize).clamp(1, sorted.len()) - 1]
+}
 
 /// The Wilson score interval (95%) of `successes` out of `n`.
 pub fn wilson95(successes: usize, n: usize) -> [f64; 2] {

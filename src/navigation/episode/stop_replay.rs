@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::record::{EpisodeResult, SuccessCriterion};
+use super::stats::{median, quantile};
 use crate::error::{Error, Result};
 
 /// What a Stop rule would have done on episodes run with Stop disabled
@@ -95,12 +96,12 @@ pub struct EstimateBin {
     pub facing: bool,
     /// Estimates in the bin.
     pub count: usize,
-    /// Their median, 10th and 90th percentile, strides.
-    pub median: f32,
-    /// 10th percentile, strides.
-    pub p10: f32,
-    /// 90th percentile, strides.
-    pub p90: f32,
+    /// Their median, strides.
+    pub median: f64,
+    /// Their 10th percentile (nearest rank), strides.
+    pub p10: f64,
+    /// Their 90th percentile (nearest rank), strides.
+    pub p90: f64,
     /// Share of them below `below` strides.
     pub share_below: f64,
 }
@@ -124,13 +125,13 @@ pub fn goal_estimate_bins(
             2
         }
     };
-    let mut groups: [[Vec<f32>; 2]; 3] = Default::default();
+    let mut groups: [[Vec<f64>; 2]; 3] = Default::default();
     let mut stoppable = 0;
     for r in results {
         let mut here = false;
         for g in &r.goal_estimates {
             let facing = g.heading_error_deg <= criterion.heading_deg;
-            groups[bin(g.distance_m)][usize::from(facing)].push(g.strides);
+            groups[bin(g.distance_m)][usize::from(facing)].push(f64::from(g.strides));
             here |= facing && g.distance_m <= criterion.distance_m;
         }
         stoppable += usize::from(here);
@@ -143,16 +144,16 @@ pub fn goal_estimate_bins(
             if v.is_empty() {
                 continue;
             }
-            v.sort_by(f32::total_cmp);
-            let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+            let middle = median(v).expect("not empty");
             bins.push(EstimateBin {
                 distance: name,
                 facing,
                 count: v.len(),
-                median: at(0.5),
-                p10: at(0.1),
-                p90: at(0.9),
-                share_below: v.iter().filter(|&&x| x < below).count() as f64 / v.len() as f64,
+                median: middle,
+                p10: quantile(v, 0.1),
+                p90: quantile(v, 0.9),
+                share_below: v.iter().filter(|&&x| x < f64::from(below)).count() as f64
+                    / v.len() as f64,
             });
         }
     }

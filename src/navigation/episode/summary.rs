@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::plans::PlanSummary;
 use super::record::EpisodeResult;
-use super::stats::wilson95;
+use super::stats::{quantile, wilson95};
 
 /// The summary of a set of episodes (`summary.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -251,11 +251,7 @@ impl Summary {
         } else {
             times.iter().sum::<f64>() / times.len() as f64
         };
-        let p95 = if times.is_empty() {
-            0.0
-        } else {
-            times[((times.len() as f64 * 0.95).ceil() as usize).clamp(1, times.len()) - 1]
-        };
+        let p95 = quantile(&times, 0.95);
         let locs: usize = results.iter().map(|r| r.localizations).sum();
         let correct: usize = results.iter().map(|r| r.localizations_correct).sum();
         Self {
