@@ -76,6 +76,10 @@ struct Args {
     /// Seed of the run.
     #[arg(long)]
     seed: Option<u64>,
+    /// Weight of the arrival-heading reward: turning toward the goal's heading within
+    /// 1 m of the goal (not in the paper; 0, the default, is the paper's reward).
+    #[arg(long)]
+    arrival_heading: Option<f32>,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -116,6 +120,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         if let Some(lr) = args.actor_lr {
             config.actor_lr = lr;
+        }
+        if let Some(w) = args.arrival_heading {
+            config.reward.arrival_heading = w;
         }
         if let Some(s) = args.seed {
             config.seed = s;

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use roamflow_evaluator::select_best;
 use roamflow_meanflow::{ConditionalUnet1D, Exploration, StochasticPolicy};
 use roamflow_rl::{Decision, RewardConfig, RewardTerms};
-use roamflow_world::{Pose2, World};
+use roamflow_world::{Pose2, World, wrap_angle};
 
 use super::config::Execute;
 use crate::error::{Error, Result};
@@ -207,9 +207,13 @@ pub fn episode_transitions(
     let mut ends = vec![TransitionEnd::Continues; m - 1];
     ends.push(last_end);
     let mut transitions = Vec::with_capacity(m);
+    // The robot's heading error to the goal's heading at a step.
+    let heading_error_at = |step: usize| wrap_angle(trace.poses[step].yaw - goal.yaw).abs();
     let mut before = geodesic_at(executed[0].step);
+    let mut heading_before = heading_error_at(executed[0].step);
     for ((r, end), &until) in executed.into_iter().zip(ends).zip(&bounds) {
         let after = geodesic_at(until);
+        let heading_after = heading_error_at(until);
         let contact_steps = trace.contacts[r.step..until].iter().filter(|&&c| c).count();
         let last = end != TransitionEnd::Continues;
         let terms = reward.decision(&Decision {
@@ -217,8 +221,11 @@ pub fn episode_transitions(
             geodesic_after_m: after,
             contact_steps,
             stopped_at_goal: last && success && trace.stopped,
+            heading_error_before_rad: heading_before,
+            heading_error_after_rad: heading_after,
         })?;
         before = after;
+        heading_before = heading_after;
         transitions.push(PendingTransition {
             context: r.context,
             states: r.states,
@@ -348,6 +355,58 @@ mod tests {
         .unwrap();
         assert_eq!(failed[1].end, TransitionEnd::Terminated);
         assert_eq!(failed[1].terms.success, 0.0);
+    }
+
+    #[test]
+    fn the_arrival_heading_term_follows_the_driven_headings() {
+        let (world, goal, trace) = driven(true);
+        let records = || [0, 5, 10, 15].map(record).to_vec();
+        let terms = |reward: &RewardConfig| -> Vec<f32> {
+            episode_transitions(
+                records(),
+                &trace,
+                false,
+                &world,
+                goal,
+                reward,
+                |_| unreachable!(),
+            )
+            .unwrap()
+            .iter()
+            .map(|t| t.terms.arrival_heading)
+            .collect()
+        };
+        // Off by default (the paper's reward).
+        assert!(terms(&RewardConfig::default()).iter().all(|&t| t == 0.0));
+        // With the whole episode inside the radius, each decision earns the decrease of
+        // its own heading error, and the episode the decrease from start to end.
+        let inside = RewardConfig {
+            arrival_heading: 1.5,
+            arrival_radius_m: 1e3,
+            ..RewardConfig::default()
+        };
+        let error = |step: usize| wrap_angle(trace.poses[step].yaw - goal.yaw).abs();
+        let got = terms(&inside);
+        for (k, t) in got.iter().enumerate() {
+            let expected = 1.5 * (error(5 * k) - error(5 * (k + 1)));
+            assert!(
+                (t - expected).abs() < 1e-5,
+                "decision {k}: {t} vs {expected}"
+            );
+        }
+        // The robot turns in the second half, so the term is not zero there.
+        assert!(got[2..].iter().any(|t| t.abs() > 1e-3), "{got:?}");
+        // Beyond the radius everywhere: nothing.
+        let outside = RewardConfig {
+            arrival_radius_m: 0.0,
+            ..inside
+        };
+        assert!(trace.poses.iter().all(|p| {
+            world
+                .geodesic_distance(p.position(), goal.position())
+                .is_some_and(|d| d > 0.0)
+        }));
+        assert!(terms(&outside).iter().all(|&t| t == 0.0));
     }
 
     #[test]

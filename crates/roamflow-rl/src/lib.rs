@@ -43,6 +43,8 @@
 //!     geodesic_after_m: 2.6,
 //!     contact_steps: 1,
 //!     stopped_at_goal: false,
+//!     heading_error_before_rad: 0.3,
+//!     heading_error_after_rad: 0.2,
 //! })?;
 //! assert!((terms.total() - (0.4 - 0.01 - 0.1)).abs() < 1e-6);
 //!

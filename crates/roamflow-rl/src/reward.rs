@@ -6,6 +6,11 @@
 //! the *geodesic* distance (metres) since the previous decision, positive when the robot
 //! gets closer. A decision spans several control steps (the tracker runs at 10 Hz between
 //! decisions at 2 Hz); the collision penalty counts every control step in contact.
+//!
+//! One term is not in the paper and is off by default: [`RewardConfig::arrival_heading`]
+//! rewards turning toward the goal's heading once the robot is near the goal. A success
+//! needs the goal pose's heading as well as its position, and without it nothing before the
+//! success reward says which way to face at the goal.
 
 use serde::{Deserialize, Serialize};
 
@@ -23,6 +28,17 @@ pub struct RewardConfig {
     pub progress: f32,
     /// Added for every control step in contact with an obstacle. Default -0.1 (the paper).
     pub collision: f32,
+    /// Not in the paper. Multiplies the decrease of the heading error to the goal's heading
+    /// (radians) over a decision, each error counted only while the geodesic distance is
+    /// within [`arrival_radius_m`](Self::arrival_radius_m) and as 0 beyond it. This is
+    /// potential-based shaping, with potential −error inside the radius. Arriving facing
+    /// away costs the error, and turning to face the goal's way earns it back. Over an
+    /// episode that starts outside the radius the term sums to minus the error at the end
+    /// (0 if it ends outside). Default 0 (off: the paper's reward).
+    pub arrival_heading: f32,
+    /// The radius of [`arrival_heading`](Self::arrival_heading), metres. Default 1 (the
+    /// success distance).
+    pub arrival_radius_m: f32,
 }
 
 impl Default for RewardConfig {
@@ -32,6 +48,8 @@ impl Default for RewardConfig {
             slack: -0.01,
             progress: 1.0,
             collision: -0.1,
+            arrival_heading: 0.0,
+            arrival_radius_m: 1.0,
         }
     }
 }
@@ -47,6 +65,11 @@ pub struct Decision {
     pub contact_steps: usize,
     /// Whether the policy stopped here and the stop is a success.
     pub stopped_at_goal: bool,
+    /// The robot's heading error to the goal's heading when the decision was taken,
+    /// radians in `[0, π]`.
+    pub heading_error_before_rad: f32,
+    /// The same at the next decision (or at the episode's end).
+    pub heading_error_after_rad: f32,
 }
 
 /// One decision's reward, term by term.
@@ -60,12 +83,16 @@ pub struct RewardTerms {
     pub progress: f32,
     /// The collision term.
     pub collision: f32,
+    /// The arrival-heading term (not in the paper; 0 unless
+    /// [`RewardConfig::arrival_heading`] is set).
+    #[serde(default)]
+    pub arrival_heading: f32,
 }
 
 impl RewardTerms {
     /// The reward: the sum of the terms.
     pub fn total(&self) -> f32 {
-        self.success + self.slack + self.progress + self.collision
+        self.success + self.slack + self.progress + self.collision + self.arrival_heading
     }
 }
 
@@ -75,6 +102,7 @@ impl std::ops::AddAssign for RewardTerms {
         self.slack += other.slack;
         self.progress += other.progress;
         self.collision += other.collision;
+        self.arrival_heading += other.arrival_heading;
     }
 }
 
@@ -86,6 +114,8 @@ impl RewardConfig {
             ("reward.slack", self.slack),
             ("reward.progress", self.progress),
             ("reward.collision", self.collision),
+            ("reward.arrival_heading", self.arrival_heading),
+            ("reward.arrival_radius_m", self.arrival_radius_m),
         ] {
             if !v.is_finite() {
                 return Err(RlError::InvalidConfig {
@@ -94,11 +124,18 @@ impl RewardConfig {
                 });
             }
         }
+        if self.arrival_radius_m < 0.0 {
+            return Err(RlError::InvalidConfig {
+                field: "reward.arrival_radius_m",
+                reason: format!("must be non-negative, got {}", self.arrival_radius_m),
+            });
+        }
         Ok(())
     }
 
     /// The reward of one decision. Distances must be finite and non-negative (an
-    /// unreachable goal has no geodesic distance and no progress to reward).
+    /// unreachable goal has no geodesic distance and no progress to reward), heading
+    /// errors within `[0, π]`.
     pub fn decision(&self, d: &Decision) -> Result<RewardTerms> {
         self.validate()?;
         check_finite(
@@ -114,11 +151,36 @@ impl RewardConfig {
                 ),
             });
         }
+        check_finite(
+            "heading error",
+            &[d.heading_error_before_rad, d.heading_error_after_rad],
+        )?;
+        // A little slack for errors computed in f32 from wrapped angles.
+        let max_error = std::f32::consts::PI + 1e-4;
+        for e in [d.heading_error_before_rad, d.heading_error_after_rad] {
+            if !(0.0..=max_error).contains(&e) {
+                return Err(RlError::InvalidConfig {
+                    field: "decision.heading_error",
+                    reason: format!("must lie in [0, π] radians, got {e}"),
+                });
+            }
+        }
+        // The shaping potential: minus the heading error within the radius, 0 beyond.
+        let potential = |geodesic_m: f32, error: f32| {
+            if geodesic_m <= self.arrival_radius_m {
+                -error
+            } else {
+                0.0
+            }
+        };
+        let shaping = potential(d.geodesic_after_m, d.heading_error_after_rad)
+            - potential(d.geodesic_before_m, d.heading_error_before_rad);
         Ok(RewardTerms {
             success: if d.stopped_at_goal { self.success } else { 0.0 },
             slack: self.slack,
             progress: self.progress * (d.geodesic_before_m - d.geodesic_after_m),
             collision: self.collision * d.contact_steps as f32,
+            arrival_heading: self.arrival_heading * shaping,
         })
     }
 }
@@ -133,7 +195,54 @@ mod tests {
             geodesic_after_m: after,
             contact_steps: contact,
             stopped_at_goal: success,
+            heading_error_before_rad: 1.0,
+            heading_error_after_rad: 0.5,
         }
+    }
+
+    fn turning(before_m: f32, after_m: f32, error_before: f32, error_after: f32) -> Decision {
+        Decision {
+            heading_error_before_rad: error_before,
+            heading_error_after_rad: error_after,
+            ..decision(before_m, after_m, 0, false)
+        }
+    }
+
+    #[test]
+    fn the_arrival_heading_term_is_off_by_default_and_shapes_only_near_the_goal() {
+        // Off: the decision turns toward the goal's heading near the goal, and earns nothing.
+        let paper = RewardConfig::default();
+        let t = paper.decision(&turning(0.5, 0.4, 2.0, 0.5)).unwrap();
+        assert_eq!(t.arrival_heading, 0.0);
+        let on = RewardConfig {
+            arrival_heading: 2.0,
+            ..RewardConfig::default()
+        };
+        // Within the radius both times: twice the decrease of the error.
+        let t = on.decision(&turning(0.5, 0.4, 2.0, 0.5)).unwrap();
+        assert!((t.arrival_heading - 3.0).abs() < 1e-6);
+        assert!((t.total() - (3.0 - 0.01 + 0.1)).abs() < 1e-5);
+        // Turning away costs as much.
+        let t = on.decision(&turning(0.5, 0.4, 0.5, 2.0)).unwrap();
+        assert!((t.arrival_heading + 3.0).abs() < 1e-6);
+        // Far from the goal the heading is free.
+        let t = on.decision(&turning(5.0, 4.0, 3.0, 0.0)).unwrap();
+        assert_eq!(t.arrival_heading, 0.0);
+        // Entering the radius facing away costs the error there; leaving gives it back.
+        let t = on.decision(&turning(1.5, 0.8, 0.0, 1.5)).unwrap();
+        assert!((t.arrival_heading + 3.0).abs() < 1e-6);
+        let t = on.decision(&turning(0.8, 1.5, 1.5, 0.0)).unwrap();
+        assert!((t.arrival_heading - 3.0).abs() < 1e-6);
+        // Over an episode it telescopes: entering at 2.5 rad off costs 2.5, turning to 0.2
+        // earns 2.3 back, and what is left is minus the error at the end.
+        let path = [(3.0, 2.0), (0.9, 2.5), (0.6, 1.0), (0.3, 0.2)];
+        let mut sum = RewardTerms::default();
+        for w in path.windows(2) {
+            sum += on
+                .decision(&turning(w[0].0, w[1].0, w[0].1, w[1].1))
+                .unwrap();
+        }
+        assert!((sum.arrival_heading - 2.0 * -0.2).abs() < 1e-5);
     }
 
     #[test]
@@ -170,6 +279,18 @@ mod tests {
         assert!(r.decision(&decision(f32::NAN, 1.0, 0, false)).is_err());
         assert!(r.decision(&decision(1.0, f32::INFINITY, 0, false)).is_err());
         assert!(r.decision(&decision(-1.0, 1.0, 0, false)).is_err());
+        assert!(r.decision(&turning(1.0, 1.0, f32::NAN, 0.0)).is_err());
+        assert!(r.decision(&turning(1.0, 1.0, 0.0, -0.1)).is_err());
+        assert!(r.decision(&turning(1.0, 1.0, 4.0, 0.0)).is_err());
+        let negative_radius = RewardConfig {
+            arrival_radius_m: -1.0,
+            ..RewardConfig::default()
+        };
+        assert!(
+            negative_radius
+                .decision(&decision(1.0, 1.0, 0, false))
+                .is_err()
+        );
         let bad = RewardConfig {
             slack: f32::NAN,
             ..RewardConfig::default()

@@ -43,7 +43,8 @@ fn curves_figure(history: &[IterationRecord]) -> Figure {
                 .series("success", at(|r| r.success_reward))
                 .series("progress", at(|r| r.progress_reward))
                 .series("slack", at(|r| r.slack_reward))
-                .series("collision", at(|r| r.collision_reward)),
+                .series("collision", at(|r| r.collision_reward))
+                .series("arrival heading", at(|r| r.arrival_heading_reward)),
             Chart::new("Update", "decisions", "")
                 .series("approx KL x100", at(|r| 100.0 * r.approx_kl))
                 .series("clip fraction", at(|r| r.clip_fraction))

@@ -111,6 +111,7 @@ impl Stage2Trainer {
             slack_reward: mean(&|e| e.terms.slack as f64),
             progress_reward: mean(&|e| e.terms.progress as f64),
             collision_reward: mean(&|e| e.terms.collision as f64),
+            arrival_heading_reward: mean(&|e| e.terms.arrival_heading as f64),
             sr: mean(&|e| f64::from(u8::from(e.success))),
             cr: mean(&|e| f64::from(u8::from(e.collided))),
             episode_steps: mean(&|e| e.steps as f64),
@@ -264,10 +265,7 @@ impl SceneRollout<'_> {
             )?;
             let mut terms = RewardTerms::default();
             for t in &transitions {
-                terms.success += t.terms.success;
-                terms.slack += t.terms.slack;
-                terms.progress += t.terms.progress;
-                terms.collision += t.terms.collision;
+                terms += t.terms;
             }
             out.push(EpisodeRollout {
                 outcome: EpisodeOutcome {

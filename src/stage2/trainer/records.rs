@@ -29,6 +29,9 @@ pub struct IterationRecord {
     pub progress_reward: f64,
     /// Collision term.
     pub collision_reward: f64,
+    /// Arrival-heading term (not in the paper; 0 unless the reward sets its weight).
+    #[serde(default)]
+    pub arrival_heading_reward: f64,
     /// Share of episodes that succeeded.
     pub sr: f64,
     /// Share of episodes with at least one collision.
