@@ -77,7 +77,8 @@ struct Args {
     #[arg(long)]
     seed: Option<u64>,
     /// Weight of the arrival-heading reward: turning toward the goal's heading within
-    /// 1 m of the goal (not in the paper; 0, the default, is the paper's reward).
+    /// `reward.arrival_radius_m` (default 1 m) of the goal (not in the paper; 0, the
+    /// default, is the paper's reward).
     #[arg(long)]
     arrival_heading: Option<f32>,
 }
@@ -86,6 +87,22 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let device = DeviceSpec::parse(&args.device)?.device(true)?;
     let checkpoint = roamflow::checkpoint::resumable_in(&args.out);
     let mut trainer = if args.resume {
+        if args.config.is_some()
+            || args.decisions.is_some()
+            || args.execute.is_some()
+            || args.from_scratch
+            || args.families.is_some()
+            || args.max_steps.is_some()
+            || args.actor_lr.is_some()
+            || args.seed.is_some()
+            || args.arrival_heading.is_some()
+        {
+            eprintln!(
+                "warning: --resume continues with the run's own configuration (its config.toml); \
+                 only --iterations extends it, and --config, --decisions, --execute, --from-scratch, \
+                 --families, --max-steps, --actor-lr, --seed and --arrival-heading are ignored"
+            );
+        }
         let saved: Stage2Config = config_file::load(&args.out.join("config.toml"))?;
         let expected = Stage2Config {
             iterations: args.iterations.unwrap_or(saved.iterations),

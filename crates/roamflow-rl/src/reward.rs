@@ -30,14 +30,18 @@ pub struct RewardConfig {
     pub collision: f32,
     /// Not in the paper. Multiplies the decrease of the heading error to the goal's heading
     /// (radians) over a decision, each error counted only while the geodesic distance is
-    /// within [`arrival_radius_m`](Self::arrival_radius_m) and as 0 beyond it. This is
-    /// potential-based shaping, with potential −error inside the radius. Arriving facing
-    /// away costs the error, and turning to face the goal's way earns it back. Over an
-    /// episode that starts outside the radius the term sums to minus the error at the end
-    /// (0 if it ends outside). Default 0 (off: the paper's reward).
+    /// within [`arrival_radius_m`](Self::arrival_radius_m) and as 0 beyond it: the
+    /// difference `Φ(after) − Φ(before)` of the potential `Φ = −error` inside the radius.
+    /// Arriving facing away costs the error, and turning to face the goal's way earns it
+    /// back. So does leaving the radius. The difference is not discounted and the potential
+    /// at the episode's end is not 0. So this is not policy-invariant shaping: summed over an
+    /// episode that starts outside the radius it is minus the final heading error if the
+    /// episode ends inside (0 if it ends outside), a penalty on arriving facing the wrong way.
+    /// Default 0 (off: the paper's reward).
     pub arrival_heading: f32,
-    /// The radius of [`arrival_heading`](Self::arrival_heading), metres. Default 1 (the
-    /// success distance).
+    /// The radius of [`arrival_heading`](Self::arrival_heading), metres of geodesic
+    /// distance. Default 1, the success criterion's distance (which is measured in a
+    /// straight line).
     pub arrival_radius_m: f32,
 }
 
