@@ -1,6 +1,7 @@
 //! One Stage I training step of the shipped checkpoint with its last run's settings (the
 //! `small` scale: batch 32, 64x64, three width-0.5 backbones with BatchNorm, the depth-scan
-//! evaluator and the goal pose head): the figure the Stage I issue's speed target is about.
+//! evaluator and the goal pose head; since session 19 also a heading at every waypoint, two
+//! more of the generator's channels): the figure the Stage I issue's speed target is about.
 //!
 //! ```sh
 //! cargo bench --bench stage1_step

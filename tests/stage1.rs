@@ -1075,18 +1075,40 @@ fn nomad_runs_on_rgb_only_and_older_checkpoints_keep_their_depth_backbone() {
         roamflow_meanflow::util::to_vec(rgbd.unfolded().context(&[obs], &[&goal]).unwrap()).unwrap()
     };
     assert_ne!(context(&near), context(&far));
-    // It round-trips, and the shipped checkpoint (written before the field existed) loads
-    // with its depth backbone.
+    // It round-trips.
     let path = tmp.path().join("nomad.rfp");
     policy.save(&path).unwrap();
     let back = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
     assert!(!back.config.encoder.depth && back.encoder.depth.is_none());
-    let shipped = RoamFlowPolicy::load(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/roamflow-small-il.rfp"),
-        &Device::flex(),
-    )
-    .unwrap();
-    assert!(shipped.config.encoder.depth && shipped.encoder.depth.is_some());
+    // A file as the checkpoint shipped until session 19 was: the older container layout
+    // (not burnpack), written before the encoder's `depth`, the generator's `method` and the
+    // actions' `heading` existed. It loads with its depth backbone, as MeanFlow, without
+    // headings.
+    let old = tmp.path().join("before-the-fields.rfp");
+    rgbd.save(&old).unwrap();
+    let file = roamflow::checkpoint::read(&old).unwrap();
+    let mut header: serde_json::Value = serde_json::from_str(&file.header).unwrap();
+    let mut remove = |part: &str, field: &str| {
+        let object = if part.is_empty() {
+            &mut header["config"]
+        } else {
+            &mut header["config"][part]
+        };
+        let removed = object
+            .as_object_mut()
+            .expect("a configuration is a JSON object")
+            .remove(field);
+        assert!(removed.is_some(), "the header has no config.{part}.{field}");
+    };
+    remove("encoder", "depth");
+    remove("", "method");
+    remove("actions", "heading");
+    roamflow::checkpoint::write(&old, &header.to_string(), &[&rgbd.weight_bytes().unwrap()])
+        .unwrap();
+    assert!(std::fs::read(&old).unwrap().starts_with(b"RFLOWCKP"));
+    let loaded = RoamFlowPolicy::load(&old, &Device::flex()).unwrap();
+    assert!(loaded.config.encoder.depth && loaded.encoder.depth.is_some());
+    assert_eq!(loaded.config, rgbd.config);
 }
 
 #[test]
