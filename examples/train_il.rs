@@ -21,7 +21,9 @@
 //! Writes `config.toml` (the effective `Stage1Config`: `--config config.toml` runs it
 //! again), `checkpoint/` (resumable: the weights as a policy file, the optimizer states and
 //! `state.json`), `train.csv`, `val.csv`, `curves.png` (and `.svg`), and at the end
-//! `policy.rfp` (weights and configuration) and `metrics.json` into `--out`.
+//! `policy.rfp` (weights and configuration) and `metrics.json` into `--out`; with
+//! `--snapshot-every N`, also the weights every N steps as `snapshots/policy-step-NNNNNN.rfp`,
+//! each a policy file that `navigate --checkpoint` reads, to choose among in closed loop.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -105,6 +107,11 @@ struct Args {
     /// before 2026-12-19 did, instead of the pose distance that every other goal gets.
     #[arg(long)]
     temporal_distance_label: bool,
+    /// Also keep the weights every this many steps in `<out>/snapshots/` (policy files, for
+    /// choosing a run's checkpoint in closed loop afterwards; does not change the run, and
+    /// applies when resuming too).
+    #[arg(long)]
+    snapshot_every: Option<usize>,
     /// Cut each batch into this many shards, a thread each (1 or 2; default 2, or the
     /// configuration file's). A run's curve depends on it.
     #[arg(long)]
@@ -149,6 +156,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(k) = args.shards {
         config.shards = k;
+    }
+    if let Some(k) = args.snapshot_every {
+        config.snapshot_every = k;
     }
     if let Some(k) = args.max_goal_strides {
         config.samples.max_goal_strides = k;
@@ -255,6 +265,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         if let Some(e) = args.epochs {
             t.set_epochs(e)?;
+        }
+        if let Some(k) = args.snapshot_every {
+            t.set_snapshot_every(k);
         }
         t
     } else if let Some(policy) = start {

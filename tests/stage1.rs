@@ -14,7 +14,9 @@ use rand_chacha::ChaCha8Rng;
 use roamflow::dataset::{CollectConfig, Dataset, collect};
 use roamflow::policy::{Action, GeneratorMethod, Observation, PolicyConfig, RoamFlowPolicy};
 use roamflow::progress::{Progress, Silent};
-use roamflow::stage1::{DistillConfig, Stage1Config, Stage1Trainer, StepRecord, distill};
+use roamflow::stage1::{
+    DistillConfig, Stage1Config, Stage1Trainer, StepRecord, distill, snapshot_path,
+};
 use roamflow_baselines::{DdpmConfig, DdpmSampler, FlowMatchingConfig};
 use roamflow_world::{CameraConfig, Split};
 
@@ -368,6 +370,63 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
             )
             .is_err()
     );
+}
+
+#[test]
+fn snapshots_keep_the_weights_every_n_steps_and_the_last_is_the_final_policy() {
+    let (_turn, tmp, train, device) = tiny_run("snapshots", 2);
+    let config = Stage1Config {
+        max_steps: Some(5),
+        snapshot_every: 2,
+        ..Stage1Config::tiny()
+    };
+    let mut trainer = Stage1Trainer::new(config, &train, None, &device).unwrap();
+    let out = tmp.path().join("run");
+    trainer.run(&out, &Silent).unwrap();
+    // Steps 2 and 4 of 5, named so that they sort by step.
+    let mut names: Vec<String> = std::fs::read_dir(out.join("snapshots"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["policy-step-000002.rfp", "policy-step-000004.rfp"]);
+    assert_eq!(
+        snapshot_path(&out, 4),
+        out.join("snapshots/policy-step-000004.rfp")
+    );
+    let load = |p: std::path::PathBuf| RoamFlowPolicy::load(p, &Device::flex()).unwrap();
+    let (two, four) = (load(snapshot_path(&out, 2)), load(snapshot_path(&out, 4)));
+    // Each snapshot holds the weights of its step: training moved them in between.
+    assert!(action_difference(&two, &four, &train) > 1e-4);
+
+    // The snapshot of the last step is the final policy; a run without snapshots writes
+    // none and reaches the same weights (snapshots do not change the run).
+    let tmp2 = TempDir::new("snapshots-last");
+    let config = Stage1Config {
+        max_steps: Some(4),
+        snapshot_every: 2,
+        ..Stage1Config::tiny()
+    };
+    let mut with = Stage1Trainer::new(config.clone(), &train, None, &device).unwrap();
+    with.run(tmp2.path().join("with"), &Silent).unwrap();
+    let mut without = Stage1Trainer::new(
+        Stage1Config {
+            snapshot_every: 0,
+            ..config
+        },
+        &train,
+        None,
+        &device,
+    )
+    .unwrap();
+    without.run(tmp2.path().join("without"), &Silent).unwrap();
+    assert!(!tmp2.path().join("without/snapshots").exists());
+    let last = load(snapshot_path(tmp2.path().join("with"), 4));
+    let final_policy = load(tmp2.path().join("with/policy.rfp"));
+    assert_eq!(action_difference(&last, &final_policy, &train), 0.0);
+    assert!(action_difference(without.policy(), &final_policy, &train) < 1e-4);
+    // The first run's step-4 snapshot is this run's final policy too (same seed and data).
+    assert!(action_difference(&four, &final_policy, &train) < 1e-4);
 }
 
 #[test]

@@ -67,6 +67,12 @@ pub struct Stage1Config {
     pub checkpoint_every: usize,
     /// Also validate every this many steps (0: at epoch ends only).
     pub val_every: usize,
+    /// Also keep the weights every this many steps, as policy files like `policy.rfp`
+    /// under `snapshots/` ([`snapshot_path`](super::snapshot_path)), so that a run's
+    /// checkpoint can be chosen in closed loop afterwards: better offline figures have not
+    /// meant a better closed loop (`docs/results.md`, Stage I, session 22). Does not change
+    /// the run. 0 (default): none.
+    pub snapshot_every: usize,
     /// Held-out samples evaluated at each epoch end (evenly spread over the val set).
     pub val_samples: usize,
     /// Candidates per sample in the offline metrics.
@@ -123,6 +129,7 @@ impl Stage1Config {
             samples: SampleConfig::default(),
             checkpoint_every: 500,
             val_every: 0,
+            snapshot_every: 0,
             val_samples: 512,
             eval_candidates: 8,
             robot_radius: 0.18,

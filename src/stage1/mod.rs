@@ -43,5 +43,5 @@ pub use samples::{
 };
 pub use trainer::{
     EpochRecord, History, RunSummary, Stage1Trainer, StepRecord, ValRow, distance_fields,
-    scene_worlds, validation_samples, write_curves,
+    scene_worlds, snapshot_path, validation_samples, write_curves,
 };

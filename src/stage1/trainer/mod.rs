@@ -37,3 +37,4 @@ pub use curves::write_curves;
 pub use data::{distance_fields, scene_worlds, validation_samples};
 pub use records::{EpochRecord, History, RunSummary, StepRecord, ValRow};
 pub use setup::Stage1Trainer;
+pub use step::snapshot_path;

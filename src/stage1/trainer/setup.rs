@@ -287,6 +287,12 @@ impl<'a> Stage1Trainer<'a> {
         self.config.max_steps = max_steps;
     }
 
+    /// Changes how often the weights are kept as snapshots (0: never); the steps
+    /// themselves are unchanged, so a resumed run may ask for them.
+    pub fn set_snapshot_every(&mut self, every: usize) {
+        self.config.snapshot_every = every;
+    }
+
     /// Changes the number of epochs (to extend a finished run from its checkpoint; the
     /// sample order of each epoch depends only on the seed and the epoch).
     pub fn set_epochs(&mut self, epochs: usize) -> Result<()> {

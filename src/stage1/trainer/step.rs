@@ -358,7 +358,8 @@ impl<'a> Stage1Trainer<'a> {
     /// Runs to the end (or to `max_steps`), writing into `out`:
     /// `checkpoint/` (resumable, every `checkpoint_every` steps and at each epoch end),
     /// `train.csv` and `val.csv` (curves), `curves.png` (and `curves.svg`), and at the end `policy.rfp`
-    /// (weights only) and `metrics.json` (the last validation). Each step and each
+    /// (weights only) and `metrics.json` (the last validation), and the weights every
+    /// [`snapshot_every`](crate::stage1::Stage1Config::snapshot_every) steps ([`snapshot_path`]). Each step and each
     /// validation is reported to `progress`.
     pub fn run(&mut self, out: impl AsRef<Path>, progress: &dyn Progress) -> Result<RunSummary> {
         let out = out.as_ref();
@@ -403,6 +404,15 @@ impl<'a> Stage1Trainer<'a> {
                 self.save_checkpoint(&checkpoint_path)?;
                 write_curves(&self.history, out)?;
             }
+            let every = self.config.snapshot_every;
+            if every > 0 && self.step.is_multiple_of(every) {
+                let dir = out.join(SNAPSHOTS);
+                std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+                self.policy()
+                    .clone()
+                    .valid()
+                    .save(snapshot_path(out, self.step))?;
+            }
         }
         progress.finish();
         write_curves(&self.history, out)?;
@@ -420,6 +430,18 @@ impl<'a> Stage1Trainer<'a> {
             .map_err(|(p, e)| Error::io(&p, e))?;
         Ok(summary)
     }
+}
+
+/// The folder of a run's snapshots.
+const SNAPSHOTS: &str = "snapshots";
+
+/// Where [`Stage1Trainer::run`] keeps the weights after `step` steps when
+/// [`Stage1Config::snapshot_every`](crate::stage1::Stage1Config::snapshot_every) asks for them: `<out>/snapshots/policy-step-NNNNNN.rfp`
+/// (zero-padded, so that the names sort by step).
+pub fn snapshot_path(out: impl AsRef<Path>, step: usize) -> std::path::PathBuf {
+    out.as_ref()
+        .join(SNAPSHOTS)
+        .join(format!("policy-step-{step:06}.rfp"))
 }
 
 /// One shard's part of a step: its loss values (total, MeanFlow loss, MSE, distance,
