@@ -359,8 +359,8 @@ impl<'a> Stage1Trainer<'a> {
     /// `checkpoint/` (resumable, every `checkpoint_every` steps and at each epoch end),
     /// `train.csv` and `val.csv` (curves), `curves.png` (and `curves.svg`), and at the end `policy.rfp`
     /// (weights only) and `metrics.json` (the last validation), and the weights every
-    /// [`snapshot_every`](crate::stage1::Stage1Config::snapshot_every) steps ([`snapshot_path`]). Each step and each
-    /// validation is reported to `progress`.
+    /// [`snapshot_every`](crate::stage1::Stage1Config::snapshot_every) steps
+    /// ([`snapshot_path`]). Each step and each validation is reported to `progress`.
     pub fn run(&mut self, out: impl AsRef<Path>, progress: &dyn Progress) -> Result<RunSummary> {
         let out = out.as_ref();
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
@@ -436,8 +436,8 @@ impl<'a> Stage1Trainer<'a> {
 const SNAPSHOTS: &str = "snapshots";
 
 /// Where [`Stage1Trainer::run`] keeps the weights after `step` steps when
-/// [`Stage1Config::snapshot_every`](crate::stage1::Stage1Config::snapshot_every) asks for them: `<out>/snapshots/policy-step-NNNNNN.rfp`
-/// (zero-padded, so that the names sort by step).
+/// [`snapshot_every`](crate::stage1::Stage1Config::snapshot_every) asks for them:
+/// `<out>/snapshots/policy-step-NNNNNN.rfp` (zero-padded, so that the names sort by step).
 pub fn snapshot_path(out: impl AsRef<Path>, step: usize) -> std::path::PathBuf {
     out.as_ref()
         .join(SNAPSHOTS)
