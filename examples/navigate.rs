@@ -10,6 +10,10 @@
 //! checkpoint it uses the small Stage I policy shipped in `checkpoints/`. Writes
 //! `config.toml`, `episodes.jsonl`, `summary.json` and top-down figures into `--out`; the
 //! last line printed is the summary JSON of the first method.
+//!
+//! `--sampled RUN|fresh` is a diagnostic, not the deployment: the `roamflow` method then
+//! executes what Stage II's rollouts execute (the stochastic transport with a run's noise
+//! head, or a fresh one), so that a run's training curves can be checked on val scenes.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -18,10 +22,11 @@ use clap::Parser;
 use roamflow::cli::choice;
 use roamflow::config_file;
 use roamflow::navigation::{
-    GraphKind, Method, NavigateConfig, Selection, StopConfig, StopRule, SuccessCriterion, evaluate,
-    goal_estimate_bins, read_episodes, replay_stop_rule,
+    CustomProposer, GraphKind, Method, NavigateConfig, Selection, StopConfig, StopRule,
+    SuccessCriterion, evaluate_with, goal_estimate_bins, read_episodes, replay_stop_rule,
 };
 use roamflow::progress::{Bar, Progress};
+use roamflow::stage2::{Execute, SampledFrom, sampled_proposer};
 use roamflow_world::{SceneFamily, Split};
 
 /// The policy shipped with the repository (see `checkpoints/README.md`).
@@ -123,6 +128,17 @@ struct Args {
     /// `collect --starts` to relabel with the expert (0: off).
     #[arg(long)]
     visit_every: Option<usize>,
+    /// Diagnostic, not the deployment: candidates from the sampled transport of Stage II's
+    /// rollouts, with the noise head of this `train_rl` run folder (then `--checkpoint` must
+    /// be its `policy.rfp`) or `fresh` (the head a new run starts with, on the checkpoint's
+    /// generator). Results
+    /// are labelled `..._sampled`; the setting is written to `sampled.json`.
+    #[arg(long)]
+    sampled: Option<String>,
+    /// With `--sampled`: execute the one sampled chain (`sampled`, Algorithm 1) or the
+    /// evaluator's choice of `--candidates` chains (`evaluator_choice`).
+    #[arg(long, value_parser = choice::<Execute>(Execute::NAMES), default_value = "sampled")]
+    sampled_execute: Execute,
     /// Instead of running episodes: replay Stop rules (1–5 strides, 1–4 decisions in a row)
     /// on the `goal_estimates` of this `episodes.jsonl`, from a run with Stop disabled
     /// (`--stop-distance=-1e9`; with `--stop-rule every-decision` for estimates at every
@@ -202,8 +218,30 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let config = settings(&args)?;
     let bar = Bar::new("episodes").log_every(10);
     bar.start((config.benchmark.episodes * config.methods.len()) as u64, 0);
+    let proposer = match &args.sampled {
+        Some(text) => {
+            let from = SampledFrom::parse(text);
+            let execute = args.sampled_execute;
+            std::fs::create_dir_all(&args.out)?;
+            let record = serde_json::json!({ "from": from.to_string(), "execute": execute });
+            std::fs::write(
+                args.out.join("sampled.json"),
+                serde_json::to_string_pretty(&record)?,
+            )?;
+            Some(CustomProposer {
+                label_suffix: match execute {
+                    Execute::Sampled => "_sampled".into(),
+                    Execute::EvaluatorChoice => "_sampled_choice".into(),
+                },
+                make: Box::new(move |policy| {
+                    Ok(Box::new(sampled_proposer(&from, policy, execute)?) as _)
+                }),
+            })
+        }
+        None => None,
+    };
     let mut successes = std::collections::BTreeMap::<String, usize>::new();
-    let summaries = evaluate(&config, &args.out, |method, r| {
+    let summaries = evaluate_with(&config, &args.out, proposer.as_ref(), |method, r| {
         let n = successes.entry(method.to_string()).or_default();
         *n += usize::from(r.success);
         bar.advance(bar.position() + 1, &format!("{method}: {n} successes"));

@@ -257,3 +257,113 @@ fn parallel_rollouts_are_the_same_on_one_and_two_threads() {
         "the updates differ with the thread count"
     );
 }
+
+#[test]
+fn navigate_runs_the_sampled_transport_of_a_run_or_a_fresh_head_and_refuses_a_foreign_run() {
+    use roamflow::navigation::{
+        BenchmarkConfig, CustomProposer, GraphKind, LearnedConfig, Method, NavigateConfig,
+        evaluate_with,
+    };
+    use roamflow::stage2::{Execute, SampledFrom, sampled_proposer};
+    let dir = std::env::temp_dir().join(format!("roamflow-stage2-sampled-{}", std::process::id()));
+    let train = Device::flex().autodiff();
+    // A run folder as `train_rl` leaves it: `checkpoint/` and `policy.rfp`.
+    let run = dir.join("run");
+    let trainer = Stage2Trainer::new(tiny_config(), tiny_policy(), &train).unwrap();
+    trainer.save_checkpoint(run.join("checkpoint")).unwrap();
+    trainer
+        .policy()
+        .save_stage(run.join("policy.rfp"), 2)
+        .unwrap();
+    let mut agent = LearnedConfig {
+        candidates: 2,
+        ..LearnedConfig::default()
+    };
+    agent.stop.stop_distance = -1.0;
+    let config = NavigateConfig {
+        checkpoint: Some(run.join("policy.rfp")),
+        methods: vec![Method::Roamflow],
+        benchmark: BenchmarkConfig {
+            episodes: 1,
+            image_size: 32,
+            seed: 3,
+            figures: 0,
+            max_steps: 30,
+            graph: GraphKind::Route,
+            ..BenchmarkConfig::default()
+        },
+        agent,
+        ..NavigateConfig::default()
+    };
+    let proposer = |from: SampledFrom, execute: Execute| CustomProposer {
+        label_suffix: "_sampled".into(),
+        make: Box::new(move |policy| Ok(Box::new(sampled_proposer(&from, policy, execute)?) as _)),
+    };
+    let sampled = proposer(SampledFrom::Run(run.clone()), Execute::Sampled);
+    // The episodes without their wall-clock figures.
+    let read = |out: &std::path::Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(out.join("episodes.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                v.as_object_mut().unwrap().remove("inference_ms");
+                v
+            })
+            .collect()
+    };
+    let a = dir.join("a");
+    let summaries = evaluate_with(&config, &a, Some(&sampled), |_, _| {}).unwrap();
+    assert_eq!(summaries[0].method, "roamflow_rl_sampled");
+    assert_eq!(summaries[0].episodes, 1);
+    // The same seed gives the same episode, sample for sample.
+    let b = dir.join("b");
+    evaluate_with(&config, &b, Some(&sampled), |_, _| {}).unwrap();
+    assert_eq!(read(&a), read(&b));
+    // The evaluator's choice of several chains, and a fresh head, run too.
+    let choice = proposer(SampledFrom::Run(run.clone()), Execute::EvaluatorChoice);
+    evaluate_with(&config, &dir.join("c"), Some(&choice), |_, _| {}).unwrap();
+    let fresh = proposer(SampledFrom::Fresh, Execute::Sampled);
+    evaluate_with(&config, &dir.join("d"), Some(&fresh), |_, _| {}).unwrap();
+    assert_eq!(SampledFrom::parse("fresh"), SampledFrom::Fresh);
+
+    // A checkpoint whose generator is not the run's is refused, naming the run.
+    let mut other = PolicyConfig::tiny();
+    other.generator.seed ^= 0x5eed;
+    let foreign = dir.join("foreign.rfp");
+    other.init(&Device::flex()).unwrap().save(&foreign).unwrap();
+    let err = evaluate_with(
+        &NavigateConfig {
+            checkpoint: Some(foreign),
+            ..config.clone()
+        },
+        &dir.join("e"),
+        Some(&sampled),
+        |_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("not the evaluated checkpoint's") && err.contains("run"),
+        "{err}"
+    );
+    // A folder without a run, and another method beside the proposer, are errors.
+    let nowhere = proposer(SampledFrom::Run(dir.join("a")), Execute::Sampled);
+    let err = evaluate_with(&config, &dir.join("f"), Some(&nowhere), |_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("not a Stage II run folder"), "{err}");
+    let err = evaluate_with(
+        &NavigateConfig {
+            methods: vec![Method::Roamflow, Method::Straight],
+            ..config.clone()
+        },
+        &dir.join("g"),
+        Some(&sampled),
+        |_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("`roamflow` method only"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -63,5 +63,5 @@ pub use route::{
     RouteConfig, build_route_graph, goal_replaces, route_graph_frames, route_node_frames,
     route_node_poses,
 };
-pub use run::{Method, NavigateConfig, evaluate};
+pub use run::{CustomProposer, Method, NavigateConfig, evaluate, evaluate_with};
 pub use sensors::{Sensors, Truth};

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::agent::{
-    ExpertAgent, LearnedAgent, LearnedConfig, PrivilegedAgent, Selection, ShadowAgent,
+    ExpertAgent, LearnedAgent, LearnedConfig, PrivilegedAgent, Propose, Selection, ShadowAgent,
     StraightAgent,
 };
 use super::benchmark::{Benchmark, BenchmarkConfig};
@@ -188,8 +188,37 @@ impl Default for NavigateConfig {
 pub fn evaluate(
     config: &NavigateConfig,
     out: &Path,
+    progress: impl FnMut(&str, &super::EpisodeResult),
+) -> Result<Vec<Summary>> {
+    evaluate_with(config, out, None, progress)
+}
+
+/// Where the `roamflow` method's candidates come from when they are not the policy's own
+/// deterministic samples ([`evaluate_with`]).
+pub struct CustomProposer<'a> {
+    /// Added to the method's label in the results (`roamflow_rl` becomes
+    /// `roamflow_rl_sampled`, say), so that they are not taken for deployment's.
+    pub label_suffix: String,
+    /// Builds the proposer from the loaded policy (its weights, device and configuration).
+    #[allow(clippy::type_complexity)]
+    pub make: Box<dyn Fn(&RoamFlowPolicy) -> Result<Box<dyn Propose>> + 'a>,
+}
+
+/// [`evaluate`], with the `roamflow` method's candidates from `proposer` when given (the
+/// sampled transport of Stage II's rollouts, for example: `crate::stage2::sampled`). Only
+/// `roamflow` may run beside a proposer.
+pub fn evaluate_with(
+    config: &NavigateConfig,
+    out: &Path,
+    proposer: Option<&CustomProposer<'_>>,
     mut progress: impl FnMut(&str, &super::EpisodeResult),
 ) -> Result<Vec<Summary>> {
+    if proposer.is_some() && config.methods.iter().any(|m| *m != Method::Roamflow) {
+        return Err(Error::config(
+            "methods",
+            "a custom proposer drives the `roamflow` method only: run the others separately",
+        ));
+    }
     if config.methods.is_empty() {
         return Err(Error::config("methods", "name at least one"));
     }
@@ -247,13 +276,18 @@ pub fn evaluate(
     let mut agents: Vec<Box<dyn PrivilegedAgent + '_>> = Vec::new();
     for method in &config.methods {
         agents.push(match method {
-            Method::Roamflow => Box::new(
-                LearnedAgent::new(
+            Method::Roamflow => {
+                let agent = LearnedAgent::new(
                     inference.as_ref().expect("loaded above"),
                     config.agent.clone(),
-                )?
-                .with_label(learned_label.clone()),
-            ),
+                )?;
+                Box::new(match proposer {
+                    Some(p) => agent
+                        .with_proposer((p.make)(policy.as_ref().expect("loaded above"))?)
+                        .with_label(format!("{learned_label}{}", p.label_suffix)),
+                    None => agent.with_label(learned_label.clone()),
+                })
+            }
             Method::RoamflowOracle => Box::new(
                 LearnedAgent::oracle(
                     inference.as_ref().expect("loaded above"),

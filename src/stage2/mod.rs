@@ -14,7 +14,9 @@
 //!   log-probability per decision; one decision is one transition, its reward summed over
 //!   the control steps it covers;
 //! - [`Stage2Trainer`]: rollouts, values, GAE, the update (critic warm-up, KL early stop,
-//!   global-norm clip), resumable checkpoints, `rl.csv` and `rewards.png`.
+//!   global-norm clip), resumable checkpoints, `rl.csv` and `rewards.png`;
+//! - [`sampled`]: the rollouts' execution (the sampled transport) on any split, for
+//!   `navigate --sampled`.
 //!
 //! The cached `C_t` is all an update reads: PPO epochs never run the backbones. The policy
 //! it writes deploys as Stage I's does (`N` deterministic one-step samples scored by the
@@ -34,8 +36,10 @@
 
 pub mod config;
 pub mod rollout;
+pub mod sampled;
 pub mod trainer;
 
 pub use config::{Execute, Stage2Config};
 pub use rollout::{DecisionRecord, StochasticProposer, episode_transitions};
+pub use sampled::{SampledFrom, sampled_proposer, sampling_actor};
 pub use trainer::{IterationRecord, Stage2Trainer, comparison_figure, read_curves, write_curves};

@@ -44,7 +44,8 @@ pub struct DecisionRecord {
 pub struct StochasticProposer {
     actor: StochasticPolicy<ConditionalUnet1D>,
     execute: Execute,
-    records: Rc<RefCell<Vec<DecisionRecord>>>,
+    /// `None` when evaluating: nothing is kept for PPO.
+    records: Option<Rc<RefCell<Vec<DecisionRecord>>>>,
 }
 
 impl StochasticProposer {
@@ -58,7 +59,17 @@ impl StochasticProposer {
         Self {
             actor,
             execute,
-            records,
+            records: Some(records),
+        }
+    }
+
+    /// A proposer that samples `actor` as the rollouts do but records nothing: for
+    /// evaluating the sampled transport on any split (`navigate --sampled`).
+    pub fn for_evaluation(actor: StochasticPolicy<ConditionalUnet1D>, execute: Execute) -> Self {
+        Self {
+            actor,
+            execute,
+            records: None,
         }
     }
 }
@@ -113,16 +124,18 @@ impl Propose for StochasticProposer {
                 reason: format!("{log_prob} at step {}", request.step),
             });
         }
-        let states = to_vec(chain.states)?;
-        let per_chain = k1 * t * dim;
         let distance = p.context_distances(context.clone())?[0];
-        self.records.borrow_mut().push(DecisionRecord {
-            step: request.step,
-            context: to_vec(context)?,
-            states: states[chosen * per_chain..(chosen + 1) * per_chain].to_vec(),
-            log_prob,
-            goal: request.goal.to_vec(),
-        });
+        if let Some(records) = &self.records {
+            let states = to_vec(chain.states)?;
+            let per_chain = k1 * t * dim;
+            records.borrow_mut().push(DecisionRecord {
+                step: request.step,
+                context: to_vec(context)?,
+                states: states[chosen * per_chain..(chosen + 1) * per_chain].to_vec(),
+                log_prob,
+                goal: request.goal.to_vec(),
+            });
+        }
         Ok(Action {
             candidates,
             headings,

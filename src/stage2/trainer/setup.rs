@@ -211,6 +211,12 @@ impl Stage2Trainer {
             .expect("the critic is back after each update")
     }
 
+    /// The stochastic actor as it is now (generator and noise head), on a plain device: what
+    /// the rollouts sample.
+    pub fn sampling_actor(&self) -> StochasticPolicy<ConditionalUnet1D> {
+        self.actor().clone().valid()
+    }
+
     /// The policy as it is now: the frozen encoder and evaluator with the current
     /// generator, on a plain device (what `navigate` runs; deployment is deterministic).
     pub fn policy(&self) -> RoamFlowPolicy {
