@@ -131,8 +131,8 @@ struct Args {
     /// Diagnostic, not the deployment: candidates from the sampled transport of Stage II's
     /// rollouts, with the noise head of this `train_rl` run folder (then `--checkpoint` must
     /// be its `policy.rfp`) or `fresh` (the head a new run starts with, on the checkpoint's
-    /// generator). Results
-    /// are labelled `..._sampled`; the setting is written to `sampled.json`.
+    /// generator). Results are labelled `..._sampled`; the setting is written to
+    /// `sampled.json`.
     #[arg(long)]
     sampled: Option<String>,
     /// With `--sampled`: execute the one sampled chain (`sampled`, Algorithm 1) or the

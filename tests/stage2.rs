@@ -2,9 +2,11 @@
 //! actor moves, a resumed run continues exactly as the uninterrupted one, and bad input is
 //! refused with errors that name it.
 
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::Device;
 use roamflow::policy::{PolicyConfig, RoamFlowPolicy, policy_stage};
-use roamflow::stage2::{IterationRecord, Stage2Config, Stage2Trainer, read_curves, write_curves};
+use roamflow::stage2::{
+    IterationRecord, Stage2Config, Stage2Trainer, generator_response, read_curves, write_curves,
+};
 use roamflow_world::Split;
 
 fn tiny_policy() -> RoamFlowPolicy {
@@ -26,39 +28,6 @@ fn tiny_config() -> Stage2Config {
 
 fn bytes<M: burn::module::Module>(m: &M) -> Vec<u8> {
     roamflow::checkpoint::module_bytes(m).unwrap()
-}
-
-/// The generator's output on fixed inputs: its weights, compared by value (burnpack bytes
-/// also hold parameter ids, which differ between two policies built alike).
-fn generator_output(policy: &RoamFlowPolicy) -> Vec<f32> {
-    use roamflow_meanflow::VelocityModel;
-    let device = policy.device();
-    let shape = policy.generator.shape();
-    let n = 3;
-    let ramp = |len: usize, scale: f32| -> Vec<f32> {
-        (0..len)
-            .map(|i| ((i as f32) * 0.37).sin() * scale)
-            .collect()
-    };
-    let z = Tensor::<3>::from_data(
-        TensorData::new(
-            ramp(n * shape.horizon * shape.action_dim, 1.0),
-            [n, shape.horizon, shape.action_dim],
-        ),
-        &device,
-    );
-    let cond = Tensor::<2>::from_data(
-        TensorData::new(ramp(n * shape.cond_dim, 0.5), [n, shape.cond_dim]),
-        &device,
-    );
-    let r = Tensor::<1>::from_floats([0.0, 0.2, 0.5], &device);
-    let t = Tensor::<1>::from_floats([1.0, 0.7, 0.9], &device);
-    policy
-        .generator
-        .forward(z, r, t, cond)
-        .into_data()
-        .try_to_vec::<f32>()
-        .unwrap()
 }
 
 /// The record without its wall-clock figures.
@@ -245,7 +214,10 @@ fn parallel_rollouts_are_the_same_on_one_and_two_threads() {
         pool.install(|| {
             let mut trainer = Stage2Trainer::new(config.clone(), tiny_policy(), &train).unwrap();
             let record = trainer.run_iteration().unwrap();
-            (deterministic(&record), generator_output(&trainer.policy()))
+            (
+                deterministic(&record),
+                generator_response(&trainer.policy()).unwrap(),
+            )
         })
     };
     let (one, weights_one) = run(1);

@@ -102,13 +102,13 @@ pub fn sampled_proposer(
 
 /// The generator's output on fixed inputs: its weights compared by value (burnpack bytes
 /// also hold parameter ids, which differ between two loads of the same weights).
-fn generator_response(policy: &RoamFlowPolicy) -> Result<Vec<f32>> {
+pub fn generator_response(policy: &RoamFlowPolicy) -> Result<Vec<f32>> {
     let device = policy.device();
     let shape = policy.generator.shape();
     let ramp = |len: usize, scale: f32| -> Vec<f32> {
         (0..len).map(|i| (i as f32 * 0.37).sin() * scale).collect()
     };
-    let n = 2;
+    let n = 3;
     let z = Tensor::<3>::from_data(
         TensorData::new(
             ramp(n * shape.horizon * shape.action_dim, 1.0),
@@ -120,7 +120,7 @@ fn generator_response(policy: &RoamFlowPolicy) -> Result<Vec<f32>> {
         TensorData::new(ramp(n * shape.cond_dim, 0.5), [n, shape.cond_dim]),
         &device,
     );
-    let r = Tensor::<1>::from_floats([0.0, 0.3], &device);
-    let t = Tensor::<1>::from_floats([1.0, 0.8], &device);
+    let r = Tensor::<1>::from_floats([0.0, 0.2, 0.5], &device);
+    let t = Tensor::<1>::from_floats([1.0, 0.7, 0.9], &device);
     to_vec(policy.generator.forward(z, r, t, cond))
 }
