@@ -136,7 +136,8 @@ struct Args {
     #[arg(long)]
     sampled: Option<String>,
     /// With `--sampled`: execute the one sampled chain (`sampled`, Algorithm 1) or the
-    /// evaluator's choice of `--candidates` chains (`evaluator_choice`).
+    /// evaluator's choice of `--candidates` chains (`evaluator_choice`, and
+    /// `evaluator_choice_joint`, which executes the same).
     #[arg(long, value_parser = choice::<Execute>(Execute::NAMES), default_value = "sampled")]
     sampled_execute: Execute,
     /// Instead of running episodes: replay Stop rules (1–5 strides, 1–4 decisions in a row)
@@ -231,7 +232,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             Some(CustomProposer {
                 label_suffix: match execute {
                     Execute::Sampled => "_sampled".into(),
-                    Execute::EvaluatorChoice => "_sampled_choice".into(),
+                    // The same execution: the joint tuple differs only in training.
+                    Execute::EvaluatorChoice | Execute::EvaluatorChoiceJoint => {
+                        "_sampled_choice".into()
+                    }
                 },
                 make: Box::new(move |policy| {
                     Ok(Box::new(sampled_proposer(&from, policy, execute)?) as _)

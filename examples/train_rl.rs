@@ -58,7 +58,9 @@ struct Args {
     /// Decisions per rollout.
     #[arg(long)]
     decisions: Option<usize>,
-    /// What a decision executes: `sampled` (Algorithm 1) or `evaluator_choice`.
+    /// What a decision executes: `sampled` (Algorithm 1), `evaluator_choice` (the chosen
+    /// chain's density as the ratio) or `evaluator_choice_joint` (the ratio of the whole
+    /// tuple of candidates, the evaluator part of the environment).
     #[arg(long, value_parser = choice::<Execute>(Execute::NAMES))]
     execute: Option<Execute>,
     /// Reinitialise the generator (the paper's "w/o IL Stage").

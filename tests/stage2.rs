@@ -198,6 +198,42 @@ fn stage2_refuses_bad_input_with_errors_that_name_it() {
 }
 
 #[test]
+fn the_joint_tuple_ratio_is_one_at_the_sampling_parameters_and_a_joint_run_trains() {
+    use roamflow::stage2::Execute;
+    let train = Device::flex().autodiff();
+    let mut config = Stage2Config {
+        iterations: 1,
+        critic_warmup_iterations: 0,
+        execute: Execute::EvaluatorChoiceJoint,
+        ..tiny_config()
+    };
+    config.agent.candidates = 3;
+    config.update.epochs = 1;
+    // A step too small to move the ratio: the update's log-probabilities of the stored
+    // tuples must equal the rollout's, chain for chain and condition for condition.
+    let still = Stage2Config {
+        actor_lr: 1e-12,
+        ..config.clone()
+    };
+    let mut trainer = Stage2Trainer::new(still, tiny_policy(), &train).unwrap();
+    let record = trainer.run_iteration().unwrap();
+    assert!(record.actor_updated && record.decisions >= 1, "{record:?}");
+    assert!(record.approx_kl.abs() < 1e-6, "{record:?}");
+    assert_eq!(record.clip_fraction, 0.0, "{record:?}");
+    // At the default rate the generator moves.
+    let start = tiny_policy();
+    let generator0 = bytes(&start.generator);
+    let mut trainer = Stage2Trainer::new(config, start, &train).unwrap();
+    let record = trainer.run_iteration().unwrap();
+    assert!(record.policy_loss.is_finite(), "{record:?}");
+    assert_ne!(bytes(&trainer.policy().generator), generator0);
+    assert_eq!(
+        "evaluator_choice_joint".parse::<Execute>().unwrap(),
+        Execute::EvaluatorChoiceJoint
+    );
+}
+
+#[test]
 fn parallel_rollouts_are_the_same_on_one_and_two_threads() {
     let train = Device::flex().autodiff();
     let config = Stage2Config {

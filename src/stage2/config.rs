@@ -21,11 +21,26 @@ pub enum Execute {
     /// density, not the probability of the selection (that has no closed form), so the PPO
     /// ratio is an approximation.
     EvaluatorChoice,
+    /// As [`EvaluatorChoice`](Self::EvaluatorChoice), but the PPO action is the whole tuple
+    /// of `candidates` chains and the frozen evaluator's choice is part of the
+    /// environment: the executed trajectory is a deterministic function of the tuple, so
+    /// the tuple's density (the product of its chains') gives an exact ratio. The stored
+    /// log-probability is the mean of the chains' normalized ones (ReinFlow's per-dimension
+    /// normalization carried over to the tuple's dimensions). Not in the paper; the update
+    /// runs the generator on every chain, `candidates` times the work of
+    /// [`Sampled`](Self::Sampled).
+    EvaluatorChoiceJoint,
 }
 
 impl Execute {
     /// The names [`FromStr`](std::str::FromStr) takes.
-    pub const NAMES: &'static [&'static str] = &["sampled", "evaluator_choice"];
+    pub const NAMES: &'static [&'static str] =
+        &["sampled", "evaluator_choice", "evaluator_choice_joint"];
+
+    /// Whether the evaluator picks the executed chain among several.
+    pub fn evaluator_picks(self) -> bool {
+        !matches!(self, Self::Sampled)
+    }
 }
 
 impl std::str::FromStr for Execute {
@@ -35,9 +50,13 @@ impl std::str::FromStr for Execute {
         match s {
             "sampled" => Ok(Self::Sampled),
             "evaluator_choice" | "evaluator" => Ok(Self::EvaluatorChoice),
+            "evaluator_choice_joint" => Ok(Self::EvaluatorChoiceJoint),
             other => Err(Error::config(
                 "execute",
-                format!("unknown `{other}`: expected sampled or evaluator_choice"),
+                format!(
+                    "unknown `{other}`: expected sampled, evaluator_choice or \
+                     evaluator_choice_joint"
+                ),
             )),
         }
     }

@@ -31,9 +31,11 @@ pub struct DecisionRecord {
     pub step: usize,
     /// `C_t`: `d_model` values.
     pub context: Vec<f32>,
-    /// The executed chain `x_0 .. x_K`: `(K + 1) T D` values.
+    /// The executed chain `x_0 .. x_K`: `(K + 1) T D` values; with
+    /// [`Execute::EvaluatorChoiceJoint`], every chain of the tuple, one after another.
     pub states: Vec<f32>,
-    /// Its log-probability at sampling time (normalized as the transport says).
+    /// Its log-probability at sampling time (normalized as the transport says; the mean
+    /// over the tuple's chains with [`Execute::EvaluatorChoiceJoint`]).
     pub log_prob: f32,
     /// The image the policy was steered to (the truncation bootstrap encodes the final
     /// frame with it).
@@ -83,9 +85,10 @@ impl Propose for StochasticProposer {
     ) -> Result<Action> {
         let p = policy.policy();
         let context = policy.context(&[request.observation], &[request.goal])?;
-        let n = match self.execute {
-            Execute::Sampled => 1,
-            Execute::EvaluatorChoice => request.candidates,
+        let n = if self.execute.evaluator_picks() {
+            request.candidates
+        } else {
+            1
         };
         let [_, d] = context.dims();
         let repeated = context.clone().expand([n, d]);
@@ -105,19 +108,23 @@ impl Propose for StochasticProposer {
             .chunks_exact(t * 2)
             .map(|c| c.chunks_exact(2).map(|w| [w[0], w[1]]).collect())
             .collect();
-        let (scores, chosen) = match self.execute {
-            Execute::Sampled => (vec![0.0; n], 0),
-            Execute::EvaluatorChoice => {
-                let scores = p.score_candidates(
-                    context.clone(),
-                    &[request.observation],
-                    metres.reshape([1, n, t, 2]),
-                )?;
-                let chosen = select_best(&scores)?.index;
-                (scores, chosen)
-            }
+        let (scores, chosen) = if self.execute.evaluator_picks() {
+            let scores = p.score_candidates(
+                context.clone(),
+                &[request.observation],
+                metres.reshape([1, n, t, 2]),
+            )?;
+            let chosen = select_best(&scores)?.index;
+            (scores, chosen)
+        } else {
+            (vec![0.0; n], 0)
         };
-        let log_prob = log_probs[chosen];
+        let joint = self.execute == Execute::EvaluatorChoiceJoint;
+        let log_prob = if joint {
+            log_probs.iter().sum::<f32>() / n as f32
+        } else {
+            log_probs[chosen]
+        };
         if !log_prob.is_finite() {
             return Err(Error::Input {
                 what: "rollout log-probability",
@@ -128,10 +135,15 @@ impl Propose for StochasticProposer {
         if let Some(records) = &self.records {
             let states = to_vec(chain.states)?;
             let per_chain = k1 * t * dim;
+            let kept = if joint {
+                states
+            } else {
+                states[chosen * per_chain..(chosen + 1) * per_chain].to_vec()
+            };
             records.borrow_mut().push(DecisionRecord {
                 step: request.step,
                 context: to_vec(context)?,
-                states: states[chosen * per_chain..(chosen + 1) * per_chain].to_vec(),
+                states: kept,
                 log_prob,
                 goal: request.goal.to_vec(),
             });

@@ -469,4 +469,43 @@ impl<M: VelocityModel> StochasticPolicy<M> {
             entropy: self.normalize(entropy),
         })
     }
+
+    /// `log π` and entropy of stored tuples of chains, `chains` per condition:
+    /// `states: [B * chains, K + 1, T, D]`, condition `b`'s chains at rows
+    /// `b * chains .. (b + 1) * chains`, under `cond: [B, C]`. Each is the mean over the
+    /// tuple's chains of [`log_prob`](Self::log_prob)'s normalized figures, so that a
+    /// tuple's ratio is the geometric mean of its chains' (the tuple's density ratio,
+    /// normalized per dimension like a single chain's). For policies whose action is a
+    /// tuple from which something else picks deterministically, such as an evaluator
+    /// choosing among candidates.
+    pub fn tuple_log_prob(
+        &self,
+        states: Tensor<4>,
+        cond: Tensor<2>,
+        chains: usize,
+    ) -> Result<ChainLikelihood> {
+        let [rows, ..] = states.dims();
+        let [b, c] = cond.dims();
+        if chains == 0 || rows != b * chains {
+            return Err(MeanFlowError::shape(
+                "states",
+                format!("{b} conditions x {chains} chains per tuple (at least one)"),
+                &states.dims(),
+            ));
+        }
+        if chains == 1 {
+            return self.log_prob(states, cond);
+        }
+        // Each condition once per chain of its tuple.
+        let repeated = cond
+            .reshape([b, 1, c])
+            .expand([b, chains, c])
+            .reshape([rows, c]);
+        let each = self.log_prob(states, repeated)?;
+        let per_tuple = |t: Tensor<1>| t.reshape([b, chains]).mean_dim(1).reshape([b]);
+        Ok(ChainLikelihood {
+            log_prob: per_tuple(each.log_prob),
+            entropy: per_tuple(each.entropy),
+        })
+    }
 }

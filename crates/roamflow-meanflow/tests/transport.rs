@@ -131,6 +131,53 @@ fn chain_log_prob_equals_an_independent_f64_sum() {
 }
 
 #[test]
+fn a_tuples_log_prob_is_the_mean_of_its_chains_under_its_own_condition() {
+    let device = Device::flex();
+    let policy = policy(1, false, &device);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let (tuples, chains) = (3, 4);
+    // Conditions far apart, so that a chain scored under another tuple's condition shows.
+    let cond = randn(&mut rng, [tuples, C], &device).mul_scalar(5.0);
+    let mut states = Vec::new();
+    let mut expected = Vec::new();
+    for b in 0..tuples {
+        let own = cond.clone().slice([b..b + 1, 0..C]).expand([chains, C]);
+        let chain = policy
+            .sample(own.clone(), Exploration::Stochastic, &mut rng)
+            .unwrap();
+        let each = to_vec(policy.log_prob(chain.states.clone(), own).unwrap().log_prob).unwrap();
+        expected.push(each.iter().map(|&v| v as f64).sum::<f64>() / chains as f64);
+        states.push(chain.states);
+    }
+    let states = Tensor::cat(states, 0);
+    let tuple = policy
+        .tuple_log_prob(states.clone(), cond.clone(), chains)
+        .unwrap();
+    close(&to_vec(tuple.log_prob).unwrap(), &expected, 1e-5);
+    assert_eq!(tuple.entropy.dims(), [tuples]);
+    // The rows as one flat batch under the wrong conditions give other figures.
+    let wrong = cond
+        .clone()
+        .reshape([1, tuples, C])
+        .expand([chains, tuples, C])
+        .reshape([tuples * chains, C]);
+    let flat = to_vec(policy.log_prob(states.clone(), wrong).unwrap().log_prob).unwrap();
+    let wrong_mean: Vec<f64> = flat
+        .chunks(chains)
+        .map(|c| c.iter().map(|&v| v as f64).sum::<f64>() / chains as f64)
+        .collect();
+    assert!(
+        wrong_mean
+            .iter()
+            .zip(&expected)
+            .any(|(a, b)| (a - b).abs() > 1e-3),
+        "the conditions do not matter: the test cannot see a misplaced one"
+    );
+    // A row count that is not tuples x chains is an error.
+    assert!(policy.tuple_log_prob(states, cond, 5).is_err());
+}
+
+#[test]
 fn unnormalized_log_prob_is_the_plain_sum() {
     let device = Device::flex();
     let mut p = policy(2, false, &device);

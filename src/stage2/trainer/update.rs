@@ -11,6 +11,7 @@ use super::setup::{Stage2Trainer, UPDATE_SALT, mix};
 use crate::error::{Error, Result};
 use crate::policy::to_vec;
 use crate::stage1::clip::clip_global_norm;
+use crate::stage2::config::Execute;
 use crate::stage2::rollout::rows_tensor;
 
 impl Stage2Trainer {
@@ -38,11 +39,27 @@ impl Stage2Trainer {
             |mb| {
                 let mut step = || -> Result<MinibatchReport> {
                     let n = mb.indices.len();
+                    let per_chain = k1 * shape.horizon * shape.action_dim;
+                    // Chains per transition: 1, or the whole tuple (`evaluator_choice_joint`).
+                    let chains = if c.execute == Execute::EvaluatorChoiceJoint {
+                        c.agent.candidates
+                    } else {
+                        1
+                    };
                     let mut ctx = Vec::with_capacity(n * d);
                     let mut states = Vec::new();
                     let mut old = Vec::with_capacity(n);
                     for &i in mb.indices {
                         let t = &rollout.transitions[i];
+                        if t.payload.states.len() != chains * per_chain {
+                            return Err(Error::Input {
+                                what: "rollout chain",
+                                reason: format!(
+                                    "{} values, expected {chains} chains of {per_chain}",
+                                    t.payload.states.len()
+                                ),
+                            });
+                        }
                         ctx.extend_from_slice(&t.payload.context);
                         states.extend_from_slice(&t.payload.states);
                         old.push(t.old_log_prob);
@@ -70,10 +87,10 @@ impl Stage2Trainer {
                     // The actor: the chains' log-probabilities under the current θ, θ'.
                     let actor = actor_slot.as_ref().expect("actor in its slot");
                     let states = Tensor::<4>::from_data(
-                        TensorData::new(states, [n, k1, shape.horizon, shape.action_dim]),
+                        TensorData::new(states, [n * chains, k1, shape.horizon, shape.action_dim]),
                         &device,
                     );
-                    let likelihood = actor.log_prob(states, ctx)?;
+                    let likelihood = actor.tuple_log_prob(states, ctx, chains)?;
                     let entropy = (c.ppo.entropy_coef > 0.0).then_some(likelihood.entropy);
                     let out = clipped_objective(
                         likelihood.log_prob,
