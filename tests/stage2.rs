@@ -210,7 +210,9 @@ fn the_joint_tuple_ratio_is_one_at_the_sampling_parameters_and_a_joint_run_train
     config.agent.candidates = 3;
     config.update.epochs = 1;
     // A step too small to move the ratio: the update's log-probabilities of the stored
-    // tuples must equal the rollout's, chain for chain and condition for condition.
+    // tuples must equal the rollout's (which chains are stored, and how they are averaged).
+    // The tiny policy's `C_t` barely varies, so the layout of the conditions is checked by
+    // roamflow-meanflow's `a_tuples_log_prob_is_the_mean_of_its_chains_...` test instead.
     let still = Stage2Config {
         actor_lr: 1e-12,
         ..config.clone()

@@ -41,6 +41,15 @@ impl Execute {
     pub fn evaluator_picks(self) -> bool {
         !matches!(self, Self::Sampled)
     }
+
+    /// Chains a PPO transition holds when a decision samples `candidates`: the whole tuple
+    /// with [`EvaluatorChoiceJoint`](Self::EvaluatorChoiceJoint), the executed one otherwise.
+    pub fn chains_per_transition(self, candidates: usize) -> usize {
+        match self {
+            Self::EvaluatorChoiceJoint => candidates,
+            Self::Sampled | Self::EvaluatorChoice => 1,
+        }
+    }
 }
 
 impl std::str::FromStr for Execute {

@@ -119,7 +119,7 @@ impl Propose for StochasticProposer {
         } else {
             (vec![0.0; n], 0)
         };
-        let joint = self.execute == Execute::EvaluatorChoiceJoint;
+        let joint = self.execute.chains_per_transition(n) > 1;
         let log_prob = if joint {
             log_probs.iter().sum::<f32>() / n as f32
         } else {

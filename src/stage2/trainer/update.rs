@@ -11,7 +11,6 @@ use super::setup::{Stage2Trainer, UPDATE_SALT, mix};
 use crate::error::{Error, Result};
 use crate::policy::to_vec;
 use crate::stage1::clip::clip_global_norm;
-use crate::stage2::config::Execute;
 use crate::stage2::rollout::rows_tensor;
 
 impl Stage2Trainer {
@@ -40,12 +39,7 @@ impl Stage2Trainer {
                 let mut step = || -> Result<MinibatchReport> {
                     let n = mb.indices.len();
                     let per_chain = k1 * shape.horizon * shape.action_dim;
-                    // Chains per transition: 1, or the whole tuple (`evaluator_choice_joint`).
-                    let chains = if c.execute == Execute::EvaluatorChoiceJoint {
-                        c.agent.candidates
-                    } else {
-                        1
-                    };
+                    let chains = c.execute.chains_per_transition(c.agent.candidates);
                     let mut ctx = Vec::with_capacity(n * d);
                     let mut states = Vec::new();
                     let mut old = Vec::with_capacity(n);
