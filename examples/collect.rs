@@ -86,6 +86,17 @@ struct Args {
     /// With `--nearby-goals-from`: goals per state (default 3).
     #[arg(long)]
     goals_per_state: Option<usize>,
+    /// With `--nearby-goals-from`: the nearest goal, in waypoint strides (default 2).
+    #[arg(long)]
+    nearby_min_strides: Option<f32>,
+    /// With `--nearby-goals-from`: the farthest goal, in waypoint strides (default 10).
+    #[arg(long)]
+    nearby_max_strides: Option<f32>,
+    /// With `--nearby-goals-from`: how far a goal's heading may turn from the direction
+    /// toward it, degrees (default 30, as a route's subgoal faces; 180 draws any heading,
+    /// as an episode's final goal has).
+    #[arg(long)]
+    nearby_heading_spread_deg: Option<f32>,
     /// Output folder (created; must be new or empty).
     #[arg(long, default_value = "out/dataset")]
     out: PathBuf,
@@ -144,6 +155,15 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         if let Some(v) = args.goals_per_state {
             nearby.goals_per_state = v;
+        }
+        if let Some(v) = args.nearby_min_strides {
+            nearby.min_strides = v;
+        }
+        if let Some(v) = args.nearby_max_strides {
+            nearby.max_strides = v;
+        }
+        if let Some(v) = args.nearby_heading_spread_deg {
+            nearby.heading_spread_deg = v;
         }
         config.starts = nearby_goal_starts(&source, &nearby)?;
         eprintln!(

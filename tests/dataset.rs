@@ -505,3 +505,41 @@ fn nearby_goals_give_one_state_several_demonstrations() {
     };
     assert!(nearby_goal_starts(&dataset, &zero).is_err());
 }
+
+#[test]
+fn arrival_goals_lie_close_and_face_any_way() {
+    // `collect --nearby-goals-from ... --nearby-min-strides 0.5 --nearby-max-strides 4
+    // --nearby-heading-spread-deg 180`: goals at the robot's feet with an episode goal's
+    // uniform heading, so that the expert demonstrates the final turn onto the goal pose.
+    use roamflow::dataset::{NearbyGoalConfig, nearby_goal_starts};
+    use roamflow_world::wrap_angle;
+
+    let source = collect_small("arrival-source", 2);
+    let dataset = Dataset::load(source.path()).unwrap();
+    let config = NearbyGoalConfig {
+        frame_every: 10,
+        goals_per_state: 3,
+        min_strides: 0.5,
+        max_strides: 4.0,
+        heading_spread_deg: 180.0,
+        ..NearbyGoalConfig::default()
+    };
+    let starts = nearby_goal_starts(&dataset, &config).unwrap();
+    assert!(starts.len() >= 20, "{} goals", starts.len());
+    let mut turned_away = 0;
+    for s in &starts {
+        let d = s.start.distance(&s.goal);
+        assert!((0.125 - 1e-4..=1.0 + 1e-4).contains(&d), "{d} m");
+        let way = (s.goal.y - s.start.y).atan2(s.goal.x - s.start.x);
+        if wrap_angle(s.goal.yaw - way).abs() > std::f32::consts::FRAC_PI_2 {
+            turned_away += 1;
+        }
+    }
+    // Uniform headings face away from the way there about half the time; the default
+    // spread (30°) never does.
+    assert!(
+        turned_away * 5 >= starts.len(),
+        "{turned_away} of {} goals face away",
+        starts.len()
+    );
+}
