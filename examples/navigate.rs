@@ -98,7 +98,8 @@ struct Args {
     #[arg(long)]
     approach_distance: Option<f32>,
     /// Before Stop, turn once in place and face where the goal image matches best (not in
-    /// the paper).
+    /// the paper; on by default since 2026-12-24, when 400 val episodes showed it helps:
+    /// `false` gives the paper's Stop rule alone).
     #[arg(long, action = clap::ArgAction::Set)]
     align_before_stop: Option<bool>,
     /// Look around in place when a decision puts the goal within this many strides (0:

@@ -432,7 +432,7 @@ fn every_decision_stop_rule_tests_the_goal_image_from_the_first_decision() {
     let every_decision = StopConfig {
         rule: StopRule::EveryDecision,
         stop_distance: f32::INFINITY,
-        ..StopConfig::default()
+        ..StopConfig::paper()
     };
     let every = run(&bench, &scenes, &mut agent(every_decision.clone()));
     assert!(every.iter().all(|r| r.stopped && r.steps == 0), "{every:?}");
@@ -441,7 +441,7 @@ fn every_decision_stop_rule_tests_the_goal_image_from_the_first_decision() {
         &scenes,
         &mut agent(StopConfig {
             stop_distance: f32::INFINITY,
-            ..StopConfig::default()
+            ..StopConfig::paper()
         }),
     );
     assert!(goal_node.iter().all(|r| r.steps > 0), "{goal_node:?}");
@@ -477,7 +477,7 @@ fn stop_waits_for_confirmations_and_every_estimate_is_recorded_with_its_truth() 
         rule: StopRule::EveryDecision,
         stop_distance: f32::INFINITY,
         confirmations: 3,
-        ..StopConfig::default()
+        ..StopConfig::paper()
     };
     let config = two_candidates(stop);
     let every = config.replan_every;

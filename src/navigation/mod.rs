@@ -3,8 +3,9 @@
 //! - [`agent`]: what drives the robot. The learned RoamFlow agent sees only what a robot
 //!   has (camera frames, odometry, the goal image, the graph's images); the expert and
 //!   straight-line references are privileged. The Stop decision is its own
-//!   [`StopConfig`]: the paper's rule by default, the heuristics added since as options,
-//!   each marked as not in the paper;
+//!   [`StopConfig`]: the paper's rule, by default with a turn in place before Stop (not in
+//!   the paper; the one heuristic val showed to help), the other heuristics added since as
+//!   options, each marked as not in the paper;
 //! - [`benchmark`]: identical episodes for every agent (streamed scene by scene), the 10 Hz
 //!   loop and the scoring; two protocols, route graphs (NoMaD's deployment, the default)
 //!   and coverage graphs;

@@ -1,20 +1,27 @@
 //! The learned agent's Stop decision.
 //!
-//! **The paper's rule** (the default, [`StopConfig::default`]): Stop once the navigator
-//! recognises the goal's node (it is the subgoal and the distance head puts it within the
-//! close threshold) and, heading for the goal image itself from there, the distance head
-//! puts the goal image within [`StopConfig::stop_distance`]. On a route graph the goal
-//! node's image is the goal image, so the two tests agree: NoMaD's "the closest node is the
-//! last node".
+//! **The paper's rule** ([`StopConfig::paper`]): Stop once the navigator recognises the
+//! goal's node (it is the subgoal and the distance head puts it within the close
+//! threshold) and, heading for the goal image itself from there, the distance head puts
+//! the goal image within [`StopConfig::stop_distance`]. On a route graph the goal node's
+//! image is the goal image, so the two tests agree: NoMaD's "the closest node is the last
+//! node".
 //!
-//! Every other option here is a heuristic that is **not in the paper**, added while the
-//! Stage I policy failed to stop where it should (sessions 5–7 of `docs/results.md`). They
-//! are off by default; [`StopConfig::heuristics`] turns on the set that was the default
-//! until 2026-12-16 (chosen then on val episodes of coverage graphs), for comparison:
-//! testing the goal image at every decision ([`StopRule::EveryDecision`], with
+//! **The default** ([`StopConfig::default`], since 2026-12-24) is the paper's rule with one
+//! heuristic that is **not in the paper**: a turn in place before Stop
+//! ([`StopConfig::align_before_stop`]), which faces the robot where the goal image matches
+//! best. It is the only option that val has shown to help: over 400 paired val route
+//! episodes per family with the shipped Stage I checkpoint, apartment SR 18.5% → 22.5%
+//! (+4.0 [+1.2, +6.8] points), offices 5.5% → 6.2% (within noise), nothing else changed
+//! (`docs/results.md`, "Session 25: the turn before Stop over 400 val episodes").
+//!
+//! Every other option here is a heuristic that is **not in the paper** either, added while
+//! the Stage I policy failed to stop where it should (sessions 5–7 of `docs/results.md`).
+//! They are off by default; [`StopConfig::heuristics`] turns on the set that was the
+//! default until 2026-12-16 (chosen then on val episodes of coverage graphs), for
+//! comparison: testing the goal image at every decision ([`StopRule::EveryDecision`], with
 //! [`StopConfig::approach_distance`]), several decisions in a row
-//! ([`StopConfig::confirmations`]), a turn in place before Stop
-//! ([`StopConfig::align_before_stop`]) and looks around in place
+//! ([`StopConfig::confirmations`]), the turn in place before Stop and looks around in place
 //! ([`StopConfig::look_around_distance`], [`StopConfig::look_around_at_goal_node`],
 //! [`StopConfig::look_around_within_hops`]).
 
@@ -63,7 +70,8 @@ impl std::str::FromStr for StopRule {
 }
 
 /// Settings of the learned agent's Stop decision (see the [module](self) docs: only
-/// `rule: GoalNode` and `stop_distance` are the paper's).
+/// `rule: GoalNode` and `stop_distance` are the paper's; the default adds the turn before
+/// Stop, [`StopConfig::paper`] is the paper's rule alone).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct StopConfig {
@@ -81,7 +89,8 @@ pub struct StopConfig {
     pub approach_distance: f32,
     /// Before Stop, turn once in place, compare a view every [`LOOK_DEG`] with the goal
     /// image, and turn back to the heading the distance head likes best (64–77 steps).
-    /// Not in the paper. Default false.
+    /// Not in the paper. Default true since 2026-12-24 (val: apartment SR +4.0 points over
+    /// 400 paired episodes, see the [module](self) docs); false in [`StopConfig::paper`].
     pub align_before_stop: bool,
     /// When a decision that does not stop puts the goal image within this many strides,
     /// turn once in place looking for it, and stop facing the best view if that one is
@@ -97,7 +106,20 @@ pub struct StopConfig {
 }
 
 impl Default for StopConfig {
+    /// The paper's rule plus the turn before Stop (not in the paper; see the
+    /// [module](self) docs).
     fn default() -> Self {
+        Self {
+            align_before_stop: true,
+            ..Self::paper()
+        }
+    }
+}
+
+impl StopConfig {
+    /// The paper's Stop rule alone (`navigate --align-before-stop false`): the default
+    /// until 2026-12-24.
+    pub fn paper() -> Self {
         Self {
             rule: StopRule::GoalNode,
             stop_distance: 3.0,
@@ -109,9 +131,7 @@ impl Default for StopConfig {
             look_around_within_hops: None,
         }
     }
-}
 
-impl StopConfig {
     /// The heuristics that were the harness's defaults until 2026-12-16 (none in the
     /// paper; chosen on val episodes of coverage graphs, sessions 5–7 of
     /// `docs/results.md`): the goal image tested at every decision, the goal image as the

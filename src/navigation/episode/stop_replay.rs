@@ -39,6 +39,8 @@ impl StopReplay {
 /// with each threshold; with `--stop-rule every-decision` they are recorded at every
 /// decision, so it is the every-decision rule's. The path up to a Stop does not depend on the rule, so the first decision at which
 /// the rule fires is exactly where it would have stopped: one run measures every threshold.
+/// The replay scores the pose at that decision, without the turn before Stop that the
+/// default adds (`StopConfig::align_before_stop`): it is the paper's rule's replay.
 /// An episode that stopped or looked around is refused: its path after that point depends
 /// on the rule it ran with.
 pub fn replay_stop_rule(
