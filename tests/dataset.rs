@@ -529,7 +529,11 @@ fn arrival_goals_lie_close_and_face_any_way() {
     let mut turned_away = 0;
     for s in &starts {
         let d = s.start.distance(&s.goal);
-        assert!((0.125 - 1e-4..=1.0 + 1e-4).contains(&d), "{d} m");
+        let (near, far) = (
+            config.min_strides * config.stride_m,
+            config.max_strides * config.stride_m,
+        );
+        assert!((near - 1e-4..=far + 1e-4).contains(&d), "{d} m");
         let way = (s.goal.y - s.start.y).atan2(s.goal.x - s.start.x);
         if wrap_angle(s.goal.yaw - way).abs() > std::f32::consts::FRAC_PI_2 {
             turned_away += 1;
