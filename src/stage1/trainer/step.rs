@@ -170,7 +170,17 @@ impl<'a> Stage1Trainer<'a> {
                 .map(|((k, chunk), (wait, hand_over))| {
                     // Its own leaves, so that each shard's graph is its own (and its
                     // backward pass does not wait for another's lock).
-                    let fork = policy.clone().fork(&self.device);
+                    let fork = if self.config.evaluator_only {
+                        // Only the evaluator trains. Forked leaves of the frozen parts
+                        // would never reach a backward pass, and burn's autodiff keeps
+                        // such orphans and sweeps all of them after every backward: the
+                        // step grew from 0.2 s to 3 s over 400 steps before this.
+                        let mut fork = policy.clone();
+                        fork.evaluator = fork.evaluator.fork(&self.device);
+                        fork
+                    } else {
+                        policy.clone().fork(&self.device)
+                    };
                     let chunk_images = images.range(k * size..k * size + chunk.len());
                     let seed = seeds[k];
                     let turn = EncoderTurn {
