@@ -71,7 +71,9 @@ struct Args {
     /// plan was made turns the robot in place toward that waypoint's heading (0: never).
     #[arg(long)]
     turn_radius_m: Option<f32>,
-    /// How a candidate is chosen (the paper's evaluator, or random: its ablation).
+    /// How a candidate is chosen (the paper's evaluator, or random: its ablation; or
+    /// `oracle-progress`, a privileged diagnostic for `roamflow-oracle` and `roamflow-shadow`:
+    /// the clear candidate that ends nearest the goal by geodesic distance).
     #[arg(long, value_parser = choice::<Selection>(Selection::NAMES))]
     selection: Option<Selection>,
     /// Comma-separated methods.

@@ -254,6 +254,22 @@ pub fn evaluate_with(
             }
         }
     }
+    // The privileged selection reads the truth, which only these two methods hand on.
+    if config.agent.selection == Selection::OracleProgress
+        && let Some(other) = config
+            .methods
+            .iter()
+            .find(|m| !matches!(m, Method::RoamflowOracle | Method::RoamflowShadow))
+    {
+        return Err(Error::config(
+            "selection",
+            format!(
+                "oracle-progress selection needs the truth, which method {} does not get: \
+                 run it with roamflow-oracle or roamflow-shadow",
+                other.name()
+            ),
+        ));
+    }
     // The method and the stage name the results (`roamflow_il`, `roamflow_rl`, `nomad_il`;
     // the agent adds `_random_selection` where it chooses at random).
     let learned_label = match &policy {

@@ -20,11 +20,17 @@ pub enum Selection {
     Evaluator,
     /// A uniformly random candidate (the paper's ablation).
     Random,
+    /// Privileged, a diagnostic (not in the paper): the candidate that ends nearest the
+    /// goal by geodesic distance among those whose path keeps the robot's radius clear of
+    /// obstacles, by the simulator's distance field and the true pose. What selection
+    /// could give if the evaluator knew the way to the goal; needs the truth
+    /// (`roamflow-oracle` or `roamflow-shadow`).
+    OracleProgress,
 }
 
 impl Selection {
     /// The names [`FromStr`](std::str::FromStr) takes.
-    pub const NAMES: &'static [&'static str] = &["evaluator", "random"];
+    pub const NAMES: &'static [&'static str] = &["evaluator", "random", "oracle-progress"];
 }
 
 impl std::str::FromStr for Selection {
@@ -34,9 +40,12 @@ impl std::str::FromStr for Selection {
         match s {
             "evaluator" => Ok(Self::Evaluator),
             "random" => Ok(Self::Random),
+            "oracle-progress" => Ok(Self::OracleProgress),
             other => Err(Error::config(
                 "selection",
-                format!("unknown selection `{other}`: expected evaluator or random"),
+                format!(
+                    "unknown selection `{other}`: expected evaluator, random or oracle-progress"
+                ),
             )),
         }
     }

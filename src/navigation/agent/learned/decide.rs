@@ -3,12 +3,13 @@
 
 use std::time::Instant;
 
-use roamflow_world::RgbdFrame;
+use roamflow_world::{Pose2, RgbdFrame, Vec2, World};
 
 use super::config::Selection;
 use super::localize::Localize;
 use super::propose::ProposalRequest;
 use super::state::{LearnedAgent, Plan, Target};
+use crate::actions::to_world_frame;
 use crate::error::{Error, Result};
 use crate::navigation::agent::stop::{LOOK_AROUND_EVERY_STEPS, StopRule};
 use crate::navigation::agent::{Snapshot, Task, Truth};
@@ -122,6 +123,22 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     })?
                     .index
             }
+            Selection::OracleProgress => {
+                let truth = truth.ok_or_else(|| {
+                    Error::config(
+                        "selection",
+                        "oracle-progress selection needs the truth: run it as roamflow-oracle \
+                         or roamflow-shadow",
+                    )
+                })?;
+                oracle_progress_choice(
+                    &action.candidates,
+                    truth.world,
+                    truth.pose,
+                    truth.goal,
+                    task.robot.radius,
+                )
+            }
         };
         let plan = Plan {
             waypoints: action.candidates[chosen].clone(),
@@ -136,9 +153,105 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
     }
 }
 
+/// Spacing of the clearance samples along a candidate's polyline, metres.
+const ORACLE_CLEARANCE_STEP_M: f32 = 0.05;
+
+/// [`Selection::OracleProgress`]: of `candidates` (in the frame of the robot at `pose`), the
+/// one ending nearest `goal` by geodesic distance among those that keep `radius` clear of
+/// obstacles all along (a privileged diagnostic); if none does, the one with the most
+/// clearance.
+fn oracle_progress_choice(
+    candidates: &[Vec<[f32; 2]>],
+    world: &World,
+    pose: Pose2,
+    goal: Pose2,
+    radius: f32,
+) -> usize {
+    let field = world.distance_field();
+    let goal = goal.position();
+    let clearance = |p: [f32; 2]| {
+        let w = to_world_frame(pose, p);
+        field.distance(Vec2::new(w[0], w[1]))
+    };
+    // (clear, minus the geodesic distance or minus the clearance shortfall): larger is better.
+    let score = |waypoints: &[[f32; 2]]| -> (bool, f32) {
+        let mut least = clearance([0.0, 0.0]);
+        let mut a = [0.0f32, 0.0];
+        for &b in waypoints {
+            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+            let n = (len / ORACLE_CLEARANCE_STEP_M).ceil().max(1.0) as usize;
+            for k in 1..=n {
+                let s = k as f32 / n as f32;
+                least = least.min(clearance([
+                    a[0] + s * (b[0] - a[0]),
+                    a[1] + s * (b[1] - a[1]),
+                ]));
+            }
+            a = b;
+        }
+        let end = to_world_frame(pose, a);
+        match world.geodesic_distance(Vec2::new(end[0], end[1]), goal) {
+            Some(d) if least >= radius => (true, -d),
+            _ => (false, least),
+        }
+    };
+    candidates
+        .iter()
+        .map(|c| score(c))
+        .enumerate()
+        .max_by(|(_, a), (_, b)| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)))
+        .map_or(0, |(k, _)| k)
+}
+
 pub(super) enum Decision {
     Stop,
     /// Turn once in place looking for the goal image; stop facing it if near enough.
     LookAround,
     Follow(Plan),
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+    use roamflow_world::{
+        EpisodeConfig, ExpertConfig, HybridAStar, SceneFamily, WorldConfig, generate,
+    };
+
+    use super::*;
+    use crate::actions::to_robot_frame;
+
+    #[test]
+    fn oracle_progress_takes_the_clear_candidate_that_ends_nearest_the_goal() {
+        let world = World::new(
+            generate(SceneFamily::Apartment, 3).unwrap(),
+            WorldConfig::default(),
+        )
+        .unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let e = world
+            .sample_episode(&EpisodeConfig::default(), &mut rng)
+            .unwrap();
+        let radius = world.robot().radius;
+        let plan = HybridAStar::new(ExpertConfig::default())
+            .unwrap()
+            .plan(&world, e.start, e.goal)
+            .unwrap();
+        // The expert's next 8 strides of 5 control steps.
+        let ahead: Vec<[f32; 2]> = (1..=8)
+            .map(|k| to_robot_frame(e.start, plan.poses[(5 * k).min(plan.poses.len() - 1)]))
+            .collect();
+        let stay = vec![[0.0f32, 0.0]; 8];
+        // Straight into the nearest obstacle, 2 m.
+        let p = e.start.position();
+        let toward = -world.distance_field().gradient(p).normalize();
+        let wall = Pose2::new(p.x + 2.0 * toward.x, p.y + 2.0 * toward.y, 0.0);
+        let into_wall = vec![to_robot_frame(e.start, wall); 8];
+        let choose =
+            |c: &[Vec<[f32; 2]>]| oracle_progress_choice(c, &world, e.start, e.goal, radius);
+        assert_eq!(choose(&[stay.clone(), ahead.clone()]), 1);
+        assert_eq!(choose(&[ahead.clone(), stay.clone()]), 0);
+        // Clear beats nearer: the wall is not the way either, but it is excluded first.
+        assert_eq!(choose(&[into_wall.clone(), stay.clone()]), 1);
+        assert_eq!(choose(&[into_wall, ahead]), 1);
+    }
 }

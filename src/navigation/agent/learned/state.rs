@@ -119,6 +119,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         let selection = match self.config.selection {
             Selection::Evaluator => "",
             Selection::Random => "_random_selection",
+            Selection::OracleProgress => "_oracle_progress_selection",
         };
         format!("{base}{selection}{}", L::SUFFIX)
     }
