@@ -89,6 +89,11 @@ struct Args {
     /// Train the evaluator only (encoder and generator frozen).
     #[arg(long)]
     evaluator_only: bool,
+    /// Not in the paper: weight of a goal-progress term in the evaluator's target, per metre
+    /// of geodesic distance to the goal that a candidate gains (0, the default: the paper's
+    /// clearance and smoothness target alone).
+    #[arg(long)]
+    evaluator_progress_weight: Option<f32>,
     /// Weight of the auxiliary relative goal pose target (adds the head to the policy,
     /// also to an `--init` policy that has none).
     #[arg(long)]
@@ -153,6 +158,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(k) = args.turn_repeats {
         config.samples.turn_repeats = k;
+    }
+    if let Some(w) = args.evaluator_progress_weight {
+        config.evaluator_progress_weight = w;
     }
     if let Some(k) = args.shards {
         config.shards = k;
@@ -246,6 +254,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             || args.final_goal_prob.is_some()
             || args.max_goal_strides.is_some()
             || args.turn_repeats.is_some()
+            || args.evaluator_progress_weight.is_some()
             || args.shards.is_some()
             || args.temporal_distance_label
             || args.init.is_some()
@@ -255,7 +264,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
                  --init, --method, --heading, --goal-pose-weight, --final-goal-prob, --max-goal-strides, \
-                 --turn-repeats, --shards and --temporal-distance-label are ignored"
+                 --turn-repeats, --evaluator-progress-weight, --shards and --temporal-distance-label are ignored"
             );
         }
         let mut t = Stage1Trainer::resume(&path, &train, val.as_ref(), &device)?;

@@ -57,6 +57,14 @@ pub struct Stage1Config {
     pub train_candidates: usize,
     /// Constants of the evaluator's target score.
     pub target: TargetConfig,
+    /// Weight of a goal-progress term in the evaluator's target, per metre (**not in the
+    /// paper**): the decrease of the geodesic distance to the sample's goal position from
+    /// the robot to the candidate's last waypoint, added to the paper's `s̃(τ)` (Eqs. 5–7
+    /// score clearance and smoothness only; the paper's Fig. 1 says the evaluator selects
+    /// "safe, goal-directed behaviors"). Goals of another scene get none. The geodesic
+    /// distances are the simulator's (privileged at training time only; the evaluator
+    /// sees `C_t`, which holds the goal image). Default 0: the paper's target.
+    pub evaluator_progress_weight: f32,
     /// Target scores are clamped below at this value, so that a few absurd early
     /// proposals do not dominate the regression (ranking among trajectories worse than
     /// this does not matter for selection).
@@ -125,6 +133,7 @@ impl Stage1Config {
             goal_pose_weight: 0.0,
             train_candidates: 8,
             target: TargetConfig::default(),
+            evaluator_progress_weight: 0.0,
             target_floor: -20.0,
             samples: SampleConfig::default(),
             checkpoint_every: 500,
@@ -246,6 +255,9 @@ impl Stage1Config {
         }
         if !self.target_floor.is_finite() {
             return Err(Error::config("target_floor", "must be finite"));
+        }
+        if !(self.evaluator_progress_weight.is_finite() && self.evaluator_progress_weight >= 0.0) {
+            return Err(Error::config("evaluator_progress_weight", "must be >= 0"));
         }
         Ok(())
     }

@@ -8,11 +8,12 @@ use rand_chacha::ChaCha8Rng;
 use roamflow_baselines::{AnyGenerator, Generator};
 use roamflow_evaluator::{navdp_labels, rotate_about_start, target_scores};
 use roamflow_meanflow::Objective;
-use roamflow_world::DistanceField;
+use roamflow_world::{DistanceField, Vec2, World};
 
 use super::shards::{BatchShare, EncoderTurn, share};
+use crate::actions::to_world_frame;
 use crate::dataset::Dataset;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::policy::{GeneratorMethod, NavDpConfig, RoamFlowPolicy, to_vec};
 use crate::stage1::config::Stage1Config;
 use crate::stage1::metrics::RobotFrameClearance;
@@ -48,6 +49,8 @@ pub(super) struct Losses {
 pub(super) struct BatchRef<'b> {
     pub(super) dataset: &'b Dataset,
     pub(super) fields: &'b [DistanceField],
+    /// The dataset's scenes, for the evaluator's goal-progress term.
+    pub(super) worlds: &'b [World],
     pub(super) samples: &'b [Sample],
     pub(super) images: &'b BatchImages,
 }
@@ -74,6 +77,7 @@ impl LossContext<'_> {
         let BatchRef {
             dataset,
             fields,
+            worlds,
             samples,
             images,
         } = batch;
@@ -194,10 +198,19 @@ impl LossContext<'_> {
                         pose: s.pose,
                     };
                     let chunk = &metres[k * n * t * 2..(k + 1) * n * t * 2];
+                    let progress = goal_progress(
+                        self.config.evaluator_progress_weight,
+                        dataset,
+                        worlds,
+                        s,
+                        chunk,
+                        t,
+                    )?;
                     targets.extend(
                         target_scores(chunk, t, &clearance, &self.config.target)?
                             .into_iter()
-                            .map(|v| v.max(self.config.target_floor)),
+                            .zip(progress)
+                            .map(|(v, p)| (v + p).max(self.config.target_floor)),
                     );
                 }
                 let target_mean =
@@ -285,4 +298,134 @@ fn navdp_critic_targets(
     }
     let mean = labels.iter().map(|&v| v as f64).sum::<f64>() / labels.len().max(1) as f64;
     Ok((trajectories, labels, mean))
+}
+
+/// The evaluator's goal-progress term for the `n` candidates of one sample (`metres`: their
+/// waypoints, `t` per candidate, in the sample's robot frame): `weight` times the decrease
+/// of the geodesic distance to the goal's position from the robot to each candidate's last
+/// waypoint ([`Stage1Config::evaluator_progress_weight`], not in the paper). Zeros where the
+/// weight is 0, the goal is in another scene, or a point is off the navigable area (a
+/// candidate ending in an obstacle's margin is the barrier's to score).
+///
+/// [`Stage1Config::evaluator_progress_weight`]: crate::stage1::Stage1Config::evaluator_progress_weight
+pub(super) fn goal_progress(
+    weight: f32,
+    dataset: &Dataset,
+    worlds: &[World],
+    sample: &Sample,
+    metres: &[f32],
+    t: usize,
+) -> Result<Vec<f32>> {
+    let n = metres.len() / (t * 2);
+    let scene = dataset.trajectories[sample.index.trajectory].scene;
+    let goal_trajectory = &dataset.trajectories[sample.goal_trajectory];
+    if weight == 0.0 || goal_trajectory.scene != scene {
+        return Ok(vec![0.0; n]);
+    }
+    let world = worlds.get(scene).ok_or_else(|| Error::Input {
+        what: "evaluator progress",
+        reason: format!("no world for scene {scene} ({} given)", worlds.len()),
+    })?;
+    let goal = goal_trajectory.poses[sample.goal_frame].position();
+    let Some(before) = world.geodesic_distance(sample.pose.position(), goal) else {
+        return Ok(vec![0.0; n]);
+    };
+    Ok(metres
+        .chunks(t * 2)
+        .map(|c| {
+            let end = to_world_frame(sample.pose, [c[2 * t - 2], c[2 * t - 1]]);
+            world
+                .geodesic_distance(Vec2::new(end[0], end[1]), goal)
+                .map_or(0.0, |after| weight * (before - after))
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use roamflow_world::{CameraConfig, Split};
+
+    use super::*;
+    use crate::dataset::{CollectConfig, collect};
+    use crate::progress::Silent;
+    use crate::stage1::samples::{GoalKind, SampleIndex};
+    use crate::stage1::trainer::scene_worlds;
+
+    fn sample(
+        trajectory: usize,
+        frame: usize,
+        goal_trajectory: usize,
+        goal_frame: usize,
+        data: &Dataset,
+    ) -> Sample {
+        Sample {
+            index: SampleIndex { trajectory, frame },
+            goal_trajectory,
+            goal_frame,
+            kind: GoalKind::Ahead,
+            pose: data.trajectories[trajectory].poses[frame],
+            waypoints: Vec::new(),
+            normalized: Vec::new(),
+            distance: 0.0,
+            strides_ahead: None,
+            goal_pose: None,
+        }
+    }
+
+    #[test]
+    fn goal_progress_scores_the_way_to_the_goal_and_nothing_for_another_scene() {
+        let dir = std::env::temp_dir().join(format!("roamflow-progress-{}", std::process::id()));
+        let config = CollectConfig {
+            split: Split::Train,
+            episodes: 4,
+            episodes_per_scene: 2,
+            seed: 11,
+            camera: CameraConfig {
+                width: 16,
+                height: 16,
+                ..CameraConfig::default()
+            },
+            ..CollectConfig::default()
+        };
+        collect(&config, &dir, &Silent).unwrap();
+        let data = Dataset::load(&dir).unwrap();
+        let worlds = scene_worlds(&data).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        let t = 8;
+        // The robot's own path 8 strides of 5 steps on, toward the trajectory's final frame.
+        let traj = &data.trajectories[0];
+        let last = traj.poses.len() - 1;
+        let s = sample(0, 0, 0, last, &data);
+        let ahead: Vec<f32> = (1..=t)
+            .flat_map(|k| crate::actions::to_robot_frame(s.pose, traj.poses[(5 * k).min(last)]))
+            .collect();
+        let stay = vec![0.0f32; 2 * t];
+        let both: Vec<f32> = ahead.iter().chain(&stay).copied().collect();
+        let p1 = goal_progress(1.0, &data, &worlds, &s, &both, t).unwrap();
+        assert_eq!(p1.len(), 2);
+        assert!(p1[0] > 0.3, "the expert's path gains on its goal: {p1:?}");
+        assert!(p1[1].abs() < 1e-3, "standing still gains nothing: {p1:?}");
+        let p2 = goal_progress(2.0, &data, &worlds, &s, &both, t).unwrap();
+        assert!((p2[0] - 2.0 * p1[0]).abs() < 1e-4);
+        assert_eq!(
+            goal_progress(0.0, &data, &worlds, &s, &both, t).unwrap(),
+            vec![0.0; 2]
+        );
+        // A goal of another scene scores nothing.
+        let other = (0..data.trajectories.len())
+            .find(|&k| data.trajectories[k].scene != traj.scene)
+            .expect("two scenes");
+        let s = sample(0, 0, other, 0, &data);
+        assert_eq!(
+            goal_progress(1.0, &data, &worlds, &s, &both, t).unwrap(),
+            vec![0.0; 2]
+        );
+        // A world missing for the sample's scene is an error, not a panic.
+        let scene = worlds.len() - 1;
+        let k = (0..data.trajectories.len())
+            .find(|&k| data.trajectories[k].scene == scene)
+            .unwrap();
+        let s = sample(k, 0, k, 1, &data);
+        assert!(goal_progress(1.0, &data, &worlds[..scene], &s, &both, t).is_err());
+    }
 }

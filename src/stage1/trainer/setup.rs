@@ -30,6 +30,7 @@ pub struct Stage1Trainer<'a> {
     pub(super) val: Option<&'a Dataset>,
     pub(super) train_fields: Vec<DistanceField>,
     pub(super) val_fields: Vec<DistanceField>,
+    pub(super) val_worlds: Vec<World>,
     pub(super) train_worlds: Vec<World>,
     pub(super) indices: Vec<SampleIndex>,
     pub(super) val_set: Vec<Sample>,
@@ -228,9 +229,13 @@ impl<'a> Stage1Trainer<'a> {
         }
         let train_fields = distance_fields(train)?;
         let train_worlds = scene_worlds(train)?;
-        let (val_fields, val_set) = match val {
-            Some(v) => (distance_fields(v)?, validation_samples(v, &config)?),
-            None => (Vec::new(), Vec::new()),
+        let (val_fields, val_worlds, val_set) = match val {
+            Some(v) => (
+                distance_fields(v)?,
+                scene_worlds(v)?,
+                validation_samples(v, &config)?,
+            ),
+            None => (Vec::new(), Vec::new(), Vec::new()),
         };
         let shard_pools = if config.shards > 1 {
             super::shards::shard_pools(config.shards)?
@@ -247,6 +252,7 @@ impl<'a> Stage1Trainer<'a> {
             val,
             train_fields,
             val_fields,
+            val_worlds,
             train_worlds,
             indices,
             val_set,

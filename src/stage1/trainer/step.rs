@@ -143,6 +143,7 @@ impl<'a> Stage1Trainer<'a> {
         let batch = BatchRef {
             dataset: self.train,
             fields: &self.train_fields,
+            worlds: &self.train_worlds,
             samples,
             images,
         };
@@ -266,6 +267,7 @@ impl<'a> Stage1Trainer<'a> {
             let batch = BatchRef {
                 dataset: val,
                 fields: &self.val_fields,
+                worlds: &self.val_worlds,
                 samples: chunk,
                 images: &images,
             };
