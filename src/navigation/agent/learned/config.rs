@@ -26,11 +26,18 @@ pub enum Selection {
     /// could give if the evaluator knew the way to the goal; needs the truth
     /// (`roamflow-oracle` or `roamflow-shadow`).
     OracleProgress,
+    /// Not in the paper: of the better half of the candidates by the evaluator's score, the
+    /// one passing nearest where the policy's own heads put the target image (the goal pose
+    /// head's bearing, the distance head's strides times the waypoint spacing). Needs a
+    /// policy with the goal pose head (`train_il --goal-pose-weight`); one more encoder
+    /// pass per decision.
+    GoalPose,
 }
 
 impl Selection {
     /// The names [`FromStr`](std::str::FromStr) takes.
-    pub const NAMES: &'static [&'static str] = &["evaluator", "random", "oracle-progress"];
+    pub const NAMES: &'static [&'static str] =
+        &["evaluator", "random", "oracle-progress", "goal-pose"];
 }
 
 impl std::str::FromStr for Selection {
@@ -41,10 +48,12 @@ impl std::str::FromStr for Selection {
             "evaluator" => Ok(Self::Evaluator),
             "random" => Ok(Self::Random),
             "oracle-progress" => Ok(Self::OracleProgress),
+            "goal-pose" => Ok(Self::GoalPose),
             other => Err(Error::config(
                 "selection",
                 format!(
-                    "unknown selection `{other}`: expected evaluator, random or oracle-progress"
+                    "unknown selection `{other}`: expected evaluator, random, oracle-progress \
+                     or goal-pose"
                 ),
             )),
         }

@@ -139,6 +139,16 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     task.robot.radius,
                 )
             }
+            Selection::GoalPose => {
+                let pose = policy.goal_poses(&[observation], &[image])?[0];
+                let spacing = policy.policy().config.actions.spacing_m;
+                goal_pose_choice(
+                    &action.candidates,
+                    &action.scores,
+                    pose,
+                    action.distance * spacing,
+                )
+            }
         };
         let plan = Plan {
             waypoints: action.candidates[chosen].clone(),
@@ -151,6 +161,37 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         });
         Ok(Decision::Follow(plan))
     }
+}
+
+/// [`Selection::GoalPose`]: of the better half of `candidates` by `scores`, the one whose
+/// waypoints pass nearest the target's estimated position, `distance_m` along the bearing
+/// of the goal pose head's `pose` (`[x / R, y / R, cos, sin]`, robot frame); the evaluator's
+/// best where the head gives no bearing. Ties go to the higher score.
+fn goal_pose_choice(
+    candidates: &[Vec<[f32; 2]>],
+    scores: &[f32],
+    pose: [f32; 4],
+    distance_m: f32,
+) -> usize {
+    let mut order: Vec<usize> = (0..candidates.len()).collect();
+    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
+    let norm = pose[0].hypot(pose[1]);
+    if !(norm > 1e-6 && distance_m.is_finite()) {
+        return order.first().copied().unwrap_or(0);
+    }
+    let target = [pose[0] / norm * distance_m, pose[1] / norm * distance_m];
+    let miss = |c: &[[f32; 2]]| {
+        c.iter()
+            .map(|w| (w[0] - target[0]).hypot(w[1] - target[1]))
+            .fold(f32::INFINITY, f32::min)
+    };
+    let better_half = &order[..candidates.len().div_ceil(2)];
+    // `min_by` keeps the first of equals, and `better_half` runs best score first.
+    better_half
+        .iter()
+        .copied()
+        .min_by(|&a, &b| miss(&candidates[a]).total_cmp(&miss(&candidates[b])))
+        .unwrap_or(0)
 }
 
 /// Spacing of the clearance samples along a candidate's polyline, metres.
@@ -219,6 +260,35 @@ mod tests {
 
     use super::*;
     use crate::actions::to_robot_frame;
+
+    #[test]
+    fn goal_pose_selection_keeps_the_better_half_and_heads_for_the_estimated_target() {
+        let line = |dx: f32, dy: f32| (1..=4).map(|k| [dx * k as f32, dy * k as f32]).collect();
+        // Left, right, straight and straight on: the target 1 m to the left.
+        let candidates: Vec<Vec<[f32; 2]>> = vec![
+            line(0.0, 0.25),
+            line(0.0, -0.25),
+            line(0.25, 0.0),
+            line(0.2, 0.0),
+        ];
+        let left = [0.0, 0.2, 1.0, 0.0];
+        assert_eq!(
+            goal_pose_choice(&candidates, &[3.0, 0.0, 1.0, 2.0], left, 1.0),
+            0
+        );
+        // The left plan scored worst: it is outside the better half (the two straight
+        // plans), of which the shorter passes nearer.
+        assert_eq!(
+            goal_pose_choice(&candidates, &[-5.0, 1.0, 3.0, 2.0], left, 1.0),
+            3
+        );
+        // No bearing: the evaluator's best.
+        let none = [0.0, 0.0, 1.0, 0.0];
+        assert_eq!(
+            goal_pose_choice(&candidates, &[0.0, 1.0, 2.0, 3.0], none, 1.0),
+            3
+        );
+    }
 
     #[test]
     fn oracle_progress_takes_the_clear_candidate_that_ends_nearest_the_goal() {

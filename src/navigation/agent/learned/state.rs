@@ -120,6 +120,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
             Selection::Evaluator => "",
             Selection::Random => "_random_selection",
             Selection::OracleProgress => "_oracle_progress_selection",
+            Selection::GoalPose => "_goal_pose_selection",
         };
         format!("{base}{selection}{}", L::SUFFIX)
     }
