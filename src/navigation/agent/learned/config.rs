@@ -26,11 +26,11 @@ pub enum Selection {
     /// could give if the evaluator knew the way to the goal; needs the truth
     /// (`roamflow-oracle` or `roamflow-shadow`).
     OracleProgress,
-    /// Not in the paper: of the better half of the candidates by the evaluator's score, the
-    /// one passing nearest where the policy's own heads put the target image (the goal pose
-    /// head's bearing, the distance head's strides times the waypoint spacing). Needs a
-    /// policy with the goal pose head (`train_il --goal-pose-weight`); one more encoder
-    /// pass per decision.
+    /// Not in the paper: the evaluator's score minus
+    /// [`LearnedConfig::goal_pose_miss_weight`] times how far the candidate passes from where
+    /// the policy's own heads put the target image (the goal pose head's bearing, the
+    /// distance head's strides times the waypoint spacing). Needs a policy with the goal
+    /// pose head (`train_il --goal-pose-weight`); one more encoder pass per decision.
     GoalPose,
 }
 
@@ -88,6 +88,10 @@ pub struct LearnedConfig {
     pub tracker: TrackerConfig,
     /// When to Stop (the paper's rule by default).
     pub stop: StopConfig,
+    /// With [`Selection::GoalPose`]: score points per metre by which a candidate passes
+    /// from the estimated target. Default 2: half a metre costs as much as a quarter of one
+    /// waypoint touching an obstacle in the evaluator's target.
+    pub goal_pose_miss_weight: f32,
     /// Seed of the sampling noise (with the episode index).
     pub seed: u64,
 }
@@ -104,6 +108,7 @@ impl Default for LearnedConfig {
             navigator: NavigatorConfig::default(),
             tracker: TrackerConfig::default(),
             stop: StopConfig::default(),
+            goal_pose_miss_weight: 2.0,
             seed: 0,
         }
     }
@@ -122,6 +127,12 @@ impl LearnedConfig {
             return Err(Error::config(
                 "agent.turn_radius_m",
                 format!("must be non-negative, got {}", self.turn_radius_m),
+            ));
+        }
+        if !(self.goal_pose_miss_weight.is_finite() && self.goal_pose_miss_weight >= 0.0) {
+            return Err(Error::config(
+                "agent.goal_pose_miss_weight",
+                format!("must be non-negative, got {}", self.goal_pose_miss_weight),
             ));
         }
         self.navigator.validate().map_err(topo)?;

@@ -147,6 +147,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     &action.scores,
                     pose,
                     action.distance * spacing,
+                    c.goal_pose_miss_weight,
                 )
             }
         };
@@ -163,35 +164,35 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
     }
 }
 
-/// [`Selection::GoalPose`]: of the better half of `candidates` by `scores`, the one whose
-/// waypoints pass nearest the target's estimated position, `distance_m` along the bearing
-/// of the goal pose head's `pose` (`[x / R, y / R, cos, sin]`, robot frame); the evaluator's
-/// best where the head gives no bearing. Ties go to the higher score.
+/// [`Selection::GoalPose`]: the candidate of the best `score - weight * miss`, where `miss`
+/// is how near its waypoints pass the target's estimated position, `distance_m` along the
+/// bearing of the goal pose head's `pose` (`[x / R, y / R, cos, sin]`, robot frame); the
+/// evaluator's best where the head gives no bearing. Ties go to the first.
 fn goal_pose_choice(
     candidates: &[Vec<[f32; 2]>],
     scores: &[f32],
     pose: [f32; 4],
     distance_m: f32,
+    weight: f32,
 ) -> usize {
-    let mut order: Vec<usize> = (0..candidates.len()).collect();
-    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
     let norm = pose[0].hypot(pose[1]);
-    if !(norm > 1e-6 && distance_m.is_finite()) {
-        return order.first().copied().unwrap_or(0);
-    }
-    let target = [pose[0] / norm * distance_m, pose[1] / norm * distance_m];
-    let miss = |c: &[[f32; 2]]| {
-        c.iter()
-            .map(|w| (w[0] - target[0]).hypot(w[1] - target[1]))
-            .fold(f32::INFINITY, f32::min)
+    let target = (norm > 1e-6 && distance_m.is_finite())
+        .then(|| [pose[0] / norm * distance_m, pose[1] / norm * distance_m]);
+    let miss = |c: &[[f32; 2]]| match target {
+        Some(t) => c
+            .iter()
+            .map(|w| (w[0] - t[0]).hypot(w[1] - t[1]))
+            .fold(f32::INFINITY, f32::min),
+        None => 0.0,
     };
-    let better_half = &order[..candidates.len().div_ceil(2)];
-    // `min_by` keeps the first of equals, and `better_half` runs best score first.
-    better_half
-        .iter()
-        .copied()
-        .min_by(|&a, &b| miss(&candidates[a]).total_cmp(&miss(&candidates[b])))
-        .unwrap_or(0)
+    let mut best = (0, f32::NEG_INFINITY);
+    for (k, (c, &score)) in candidates.iter().zip(scores).enumerate() {
+        let value = score - weight * miss(c);
+        if value > best.1 {
+            best = (k, value);
+        }
+    }
+    best.0
 }
 
 /// Spacing of the clearance samples along a candidate's polyline, metres.
@@ -262,31 +263,30 @@ mod tests {
     use crate::actions::to_robot_frame;
 
     #[test]
-    fn goal_pose_selection_keeps_the_better_half_and_heads_for_the_estimated_target() {
+    fn goal_pose_selection_trades_the_score_against_the_miss() {
         let line = |dx: f32, dy: f32| (1..=4).map(|k| [dx * k as f32, dy * k as f32]).collect();
-        // Left, right, straight and straight on: the target 1 m to the left.
-        let candidates: Vec<Vec<[f32; 2]>> = vec![
-            line(0.0, 0.25),
-            line(0.0, -0.25),
-            line(0.25, 0.0),
-            line(0.2, 0.0),
-        ];
+        // Left, right and straight: the target 1 m to the left.
+        let candidates: Vec<Vec<[f32; 2]>> =
+            vec![line(0.0, 0.25), line(0.0, -0.25), line(0.25, 0.0)];
         let left = [0.0, 0.2, 1.0, 0.0];
+        // Misses 0, 2 and 1.03 m: at weight 2 the left plan wins by up to 2 points.
         assert_eq!(
-            goal_pose_choice(&candidates, &[3.0, 0.0, 1.0, 2.0], left, 1.0),
+            goal_pose_choice(&candidates, &[0.0, 1.0, 1.5], left, 1.0, 2.0),
             0
         );
-        // The left plan scored worst: it is outside the better half (the two straight
-        // plans), of which the shorter passes nearer.
         assert_eq!(
-            goal_pose_choice(&candidates, &[-5.0, 1.0, 3.0, 2.0], left, 1.0),
-            3
+            goal_pose_choice(&candidates, &[-3.0, 1.0, 1.5], left, 1.0, 2.0),
+            2
         );
-        // No bearing: the evaluator's best.
+        // Weight 0, or no bearing: the evaluator's best.
+        assert_eq!(
+            goal_pose_choice(&candidates, &[0.0, 1.0, 1.5], left, 1.0, 0.0),
+            2
+        );
         let none = [0.0, 0.0, 1.0, 0.0];
         assert_eq!(
-            goal_pose_choice(&candidates, &[0.0, 1.0, 2.0, 3.0], none, 1.0),
-            3
+            goal_pose_choice(&candidates, &[0.0, 1.0, 1.5], none, 1.0, 2.0),
+            2
         );
     }
 
