@@ -72,7 +72,7 @@ struct Args {
     #[arg(long)]
     turn_radius_m: Option<f32>,
     /// How a candidate is chosen (the paper's evaluator, or random: its ablation; or
-    /// `oracle-progress`, a privileged diagnostic for `roamflow-oracle` and `roamflow-shadow`:
+    /// `oracle-progress`, a privileged diagnostic for `roamflow`, `roamflow-oracle` and `roamflow-shadow`:
     /// the clear candidate that ends nearest the goal by geodesic distance; or `goal-pose`,
     /// not in the paper: the evaluator's score less `agent.goal_pose_miss_weight` points per
     /// metre the candidate passes from the target the goal pose and distance heads estimate).

@@ -1079,3 +1079,46 @@ fn a_shadowing_agent_drives_as_the_expert_and_scores_the_learners_plans_on_its_p
     );
     assert!(plans.best_ade_m_mean <= plans.ade_m_mean);
 }
+
+#[test]
+fn oracle_progress_selection_runs_only_where_the_truth_is_handed_on() {
+    use roamflow::navigation::Selection;
+    use roamflow::navigation::agent::learned::TruthForSelection;
+    let (bench, scenes) = bench(1, GraphKind::Route);
+    let policy = tiny_policy();
+    let inference = policy.for_inference().unwrap();
+    // Never Stop, so that the untrained policy decides (and selects) at all.
+    let never = StopConfig {
+        stop_distance: -1e9,
+        ..StopConfig::paper()
+    };
+    let config = LearnedConfig {
+        selection: Selection::OracleProgress,
+        ..two_candidates(never)
+    };
+    // The paper's agent alone gets no truth: a clear error, not a panic.
+    let mut blind = LearnedAgent::new(&inference, config.clone()).unwrap();
+    let err = bench
+        .run_scenes(
+            &scenes,
+            &mut [&mut blind as &mut dyn PrivilegedAgent],
+            None,
+            |_, _| {},
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("needs the truth"), "{err}");
+    // Handed the truth for the selection, it runs and says so in its label; with oracle
+    // localization too, the label says both.
+    let mut head = TruthForSelection(LearnedAgent::new(&inference, config.clone()).unwrap());
+    let mut oracle = LearnedAgent::oracle(&inference, config).unwrap();
+    let all = bench
+        .run_scenes(&scenes, &mut [&mut head, &mut oracle], None, |_, _| {})
+        .unwrap();
+    assert_eq!(all[0][0].method, "roamflow_il_oracle_progress_selection");
+    assert_eq!(
+        all[1][0].method,
+        "roamflow_il_oracle_progress_selection_oracle_localization"
+    );
+    assert!(all.iter().all(|r| r[0].steps > 0 && r[0].localizations > 0));
+}

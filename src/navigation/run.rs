@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use super::agent::learned::TruthForSelection;
 use super::agent::{
     ExpertAgent, LearnedAgent, LearnedConfig, PrivilegedAgent, Propose, Selection, ShadowAgent,
     StraightAgent,
@@ -254,18 +255,20 @@ pub fn evaluate_with(
             }
         }
     }
-    // The privileged selection reads the truth, which only these two methods hand on.
+    // The privileged selection reads the truth, which only these methods hand on.
     if config.agent.selection == Selection::OracleProgress
-        && let Some(other) = config
-            .methods
-            .iter()
-            .find(|m| !matches!(m, Method::RoamflowOracle | Method::RoamflowShadow))
+        && let Some(other) = config.methods.iter().find(|m| {
+            !matches!(
+                m,
+                Method::Roamflow | Method::RoamflowOracle | Method::RoamflowShadow
+            )
+        })
     {
         return Err(Error::config(
             "selection",
             format!(
                 "oracle-progress selection needs the truth, which method {} does not get: \
-                 run it with roamflow-oracle or roamflow-shadow",
+                 run it with roamflow, roamflow-oracle or roamflow-shadow",
                 other.name()
             ),
         ));
@@ -297,12 +300,17 @@ pub fn evaluate_with(
                     inference.as_ref().expect("loaded above"),
                     config.agent.clone(),
                 )?;
-                Box::new(match proposer {
+                let agent = match proposer {
                     Some(p) => agent
                         .with_proposer((p.make)(policy.as_ref().expect("loaded above"))?)
                         .with_label(format!("{learned_label}{}", p.label_suffix)),
                     None => agent.with_label(learned_label.clone()),
-                })
+                };
+                if config.agent.selection == Selection::OracleProgress {
+                    Box::new(TruthForSelection(agent))
+                } else {
+                    Box::new(agent)
+                }
             }
             Method::RoamflowOracle => Box::new(
                 LearnedAgent::oracle(

@@ -24,7 +24,8 @@ pub enum Selection {
     /// goal by geodesic distance among those whose path keeps the robot's radius clear of
     /// obstacles, by the simulator's distance field and the true pose. What selection
     /// could give if the evaluator knew the way to the goal; needs the truth
-    /// (`roamflow-oracle` or `roamflow-shadow`).
+    /// (`roamflow`, which then localizes by its head as ever, `roamflow-oracle` or
+    /// `roamflow-shadow`).
     OracleProgress,
     /// Not in the paper: the evaluator's score minus
     /// [`LearnedConfig::goal_pose_miss_weight`] times how far the candidate passes from where

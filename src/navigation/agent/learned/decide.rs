@@ -127,8 +127,8 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                 let truth = truth.ok_or_else(|| {
                     Error::config(
                         "selection",
-                        "oracle-progress selection needs the truth: run it as roamflow-oracle \
-                         or roamflow-shadow",
+                        "oracle-progress selection needs the truth: run it as roamflow, \
+                         roamflow-oracle or roamflow-shadow",
                     )
                 })?;
                 oracle_progress_choice(

@@ -25,4 +25,4 @@ pub use config::{LearnedConfig, Selection};
 pub(crate) use distance::{PoseDistance, topo};
 pub use localize::{HeadLocalization, OracleLocalization};
 pub use propose::{ProposalRequest, Propose};
-pub use state::LearnedAgent;
+pub use state::{LearnedAgent, TruthForSelection};

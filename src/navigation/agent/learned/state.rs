@@ -191,3 +191,31 @@ impl PrivilegedAgent for LearnedAgent<'_, OracleLocalization> {
         self.take_log()
     }
 }
+
+/// The paper's agent (localization by the distance head) handed the truth for
+/// [`Selection::OracleProgress`] only, a diagnostic: `navigate --methods roamflow
+/// --selection oracle-progress`. The head's localization and everything else ignore it.
+pub struct TruthForSelection<'p>(pub LearnedAgent<'p, HeadLocalization>);
+
+impl PrivilegedAgent for TruthForSelection<'_> {
+    fn label(&self) -> String {
+        self.0.label_of()
+    }
+
+    fn begin_episode(&mut self, task: &Task<'_>, _truth: &Truth<'_>) -> Result<()> {
+        self.0.begin_with(task)
+    }
+
+    fn control(
+        &mut self,
+        task: &Task<'_>,
+        sensors: &Sensors<'_>,
+        truth: &Truth<'_>,
+    ) -> Result<Command> {
+        self.0.step_with(task, sensors, Some(truth))
+    }
+
+    fn end_episode(&mut self) -> AgentLog {
+        self.0.take_log()
+    }
+}
