@@ -54,7 +54,15 @@ pub(super) fn require_autodiff(device: &Device) -> Result<()> {
 /// evenly spread over `val`, their goals drawn from the run's validation stream (the same
 /// samples for every run with the same seed and sampling settings).
 pub fn validation_samples(val: &Dataset, config: &Stage1Config) -> Result<Vec<Sample>> {
-    let worlds = scene_worlds(val)?;
+    validation_samples_in(val, &scene_worlds(val)?, config)
+}
+
+/// [`validation_samples`] with the worlds of `val`'s scenes already built.
+pub(super) fn validation_samples_in(
+    val: &Dataset,
+    worlds: &[World],
+    config: &Stage1Config,
+) -> Result<Vec<Sample>> {
     let all = sample_indices(val);
     let n = config.val_samples.min(all.len());
     let mut rng = stream(config.seed, VAL_STREAM);
@@ -65,7 +73,7 @@ pub fn validation_samples(val: &Dataset, config: &Stage1Config) -> Result<Vec<Sa
                 val,
                 &config.policy.actions,
                 &config.samples,
-                worlds.as_slice(),
+                worlds,
                 index,
                 &mut rng,
             )

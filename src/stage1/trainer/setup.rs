@@ -13,7 +13,7 @@ use roamflow_baselines::AnyGenerator;
 use roamflow_world::{DistanceField, World};
 
 use super::data::{
-    EPOCH_STREAM, distance_fields, require_autodiff, scene_worlds, stream, validation_samples,
+    EPOCH_STREAM, distance_fields, require_autodiff, scene_worlds, stream, validation_samples_in,
 };
 use super::records::{History, TrainingState};
 use crate::checkpoint;
@@ -230,11 +230,11 @@ impl<'a> Stage1Trainer<'a> {
         let train_fields = distance_fields(train)?;
         let train_worlds = scene_worlds(train)?;
         let (val_fields, val_worlds, val_set) = match val {
-            Some(v) => (
-                distance_fields(v)?,
-                scene_worlds(v)?,
-                validation_samples(v, &config)?,
-            ),
+            Some(v) => {
+                let worlds = scene_worlds(v)?;
+                let samples = validation_samples_in(v, &worlds, &config)?;
+                (distance_fields(v)?, worlds, samples)
+            }
             None => (Vec::new(), Vec::new(), Vec::new()),
         };
         let shard_pools = if config.shards > 1 {

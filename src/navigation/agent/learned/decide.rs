@@ -14,6 +14,7 @@ use crate::error::{Error, Result};
 use crate::navigation::agent::stop::{LOOK_AROUND_EVERY_STEPS, StopRule};
 use crate::navigation::agent::{Snapshot, Task, Truth};
 use crate::policy::Observation;
+use crate::stage1::metrics::{RobotFrameClearance, path_clearance};
 
 #[allow(private_bounds)]
 impl<'p, L: Localize> LearnedAgent<'p, L> {
@@ -209,29 +210,15 @@ fn oracle_progress_choice(
     goal: Pose2,
     radius: f32,
 ) -> usize {
-    let field = world.distance_field();
-    let goal = goal.position();
-    let clearance = |p: [f32; 2]| {
-        let w = to_world_frame(pose, p);
-        field.distance(Vec2::new(w[0], w[1]))
+    let clearance = RobotFrameClearance {
+        field: world.distance_field(),
+        pose,
     };
-    // (clear, minus the geodesic distance or minus the clearance shortfall): larger is better.
+    let goal = goal.position();
+    // (clear, minus the geodesic distance or the least clearance): larger is better.
     let score = |waypoints: &[[f32; 2]]| -> (bool, f32) {
-        let mut least = clearance([0.0, 0.0]);
-        let mut a = [0.0f32, 0.0];
-        for &b in waypoints {
-            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-            let n = (len / ORACLE_CLEARANCE_STEP_M).ceil().max(1.0) as usize;
-            for k in 1..=n {
-                let s = k as f32 / n as f32;
-                least = least.min(clearance([
-                    a[0] + s * (b[0] - a[0]),
-                    a[1] + s * (b[1] - a[1]),
-                ]));
-            }
-            a = b;
-        }
-        let end = to_world_frame(pose, a);
+        let least = path_clearance(&clearance, waypoints, ORACLE_CLEARANCE_STEP_M);
+        let end = to_world_frame(pose, *waypoints.last().unwrap_or(&[0.0, 0.0]));
         match world.geodesic_distance(Vec2::new(end[0], end[1]), goal) {
             Some(d) if least >= radius => (true, -d),
             _ => (false, least),
