@@ -75,9 +75,16 @@ struct Args {
     /// `oracle-progress`, a privileged diagnostic for `roamflow`, `roamflow-oracle` and `roamflow-shadow`:
     /// the clear candidate that ends nearest the goal by geodesic distance; or `goal-pose`,
     /// not in the paper: the evaluator's score less `agent.goal_pose_miss_weight` points per
-    /// metre the candidate passes from the target the goal pose and distance heads estimate).
+    /// metre the candidate passes from the target the goal pose and distance heads estimate;
+    /// or `oracle-goal-pose`, a privileged diagnostic: `goal-pose` with the true position of
+    /// the image steered to; or `consensus`, not in the paper: the medoid of the
+    /// `--consensus-keep` best scored).
     #[arg(long, value_parser = choice::<Selection>(Selection::NAMES))]
     selection: Option<Selection>,
+    /// With `--selection consensus`: how many of the best-scored candidates the medoid is
+    /// taken among (default 4).
+    #[arg(long)]
+    consensus_keep: Option<usize>,
     /// Comma-separated methods.
     #[arg(long, value_delimiter = ',', value_parser = choice::<Method>(Method::NAMES))]
     methods: Option<Vec<Method>>,
@@ -195,6 +202,7 @@ fn settings(args: &Args) -> Result<NavigateConfig, Box<dyn std::error::Error>> {
     set!(args.candidates => a.candidates);
     set!(args.turn_radius_m => a.turn_radius_m);
     set!(args.selection => a.selection);
+    set!(args.consensus_keep => a.consensus_keep);
     if args.stop_heuristics {
         a.stop = StopConfig::heuristics();
     }

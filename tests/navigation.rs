@@ -1081,7 +1081,7 @@ fn a_shadowing_agent_drives_as_the_expert_and_scores_the_learners_plans_on_its_p
 }
 
 #[test]
-fn oracle_progress_selection_runs_only_where_the_truth_is_handed_on() {
+fn privileged_selections_run_only_where_the_truth_is_handed_on() {
     use roamflow::navigation::Selection;
     use roamflow::navigation::agent::learned::TruthForSelection;
     let (bench, scenes) = bench(1, GraphKind::Route);
@@ -1092,33 +1092,78 @@ fn oracle_progress_selection_runs_only_where_the_truth_is_handed_on() {
         stop_distance: -1e9,
         ..StopConfig::paper()
     };
-    let config = LearnedConfig {
-        selection: Selection::OracleProgress,
-        ..two_candidates(never)
+    for (selection, label) in [
+        (Selection::OracleProgress, "oracle_progress"),
+        (Selection::OracleGoalPose, "oracle_goal_pose"),
+    ] {
+        let config = LearnedConfig {
+            selection,
+            ..two_candidates(never.clone())
+        };
+        // The paper's agent alone gets no truth: a clear error, not a panic.
+        let mut blind = LearnedAgent::new(&inference, config.clone()).unwrap();
+        let err = bench
+            .run_scenes(
+                &scenes,
+                &mut [&mut blind as &mut dyn PrivilegedAgent],
+                None,
+                |_, _| {},
+            )
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("needs the truth"), "{err}");
+        // Handed the truth for the selection, it runs and says so in its label; with oracle
+        // localization too, the label says both.
+        let mut head = TruthForSelection(LearnedAgent::new(&inference, config.clone()).unwrap());
+        let mut oracle = LearnedAgent::oracle(&inference, config).unwrap();
+        let all = bench
+            .run_scenes(&scenes, &mut [&mut head, &mut oracle], None, |_, _| {})
+            .unwrap();
+        assert_eq!(all[0][0].method, format!("roamflow_il_{label}_selection"));
+        assert_eq!(
+            all[1][0].method,
+            format!("roamflow_il_{label}_selection_oracle_localization")
+        );
+        assert!(all.iter().all(|r| r[0].steps > 0 && r[0].localizations > 0));
+    }
+}
+
+#[test]
+fn consensus_selection_needs_no_truth_and_keeping_one_is_the_evaluators_choice() {
+    use roamflow::navigation::Selection;
+    let (bench, scenes) = bench(1, GraphKind::Route);
+    let policy = tiny_policy();
+    let inference = policy.for_inference().unwrap();
+    let never = StopConfig {
+        stop_distance: -1e9,
+        ..StopConfig::paper()
     };
-    // The paper's agent alone gets no truth: a clear error, not a panic.
-    let mut blind = LearnedAgent::new(&inference, config.clone()).unwrap();
-    let err = bench
-        .run_scenes(
-            &scenes,
-            &mut [&mut blind as &mut dyn PrivilegedAgent],
-            None,
-            |_, _| {},
-        )
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("needs the truth"), "{err}");
-    // Handed the truth for the selection, it runs and says so in its label; with oracle
-    // localization too, the label says both.
-    let mut head = TruthForSelection(LearnedAgent::new(&inference, config.clone()).unwrap());
-    let mut oracle = LearnedAgent::oracle(&inference, config).unwrap();
-    let all = bench
-        .run_scenes(&scenes, &mut [&mut head, &mut oracle], None, |_, _| {})
-        .unwrap();
-    assert_eq!(all[0][0].method, "roamflow_il_oracle_progress_selection");
+    let run = |selection, keep| {
+        let config = LearnedConfig {
+            selection,
+            consensus_keep: keep,
+            ..two_candidates(never.clone())
+        };
+        let mut agent = LearnedAgent::new(&inference, config).unwrap();
+        bench
+            .run_scenes(
+                &scenes,
+                &mut [&mut agent as &mut dyn PrivilegedAgent],
+                None,
+                |_, _| {},
+            )
+            .unwrap()
+            .remove(0)
+            .remove(0)
+    };
+    let consensus = run(Selection::Consensus, 2);
+    assert_eq!(consensus.method, "roamflow_il_consensus_selection");
+    assert!(consensus.steps > 0 && consensus.localizations > 0);
+    // The medoid of the single best is the evaluator's pick: the same episode, step for step.
+    let one = run(Selection::Consensus, 1);
+    let evaluator = run(Selection::Evaluator, 1);
     assert_eq!(
-        all[1][0].method,
-        "roamflow_il_oracle_progress_selection_oracle_localization"
+        (one.end, one.steps, one.path_m),
+        (evaluator.end, evaluator.steps, evaluator.path_m)
     );
-    assert!(all.iter().all(|r| r[0].steps > 0 && r[0].localizations > 0));
 }

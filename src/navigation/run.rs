@@ -256,7 +256,11 @@ pub fn evaluate_with(
         }
     }
     // The privileged selection reads the truth, which only these methods hand on.
-    if config.agent.selection == Selection::OracleProgress
+    let privileged_selection = matches!(
+        config.agent.selection,
+        Selection::OracleProgress | Selection::OracleGoalPose
+    );
+    if privileged_selection
         && let Some(other) = config.methods.iter().find(|m| {
             !matches!(
                 m,
@@ -267,8 +271,9 @@ pub fn evaluate_with(
         return Err(Error::config(
             "selection",
             format!(
-                "oracle-progress selection needs the truth, which method {} does not get: \
+                "{} selection needs the truth, which method {} does not get: \
                  run it with roamflow, roamflow-oracle or roamflow-shadow",
+                config.agent.selection.name(),
                 other.name()
             ),
         ));
@@ -306,7 +311,7 @@ pub fn evaluate_with(
                         .with_label(format!("{learned_label}{}", p.label_suffix)),
                     None => agent.with_label(learned_label.clone()),
                 };
-                if config.agent.selection == Selection::OracleProgress {
+                if privileged_selection {
                     Box::new(TruthForSelection(agent))
                 } else {
                     Box::new(agent)

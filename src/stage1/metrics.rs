@@ -18,7 +18,7 @@
 //!   guess "straight ahead").
 
 use rand::Rng;
-use roamflow_evaluator::{ClearanceField, TargetConfig, spearman, target_scores};
+use roamflow_evaluator::{ClearanceField, TargetConfig, select_consensus, spearman, target_scores};
 use roamflow_world::{DistanceField, Pose2, wrap_angle};
 use serde::{Deserialize, Serialize};
 
@@ -107,6 +107,19 @@ pub struct OfflineMetrics {
     /// Waypoints of the two figures above.
     #[serde(default)]
     pub turned_waypoints: usize,
+    /// ADE of the candidate the others agree with most (the medoid,
+    /// [`roamflow_evaluator::select_consensus`] keeping all; not in the paper), metres.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub medoid_ade_m: f64,
+    /// ADE of the medoid of the better-scored half (rounded up), metres.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub consensus_ade_m: f64,
+    /// [`OfflineMetrics::chosen_close_share`] for the medoid.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub medoid_close_share: f64,
+    /// [`OfflineMetrics::chosen_close_share`] for the medoid of the better-scored half.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub consensus_close_share: f64,
 }
 
 fn nan() -> f64 {
@@ -182,6 +195,8 @@ pub fn evaluate(
     let (mut heading, mut heading_n) = (0.0f64, 0usize);
     let (mut waypoint_heading, mut still_heading, mut waypoint_heading_n) = (0.0f64, 0.0f64, 0);
     let (mut turned_heading, mut turned_still) = (0.0f64, 0.0f64);
+    let (mut medoid_ade, mut medoid_close) = (0.0f64, 0.0f64);
+    let (mut consensus_ade, mut consensus_close) = (0.0f64, 0.0f64);
     let space = &policy.config.actions;
     for chunk in samples.chunks(batch_size.max(1)) {
         let images = batch_images(dataset, chunk, None, rng);
@@ -249,6 +264,18 @@ pub fn evaluate(
                 m.random_close_share += 1.0;
             }
             let flat: Vec<f32> = a.candidates.iter().flatten().flatten().copied().collect();
+            let horizon = s.waypoints.len();
+            let all = a.candidates.len();
+            for (keep, ade_sum, close) in [
+                (all, &mut medoid_ade, &mut medoid_close),
+                (all.div_ceil(2), &mut consensus_ade, &mut consensus_close),
+            ] {
+                let k = select_consensus(&a.scores, &flat, horizon, keep)?.index;
+                *ade_sum += errors[k];
+                if path_clearance(&clearance, &a.candidates[k], 0.05) < robot_radius {
+                    *close += 1.0;
+                }
+            }
             let targets = target_scores(&flat, s.waypoints.len(), &clearance, target)?;
             if let Ok(rho) = spearman(&a.scores, &targets)
                 && rho.is_finite()
@@ -309,6 +336,11 @@ pub fn evaluate(
     m.waypoint_heading_error_still_deg = per(still_heading, waypoint_heading_n);
     m.turned_heading_error_deg = per(turned_heading, m.turned_waypoints);
     m.turned_heading_error_still_deg = per(turned_still, m.turned_waypoints);
+    let per_sample = |v: f64| per(v, m.samples);
+    m.medoid_ade_m = per_sample(medoid_ade);
+    m.medoid_close_share = per_sample(medoid_close);
+    m.consensus_ade_m = per_sample(consensus_ade);
+    m.consensus_close_share = per_sample(consensus_close);
     m.spearman = if spearman_n > 0 {
         spearman_sum / spearman_n as f64
     } else {

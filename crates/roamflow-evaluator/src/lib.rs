@@ -3,7 +3,8 @@
 //! RoamFlow's trajectory evaluator (the paper's Section III-B, Eqs. 5–9): a target score
 //! built from clearance and smoothness, an MLP head that learns to predict it from the
 //! visual latent C_t and a candidate trajectory, and the selection of the best of N
-//! candidates (or a random one, the paper's ablation). [`navdp`] holds the labels of
+//! candidates (or a random one, the paper's ablation; or, not in the paper, the medoid of
+//! the best scored, [`select_consensus`]). [`navdp`] holds the labels of
 //! NavDP's critic, for that baseline.
 //!
 //! The crate knows nothing of the world: clearance comes in through the
@@ -43,5 +44,5 @@ pub mod target;
 pub use error::{EvaluatorError, Result};
 pub use head::{EvaluatorConfig, EvaluatorHead, EvaluatorLoss};
 pub use navdp::{NavDpLabelConfig, navdp_labels, rotate_about_start};
-pub use select::{Selection, select_best, select_random, spearman};
+pub use select::{Selection, select_best, select_consensus, select_random, spearman};
 pub use target::{ClearanceField, ScoreParts, TargetConfig, target_score, target_scores};

@@ -45,6 +45,72 @@ pub fn select_random(scores: &[f32], rng: &mut impl Rng) -> Result<Selection> {
     })
 }
 
+/// Not in the paper: the candidate the others agree with most, among the `keep` best
+/// scored. Each of those gets the mean distance (average displacement over the waypoints)
+/// from its polyline to every other candidate's, and the least wins: the medoid, a
+/// stand-in for the generator's densest mode. `keep` of N is the plain medoid, 1 is
+/// [`select_best`]. `trajectories` holds one slice of `horizon` waypoints per score,
+/// flattened as `[x0, y0, x1, y1, ...]`. Ties go to the lowest index.
+pub fn select_consensus(
+    scores: &[f32],
+    trajectories: &[f32],
+    horizon: usize,
+    keep: usize,
+) -> Result<Selection> {
+    let stride = crate::target::check_trajectories(trajectories, horizon)?;
+    if trajectories.len() / stride != scores.len() {
+        return Err(EvaluatorError::Shape {
+            what: "consensus candidates",
+            expected: format!("{} trajectories, one per score", scores.len()),
+            got: format!("{}", trajectories.len() / stride),
+        });
+    }
+    select_best(scores)?;
+    if trajectories.iter().any(|v| !v.is_finite()) {
+        return Err(EvaluatorError::NonFinite {
+            what: "trajectories",
+        });
+    }
+    if keep == 0 {
+        return Err(EvaluatorError::Config {
+            field: "keep",
+            reason: "consensus among zero candidates".into(),
+        });
+    }
+    let mut order: Vec<usize> = (0..scores.len()).collect();
+    // Best score first; a stable sort keeps the lower index first among equal scores.
+    order.sort_by(|&i, &j| scores[j].total_cmp(&scores[i]));
+    let kept = &order[..keep.min(order.len())];
+    let traj = |k: usize| &trajectories[k * stride..(k + 1) * stride];
+    let spread = |k: usize| -> f64 {
+        (0..scores.len())
+            .filter(|&j| j != k)
+            .map(|j| mean_displacement(traj(k), traj(j)))
+            .sum()
+    };
+    let mut best = (usize::MAX, f64::INFINITY);
+    for &k in kept {
+        let s = spread(k);
+        if s < best.1 || (s == best.1 && k < best.0) {
+            best = (k, s);
+        }
+    }
+    Ok(Selection {
+        index: best.0,
+        scores: scores.to_vec(),
+    })
+}
+
+/// Mean Euclidean distance between corresponding waypoints of two flattened polylines.
+fn mean_displacement(a: &[f32], b: &[f32]) -> f64 {
+    let n = a.len() / 2;
+    a.chunks(2)
+        .zip(b.chunks(2))
+        .map(|(p, q)| ((p[0] - q[0]) as f64).hypot((p[1] - q[1]) as f64))
+        .sum::<f64>()
+        / n.max(1) as f64
+}
+
 /// Spearman rank correlation of two equally long score lists (average ranks for ties).
 pub fn spearman(a: &[f32], b: &[f32]) -> Result<f32> {
     if a.len() != b.len() || a.len() < 2 {
@@ -118,6 +184,32 @@ mod tests {
         assert_eq!(pick(3), pick(3));
         let seen: std::collections::HashSet<usize> = (0..64).map(pick).collect();
         assert_eq!(seen.len(), 4);
+    }
+
+    #[test]
+    fn consensus_picks_the_medoid_among_the_best_scored() {
+        // Four plans going left, one right: the second left plan is the medoid.
+        let line = |dy: f32| -> Vec<f32> {
+            (1..=4)
+                .flat_map(|k| [0.25 * k as f32, dy * k as f32])
+                .collect()
+        };
+        let flat = [line(0.10), line(0.12), line(0.14), line(0.16), line(-0.2)].concat();
+        let scores = [0.0, 0.1, 0.2, 0.3, 5.0];
+        assert_eq!(select_consensus(&scores, &flat, 4, 5).unwrap().index, 1);
+        // Keep 1: the evaluator's best; keep 2: the better of the right plan and the
+        // last left one, which agrees with more.
+        assert_eq!(select_consensus(&scores, &flat, 4, 1).unwrap().index, 4);
+        assert_eq!(select_consensus(&scores, &flat, 4, 2).unwrap().index, 3);
+        // More to keep than there are: all of them.
+        assert_eq!(select_consensus(&scores, &flat, 4, 9).unwrap().index, 1);
+        // Bad input is an error.
+        assert!(select_consensus(&scores, &flat[..32], 4, 4).is_err());
+        assert!(select_consensus(&scores, &flat, 4, 0).is_err());
+        let mut nan = flat.clone();
+        nan[5] = f32::NAN;
+        assert!(select_consensus(&scores, &nan, 4, 4).is_err());
+        assert!(select_consensus(&[0.0, f32::NAN, 0.0, 0.0, 0.0], &flat, 4, 4).is_err());
     }
 
     #[test]

@@ -33,12 +33,39 @@ pub enum Selection {
     /// distance head's strides times the waypoint spacing). Needs a policy with the goal
     /// pose head (`train_il --goal-pose-weight`); one more encoder pass per decision.
     GoalPose,
+    /// Privileged, a diagnostic (not in the paper): [`Selection::GoalPose`] with the true
+    /// position of the image steered to (the subgoal node's recording position, or the
+    /// goal's) in place of the heads' estimate: what that rule could give with perfect
+    /// heads. Needs the truth, as [`Selection::OracleProgress`] does.
+    OracleGoalPose,
+    /// Not in the paper: the medoid of the [`LearnedConfig::consensus_keep`] best-scored
+    /// candidates, the one whose polyline is nearest on average to all the others
+    /// ([`roamflow_evaluator::select_consensus`]): the generator's densest mode, with the
+    /// evaluator's worst left out.
+    Consensus,
 }
 
 impl Selection {
     /// The names [`FromStr`](std::str::FromStr) takes.
-    pub const NAMES: &'static [&'static str] =
-        &["evaluator", "random", "oracle-progress", "goal-pose"];
+    pub const NAMES: &'static [&'static str] = &[
+        "evaluator",
+        "random",
+        "oracle-progress",
+        "goal-pose",
+        "consensus",
+    ];
+
+    /// The name [`FromStr`](std::str::FromStr) takes for it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Evaluator => "evaluator",
+            Self::Random => "random",
+            Self::OracleProgress => "oracle-progress",
+            Self::GoalPose => "goal-pose",
+            Self::OracleGoalPose => "oracle-goal-pose",
+            Self::Consensus => "consensus",
+        }
+    }
 }
 
 impl std::str::FromStr for Selection {
@@ -50,11 +77,13 @@ impl std::str::FromStr for Selection {
             "random" => Ok(Self::Random),
             "oracle-progress" => Ok(Self::OracleProgress),
             "goal-pose" => Ok(Self::GoalPose),
+            "oracle-goal-pose" => Ok(Self::OracleGoalPose),
+            "consensus" => Ok(Self::Consensus),
             other => Err(Error::config(
                 "selection",
                 format!(
-                    "unknown selection `{other}`: expected evaluator, random, oracle-progress \
-                     or goal-pose"
+                    "unknown selection `{other}`: expected evaluator, random, oracle-progress, \
+                     goal-pose, oracle-goal-pose or consensus"
                 ),
             )),
         }
@@ -89,10 +118,14 @@ pub struct LearnedConfig {
     pub tracker: TrackerConfig,
     /// When to Stop (the paper's rule by default).
     pub stop: StopConfig,
-    /// With [`Selection::GoalPose`]: score points per metre by which a candidate passes
+    /// With [`Selection::GoalPose`] (and [`Selection::OracleGoalPose`]): score points per metre by which a candidate passes
     /// from the estimated target. Default 2: half a metre costs as much as a quarter of one
     /// waypoint touching an obstacle in the evaluator's target.
     pub goal_pose_miss_weight: f32,
+    /// With [`Selection::Consensus`]: how many of the best-scored candidates the medoid
+    /// is taken among (all of them count as the others it must agree with). Default 4, the
+    /// better half of 8.
+    pub consensus_keep: usize,
     /// Seed of the sampling noise (with the episode index).
     pub seed: u64,
 }
@@ -110,6 +143,7 @@ impl Default for LearnedConfig {
             tracker: TrackerConfig::default(),
             stop: StopConfig::default(),
             goal_pose_miss_weight: 2.0,
+            consensus_keep: 4,
             seed: 0,
         }
     }
@@ -118,10 +152,14 @@ impl Default for LearnedConfig {
 impl LearnedConfig {
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
-        if self.candidates == 0 || self.replan_every == 0 || self.localize_every == 0 {
+        if self.candidates == 0
+            || self.replan_every == 0
+            || self.localize_every == 0
+            || self.consensus_keep == 0
+        {
             return Err(Error::config(
                 "agent",
-                "candidates, replan_every and localize_every must be >= 1",
+                "candidates, replan_every, localize_every and consensus_keep must be >= 1",
             ));
         }
         if !(self.turn_radius_m.is_finite() && self.turn_radius_m >= 0.0) {
@@ -139,5 +177,25 @@ impl LearnedConfig {
         self.navigator.validate().map_err(topo)?;
         self.tracker.validate()?;
         self.stop.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn selection_names_parse_back_and_unknown_ones_are_refused() {
+        for &name in Selection::NAMES {
+            let parsed: Selection = name.parse().unwrap();
+            assert_eq!(parsed.name(), name);
+        }
+        let err = "best".parse::<Selection>().unwrap_err().to_string();
+        assert!(err.contains("consensus"), "{err}");
+        let bad = LearnedConfig {
+            consensus_keep: 0,
+            ..LearnedConfig::default()
+        };
+        assert!(bad.validate().is_err());
     }
 }

@@ -54,7 +54,8 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         let to_goal = matches!(target, Target::Goal)
             || (s.approach_distance > 0.0
                 && goal_estimate.is_some_and(|d| d < s.approach_distance));
-        let image = match target {
+        // The image steered to, and the graph node it was recorded at (none: the goal).
+        let (image, image_node) = match target {
             Target::Node { i, .. } if !to_goal => {
                 let subgoal = state.subgoal.as_ref().expect("localized");
                 let from_robot = match i {
@@ -68,9 +69,9 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     _ => 0,
                 };
                 let k = task.graph.subgoal_view(&subgoal.path, i, from_robot)?;
-                task.graph.image(subgoal.path[i], k)?
+                (task.graph.image(subgoal.path[i], k)?, Some(subgoal.path[i]))
             }
-            _ => task.goal_rgb,
+            _ => (task.goal_rgb, None),
         };
         let action = match &mut self.proposer {
             Some(proposer) => proposer.propose(
@@ -150,6 +151,52 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     action.distance * spacing,
                     c.goal_pose_miss_weight,
                 )
+            }
+            Selection::OracleGoalPose => {
+                let truth = truth.ok_or_else(|| {
+                    Error::config(
+                        "selection",
+                        "oracle-goal-pose selection needs the truth: run it as roamflow, \
+                         roamflow-oracle or roamflow-shadow",
+                    )
+                })?;
+                let at = match image_node {
+                    Some(node) => truth.graph.poses[node].position(),
+                    None => truth.goal.position(),
+                };
+                let local = truth.pose.to_local(at);
+                let (x, y) = (local.x, local.y);
+                let range = x.hypot(y);
+                // The head's encoding: [x / R, y / R, cos, sin]; only the bearing is read.
+                let pose = [x, y, 1.0, 0.0];
+                goal_pose_choice(
+                    &action.candidates,
+                    &action.scores,
+                    pose,
+                    range,
+                    c.goal_pose_miss_weight,
+                )
+            }
+            Selection::Consensus => {
+                let horizon = action.candidates.first().map_or(0, Vec::len);
+                let flat: Vec<f32> = action
+                    .candidates
+                    .iter()
+                    .flatten()
+                    .flatten()
+                    .copied()
+                    .collect();
+                roamflow_evaluator::select_consensus(
+                    &action.scores,
+                    &flat,
+                    horizon,
+                    c.consensus_keep,
+                )
+                .map_err(|e| Error::Input {
+                    what: "consensus selection",
+                    reason: e.to_string(),
+                })?
+                .index
             }
         };
         let plan = Plan {

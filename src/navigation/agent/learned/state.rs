@@ -121,6 +121,8 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
             Selection::Random => "_random_selection",
             Selection::OracleProgress => "_oracle_progress_selection",
             Selection::GoalPose => "_goal_pose_selection",
+            Selection::OracleGoalPose => "_oracle_goal_pose_selection",
+            Selection::Consensus => "_consensus_selection",
         };
         format!("{base}{selection}{}", L::SUFFIX)
     }
