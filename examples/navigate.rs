@@ -85,6 +85,10 @@ struct Args {
     /// taken among (default 4).
     #[arg(long)]
     consensus_keep: Option<usize>,
+    /// With `--selection consensus` (not in the paper): only candidates that keep this many
+    /// metres from the obstacles the depth frame shows can be chosen.
+    #[arg(long)]
+    consensus_clearance_m: Option<f32>,
     /// Comma-separated methods.
     #[arg(long, value_delimiter = ',', value_parser = choice::<Method>(Method::NAMES))]
     methods: Option<Vec<Method>>,
@@ -203,6 +207,9 @@ fn settings(args: &Args) -> Result<NavigateConfig, Box<dyn std::error::Error>> {
     set!(args.turn_radius_m => a.turn_radius_m);
     set!(args.selection => a.selection);
     set!(args.consensus_keep => a.consensus_keep);
+    if let Some(m) = args.consensus_clearance_m {
+        a.consensus_clearance_m = Some(m);
+    }
     if args.stop_heuristics {
         a.stop = StopConfig::heuristics();
     }

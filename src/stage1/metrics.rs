@@ -270,7 +270,7 @@ pub fn evaluate(
                 (all, &mut medoid_ade, &mut medoid_close),
                 (all.div_ceil(2), &mut consensus_ade, &mut consensus_close),
             ] {
-                let k = select_consensus(&a.scores, &flat, horizon, keep)?.index;
+                let k = select_consensus(&a.scores, &flat, horizon, keep, None)?.index;
                 *ade_sum += errors[k];
                 if path_clearance(&clearance, &a.candidates[k], 0.05) < robot_radius {
                     *close += 1.0;

@@ -50,12 +50,15 @@ pub fn select_random(scores: &[f32], rng: &mut impl Rng) -> Result<Selection> {
 /// from its polyline to every other candidate's, and the least wins: the medoid, a
 /// stand-in for the generator's densest mode. `keep` of N is the plain medoid, 1 is
 /// [`select_best`]. `trajectories` holds one slice of `horizon` waypoints per score,
-/// flattened as `[x0, y0, x1, y1, ...]`. Ties go to the lowest index.
+/// flattened as `[x0, y0, x1, y1, ...]`. With `eligible` (one flag per score), only the
+/// flagged candidates can be kept (all of them still count as the others to agree with);
+/// where none is flagged, all are. Ties go to the lowest index.
 pub fn select_consensus(
     scores: &[f32],
     trajectories: &[f32],
     horizon: usize,
     keep: usize,
+    eligible: Option<&[bool]>,
 ) -> Result<Selection> {
     let stride = crate::target::check_trajectories(trajectories, horizon)?;
     if trajectories.len() / stride != scores.len() {
@@ -77,7 +80,19 @@ pub fn select_consensus(
             reason: "consensus among zero candidates".into(),
         });
     }
-    let mut order: Vec<usize> = (0..scores.len()).collect();
+    if let Some(flags) = eligible
+        && flags.len() != scores.len()
+    {
+        return Err(EvaluatorError::Shape {
+            what: "consensus eligibility flags",
+            expected: format!("{}, one per score", scores.len()),
+            got: format!("{}", flags.len()),
+        });
+    }
+    let any_eligible = eligible.is_some_and(|f| f.iter().any(|&e| e));
+    let mut order: Vec<usize> = (0..scores.len())
+        .filter(|&k| !any_eligible || eligible.is_some_and(|f| f[k]))
+        .collect();
     // Best score first; a stable sort keeps the lower index first among equal scores.
     order.sort_by(|&i, &j| scores[j].total_cmp(&scores[i]));
     let kept = &order[..keep.min(order.len())];
@@ -194,22 +209,46 @@ mod tests {
                 .flat_map(|k| [0.25 * k as f32, dy * k as f32])
                 .collect()
         };
-        let flat = [line(0.10), line(0.12), line(0.14), line(0.16), line(-0.2)].concat();
+        let flat = [line(0.10), line(0.12), line(0.15), line(0.16), line(-0.2)].concat();
         let scores = [0.0, 0.1, 0.2, 0.3, 5.0];
-        assert_eq!(select_consensus(&scores, &flat, 4, 5).unwrap().index, 1);
+        assert_eq!(
+            select_consensus(&scores, &flat, 4, 5, None).unwrap().index,
+            1
+        );
         // Keep 1: the evaluator's best; keep 2: the better of the right plan and the
         // last left one, which agrees with more.
-        assert_eq!(select_consensus(&scores, &flat, 4, 1).unwrap().index, 4);
-        assert_eq!(select_consensus(&scores, &flat, 4, 2).unwrap().index, 3);
+        assert_eq!(
+            select_consensus(&scores, &flat, 4, 1, None).unwrap().index,
+            4
+        );
+        assert_eq!(
+            select_consensus(&scores, &flat, 4, 2, None).unwrap().index,
+            3
+        );
         // More to keep than there are: all of them.
-        assert_eq!(select_consensus(&scores, &flat, 4, 9).unwrap().index, 1);
+        assert_eq!(
+            select_consensus(&scores, &flat, 4, 9, None).unwrap().index,
+            1
+        );
+        // Only the eligible ones can win, the others still count: without the second
+        // plan the medoid is the first; with none eligible, all are.
+        let eligible = [true, false, true, true, true];
+        let pick = |e: &[bool]| {
+            select_consensus(&scores, &flat, 4, 5, Some(e))
+                .unwrap()
+                .index
+        };
+        assert_eq!(pick(&eligible), 0);
+        assert_eq!(pick(&[false; 5]), 1);
+        assert_eq!(pick(&[false, false, false, false, true]), 4);
         // Bad input is an error.
-        assert!(select_consensus(&scores, &flat[..32], 4, 4).is_err());
-        assert!(select_consensus(&scores, &flat, 4, 0).is_err());
+        assert!(select_consensus(&scores, &flat, 4, 5, Some(&[true; 4])).is_err());
+        assert!(select_consensus(&scores, &flat[..32], 4, 4, None).is_err());
+        assert!(select_consensus(&scores, &flat, 4, 0, None).is_err());
         let mut nan = flat.clone();
         nan[5] = f32::NAN;
-        assert!(select_consensus(&scores, &nan, 4, 4).is_err());
-        assert!(select_consensus(&[0.0, f32::NAN, 0.0, 0.0, 0.0], &flat, 4, 4).is_err());
+        assert!(select_consensus(&scores, &nan, 4, 4, None).is_err());
+        assert!(select_consensus(&[0.0, f32::NAN, 0.0, 0.0, 0.0], &flat, 4, 4, None).is_err());
     }
 
     #[test]

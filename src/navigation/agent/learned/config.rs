@@ -126,6 +126,11 @@ pub struct LearnedConfig {
     /// is taken among (all of them count as the others it must agree with). Default 4, the
     /// better half of 8.
     pub consensus_keep: usize,
+    /// With [`Selection::Consensus`] (not in the paper): only the candidates whose
+    /// polyline keeps this many metres from every obstacle point of the current depth
+    /// frame (or, where the robot is nearer already, comes no nearer) can be chosen;
+    /// where none does, all can. `None`: no such filter. Default `None`.
+    pub consensus_clearance_m: Option<f32>,
     /// Seed of the sampling noise (with the episode index).
     pub seed: u64,
 }
@@ -144,6 +149,7 @@ impl Default for LearnedConfig {
             stop: StopConfig::default(),
             goal_pose_miss_weight: 2.0,
             consensus_keep: 4,
+            consensus_clearance_m: None,
             seed: 0,
         }
     }
@@ -174,6 +180,14 @@ impl LearnedConfig {
                 format!("must be non-negative, got {}", self.goal_pose_miss_weight),
             ));
         }
+        if let Some(m) = self.consensus_clearance_m
+            && !(m.is_finite() && m >= 0.0)
+        {
+            return Err(Error::config(
+                "agent.consensus_clearance_m",
+                format!("must be non-negative, got {m}"),
+            ));
+        }
         self.navigator.validate().map_err(topo)?;
         self.tracker.validate()?;
         self.stop.validate()
@@ -194,6 +208,11 @@ mod tests {
         assert!(err.contains("consensus"), "{err}");
         let bad = LearnedConfig {
             consensus_keep: 0,
+            ..LearnedConfig::default()
+        };
+        assert!(bad.validate().is_err());
+        let bad = LearnedConfig {
+            consensus_clearance_m: Some(f32::NAN),
             ..LearnedConfig::default()
         };
         assert!(bad.validate().is_err());

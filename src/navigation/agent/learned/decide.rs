@@ -186,11 +186,22 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     .flatten()
                     .copied()
                     .collect();
+                let config = &policy.policy().config;
+                let eligible = c
+                    .consensus_clearance_m
+                    .map(|least| {
+                        let [h, w] = config.image_size();
+                        let obstacles =
+                            config.depth_scan.obstacle_points(observation.depth, h, w)?;
+                        Ok::<_, Error>(depth_frame_clear(&action.candidates, &obstacles, least))
+                    })
+                    .transpose()?;
                 roamflow_evaluator::select_consensus(
                     &action.scores,
                     &flat,
                     horizon,
                     c.consensus_keep,
+                    eligible.as_deref(),
                 )
                 .map_err(|e| Error::Input {
                     what: "consensus selection",
@@ -241,6 +252,29 @@ fn goal_pose_choice(
         }
     }
     best.0
+}
+
+/// With [`LearnedConfig::consensus_clearance_m`](super::LearnedConfig::consensus_clearance_m):
+/// which candidates keep `least` metres from the nearest obstacle point the depth frame
+/// shows (`obstacles`, robot frame) all along their polyline, or, where the robot is
+/// already nearer than that, come no nearer than it is. Space the frame does not show
+/// counts as free.
+fn depth_frame_clear(
+    candidates: &[Vec<[f32; 2]>],
+    obstacles: &[[f32; 2]],
+    least: f32,
+) -> Vec<bool> {
+    let field = |p: [f32; 2]| {
+        obstacles
+            .iter()
+            .map(|o| (o[0] - p[0]).hypot(o[1] - p[1]))
+            .fold(f32::INFINITY, f32::min)
+    };
+    let needed = least.min(field([0.0, 0.0]));
+    candidates
+        .iter()
+        .map(|c| path_clearance(&field, c, ORACLE_CLEARANCE_STEP_M) >= needed)
+        .collect()
 }
 
 /// Spacing of the clearance samples along a candidate's polyline, metres.
@@ -295,6 +329,27 @@ mod tests {
 
     use super::*;
     use crate::actions::to_robot_frame;
+
+    #[test]
+    fn depth_frame_clearance_keeps_the_plans_away_from_what_the_frame_shows() {
+        let line = |dx: f32, dy: f32| (1..=4).map(|k| [dx * k as f32, dy * k as f32]).collect();
+        // Ahead, left and right; an obstacle 0.8 m ahead, 0.1 m to the left.
+        let candidates: Vec<Vec<[f32; 2]>> =
+            vec![line(0.25, 0.0), line(0.0, 0.25), line(0.0, -0.25)];
+        let wall = [[0.8, 0.1]];
+        assert_eq!(
+            depth_frame_clear(&candidates, &wall, 0.25),
+            vec![false, true, true]
+        );
+        // Nothing in view: all clear. Already 0.15 m from an obstacle on the right: the
+        // plans that come no nearer pass, the one toward it does not.
+        assert_eq!(depth_frame_clear(&candidates, &[], 0.25), vec![true; 3]);
+        let beside = [[0.0, -0.15]];
+        assert_eq!(
+            depth_frame_clear(&candidates, &beside, 0.25),
+            vec![true, true, false]
+        );
+    }
 
     #[test]
     fn goal_pose_selection_trades_the_score_against_the_miss() {
