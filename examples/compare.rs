@@ -1,6 +1,6 @@
 //! `navigate` runs on the same episodes, compared pair by pair against a reference run:
-//! success, collision and reaching the goal's surroundings, each with the difference and
-//! its 95% interval. With several `--b` runs it prints one table of them all (the layout of
+//! success, collision, reaching the goal's surroundings and (where both runs logged their
+//! localizations) leaving the route, each with the difference and its 95% interval. With several `--b` runs it prints one table of them all (the layout of
 //! the paper's Table I: SR, SPL, CR and time per decision, each rate with its Wilson 95%
 //! interval, and the paired differences against `--a`).
 //!
@@ -17,8 +17,8 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use roamflow::navigation::{
-    DEPARTURE_M, EpisodeResult, PlanSummary, RouteDepartures, Summary, paired_difference,
-    read_episodes, wilson95,
+    DEPARTURE_M, EpisodeResult, PlanSummary, RouteDepartures, Summary, left_route,
+    paired_difference, read_episodes, wilson95,
 };
 
 #[derive(Parser, Debug)]
@@ -134,7 +134,7 @@ fn compare_pair(
     );
     let reach = args.reach_m;
     type Outcome = Box<dyn Fn(&EpisodeResult) -> bool>;
-    let rows: [(&str, Outcome); 4] = [
+    let mut rows: Vec<(&str, Outcome)> = vec![
         ("SR", Box::new(|r: &EpisodeResult| r.success)),
         ("CR", Box::new(|r: &EpisodeResult| r.collisions > 0)),
         (
@@ -144,6 +144,11 @@ fn compare_pair(
         // Within the success distance and heading at some step: a perfect Stop's SR.
         ("pose reached", Box::new(|r: &EpisodeResult| r.reached_pose)),
     ];
+    // Runs that logged their localizations: leaving the route by more than DEPARTURE_M.
+    let logged = |run: &[EpisodeResult]| run.iter().any(|r| !r.localization_log.is_empty());
+    if logged(a) && logged(b) {
+        rows.push(("left the route", Box::new(left_route)));
+    }
     println!("| metric | episodes | a | b | b - a [95%] | only a / only b |");
     println!("| --- | --- | --- | --- | --- | --- |");
     for (name, outcome) in rows {

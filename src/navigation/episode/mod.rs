@@ -25,5 +25,5 @@ pub use relabel::{
 pub use stats::{PairedDifference, paired_difference, wilson95};
 pub use stop_replay::{EstimateBin, StopReplay, goal_estimate_bins, replay_stop_rule};
 pub use summary::{
-    DEPARTURE_M, LossBreakdown, OFFSET_BIN_EDGES_M, OffsetBin, RouteDepartures, Summary,
+    DEPARTURE_M, LossBreakdown, OFFSET_BIN_EDGES_M, OffsetBin, RouteDepartures, Summary, left_route,
 };

@@ -59,6 +59,15 @@ pub struct Summary {
 /// How far from the route an episode must get to count as having left it, metres.
 pub const DEPARTURE_M: f32 = 1.0;
 
+/// Whether an episode left its route: a localization made more than [`DEPARTURE_M`] from
+/// the graph's edges (never, for an episode without a localization log).
+pub fn left_route(result: &EpisodeResult) -> bool {
+    result
+        .localization_log
+        .iter()
+        .any(|l| l.off_route_m.is_some_and(|d| d > DEPARTURE_M))
+}
+
 /// Episodes that left their route: the first localization made more than
 /// [`DEPARTURE_M`] from the graph's edges marks the departure.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -253,6 +253,12 @@ fn summary_counts() {
     );
     assert_eq!(d.with_wrong_pick_before, 1);
     assert_eq!(d.median_heading_off_deg, Some(0.0));
+    // Per episode: it left; one that stays within 1 m, or logs nothing, did not.
+    assert!(left_route(&logged));
+    let mut stayed = logged.clone();
+    stayed.localization_log.truncate(3);
+    assert!(!left_route(&stayed));
+    assert!(!left_route(&r(false, 0, Vec::new())));
     assert!(
         Summary::of("m", &[r(true, 0, Vec::new())], 1.0)
             .route_departures
