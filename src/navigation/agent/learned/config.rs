@@ -52,6 +52,7 @@ impl Selection {
         "random",
         "oracle-progress",
         "goal-pose",
+        "oracle-goal-pose",
         "consensus",
     ];
 
@@ -200,6 +201,16 @@ mod tests {
 
     #[test]
     fn selection_names_parse_back_and_unknown_ones_are_refused() {
+        let all = [
+            Selection::Evaluator,
+            Selection::Random,
+            Selection::OracleProgress,
+            Selection::GoalPose,
+            Selection::OracleGoalPose,
+            Selection::Consensus,
+        ];
+        assert_eq!(Selection::NAMES.len(), all.len());
+        assert!(all.iter().all(|s| Selection::NAMES.contains(&s.name())));
         for &name in Selection::NAMES {
             let parsed: Selection = name.parse().unwrap();
             assert_eq!(parsed.name(), name);
