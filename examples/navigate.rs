@@ -89,6 +89,10 @@ struct Args {
     /// metres from the obstacles the depth frame shows can be chosen.
     #[arg(long)]
     consensus_clearance_m: Option<f32>,
+    /// With `--consensus-clearance-m`: the obstacles of this many earlier decisions' depth
+    /// frames count too, moved by odometry (default 0).
+    #[arg(long)]
+    consensus_memory: Option<usize>,
     /// Comma-separated methods.
     #[arg(long, value_delimiter = ',', value_parser = choice::<Method>(Method::NAMES))]
     methods: Option<Vec<Method>>,
@@ -207,6 +211,7 @@ fn settings(args: &Args) -> Result<NavigateConfig, Box<dyn std::error::Error>> {
     set!(args.turn_radius_m => a.turn_radius_m);
     set!(args.selection => a.selection);
     set!(args.consensus_keep => a.consensus_keep);
+    set!(args.consensus_memory => a.consensus_memory);
     if let Some(m) = args.consensus_clearance_m {
         a.consensus_clearance_m = Some(m);
     }

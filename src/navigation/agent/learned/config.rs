@@ -132,6 +132,10 @@ pub struct LearnedConfig {
     /// frame (or, where the robot is nearer already, comes no nearer) can be chosen;
     /// where none does, all can. `None`: no such filter. Default `None`.
     pub consensus_clearance_m: Option<f32>,
+    /// With [`LearnedConfig::consensus_clearance_m`]: the obstacle points of this many
+    /// earlier decisions' depth frames count too, carried into the robot's frame now by
+    /// odometry (a short memory of what has left the camera's view). Default 0.
+    pub consensus_memory: usize,
     /// Seed of the sampling noise (with the episode index).
     pub seed: u64,
 }
@@ -151,6 +155,7 @@ impl Default for LearnedConfig {
             goal_pose_miss_weight: 2.0,
             consensus_keep: 4,
             consensus_clearance_m: None,
+            consensus_memory: 0,
             seed: 0,
         }
     }

@@ -23,6 +23,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         task: &Task<'_>,
         frame: &RgbdFrame,
         step: usize,
+        odometry: Pose2,
         target: Target,
         truth: Option<&Truth<'_>>,
     ) -> Result<Decision> {
@@ -187,15 +188,20 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     .copied()
                     .collect();
                 let config = &policy.policy().config;
-                let eligible = c
-                    .consensus_clearance_m
-                    .map(|least| {
+                let eligible = match c.consensus_clearance_m {
+                    Some(least) => {
                         let [h, w] = config.image_size();
-                        let obstacles =
-                            config.depth_scan.obstacle_points(observation.depth, h, w)?;
-                        Ok::<_, Error>(depth_frame_clear(&action.candidates, &obstacles, least))
-                    })
-                    .transpose()?;
+                        let seen = config.depth_scan.obstacle_points(observation.depth, h, w)?;
+                        let memory = &mut state.obstacle_memory;
+                        memory.push_back((odometry, seen));
+                        while memory.len() > c.consensus_memory + 1 {
+                            memory.pop_front();
+                        }
+                        let obstacles = remembered_obstacles(memory, odometry);
+                        Some(depth_frame_clear(&action.candidates, &obstacles, least))
+                    }
+                    None => None,
+                };
                 roamflow_evaluator::select_consensus(
                     &action.scores,
                     &flat,
@@ -277,6 +283,24 @@ fn depth_frame_clear(
         .collect()
 }
 
+/// The obstacle points of `memory` (each in the robot frame of the odometry pose it was
+/// seen from) in the robot frame of `now`.
+fn remembered_obstacles(
+    memory: &std::collections::VecDeque<(Pose2, Vec<[f32; 2]>)>,
+    now: Pose2,
+) -> Vec<[f32; 2]> {
+    memory
+        .iter()
+        .flat_map(|(seen_from, points)| {
+            points.iter().map(move |&p| {
+                let world = to_world_frame(*seen_from, p);
+                let local = now.to_local(Vec2::new(world[0], world[1]));
+                [local.x, local.y]
+            })
+        })
+        .collect()
+}
+
 /// Spacing of the clearance samples along a candidate's polyline, metres.
 const ORACLE_CLEARANCE_STEP_M: f32 = 0.05;
 
@@ -349,6 +373,27 @@ mod tests {
             depth_frame_clear(&candidates, &beside, 0.25),
             vec![true, true, false]
         );
+    }
+
+    #[test]
+    fn remembered_obstacles_move_with_the_robot() {
+        // Seen 1 m ahead from the start; the robot has driven 0.5 m and turned left: the
+        // point is now 0.5 m to its right. A point seen from there stays where it is.
+        let memory = std::collections::VecDeque::from(vec![
+            (Pose2::new(0.0, 0.0, 0.0), vec![[1.0, 0.0]]),
+            (
+                Pose2::new(0.5, 0.0, std::f32::consts::FRAC_PI_2),
+                vec![[0.3, 0.0]],
+            ),
+        ]);
+        let now = Pose2::new(0.5, 0.0, std::f32::consts::FRAC_PI_2);
+        let points = remembered_obstacles(&memory, now);
+        assert_eq!(points.len(), 2);
+        assert!(
+            points[0][0].abs() < 1e-5 && (points[0][1] + 0.5).abs() < 1e-5,
+            "{points:?}"
+        );
+        assert!((points[1][0] - 0.3).abs() < 1e-5 && points[1][1].abs() < 1e-5);
     }
 
     #[test]

@@ -51,6 +51,9 @@ pub(super) struct EpisodeState {
     pub(super) last_look_around: Option<usize>,
     pub(super) rng: ChaCha8Rng,
     pub(super) log: AgentLog,
+    /// With [`LearnedConfig::consensus_memory`]: the depth frames' obstacle points of the
+    /// last decisions (robot frame) with the odometry pose each was seen from, newest last.
+    pub(super) obstacle_memory: std::collections::VecDeque<(Pose2, Vec<[f32; 2]>)>,
 }
 
 /// A target of the decision step.
@@ -144,6 +147,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                 plan_stride: self.policy.policy().config.actions.waypoint_stride,
                 ..AgentLog::default()
             },
+            obstacle_memory: Default::default(),
         });
         Ok(())
     }

@@ -106,7 +106,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     hops: subgoal.path.len().saturating_sub(1),
                 }
             };
-            match self.decide(task, &frame, step, target, truth)? {
+            match self.decide(task, &frame, step, odometry, target, truth)? {
                 Decision::Stop => {
                     return self.begin_look_or_stop(task, sensors, truth, true);
                 }
