@@ -1138,10 +1138,12 @@ fn consensus_selection_needs_no_truth_and_keeping_one_is_the_evaluators_choice()
         stop_distance: -1e9,
         ..StopConfig::paper()
     };
-    let run = |selection, keep| {
+    let run = |selection, keep, clearance: Option<f32>| {
         let config = LearnedConfig {
             selection,
             consensus_keep: keep,
+            consensus_clearance_m: clearance,
+            consensus_memory: 10,
             ..two_candidates(never.clone())
         };
         let mut agent = LearnedAgent::new(&inference, config).unwrap();
@@ -1156,12 +1158,14 @@ fn consensus_selection_needs_no_truth_and_keeping_one_is_the_evaluators_choice()
             .remove(0)
             .remove(0)
     };
-    let consensus = run(Selection::Consensus, 2);
-    assert_eq!(consensus.method, "roamflow_il_consensus_selection");
-    assert!(consensus.steps > 0 && consensus.localizations > 0);
+    for clearance in [None, Some(0.25)] {
+        let consensus = run(Selection::Consensus, 2, clearance);
+        assert_eq!(consensus.method, "roamflow_il_consensus_selection");
+        assert!(consensus.steps > 0 && consensus.localizations > 0);
+    }
     // The medoid of the single best is the evaluator's pick: the same episode, step for step.
-    let one = run(Selection::Consensus, 1);
-    let evaluator = run(Selection::Evaluator, 1);
+    let one = run(Selection::Consensus, 1, None);
+    let evaluator = run(Selection::Evaluator, 1, None);
     assert_eq!(
         (one.end, one.steps, one.path_m),
         (evaluator.end, evaluator.steps, evaluator.path_m)

@@ -117,7 +117,8 @@ pub struct LearnedConfig {
     pub navigator: NavigatorConfig,
     /// The waypoint controller.
     pub tracker: TrackerConfig,
-    /// When to Stop (the paper's rule by default).
+    /// When to Stop (the paper's rule with a turn before Stop by default;
+    /// [`StopConfig::paper`] is the paper's alone).
     pub stop: StopConfig,
     /// With [`Selection::GoalPose`] (and [`Selection::OracleGoalPose`]): score points per metre by which a candidate passes
     /// from the estimated target. Default 2: half a metre costs as much as a quarter of one
