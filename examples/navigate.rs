@@ -22,8 +22,8 @@ use clap::Parser;
 use roamflow::cli::choice;
 use roamflow::config_file;
 use roamflow::navigation::{
-    CustomProposer, GraphKind, Method, NavigateConfig, Selection, StopConfig, StopRule,
-    SuccessCriterion, evaluate_with, goal_estimate_bins, read_episodes, replay_stop_rule,
+    CustomProposer, GoalPoseTruth, GraphKind, Method, NavigateConfig, Selection, StopConfig,
+    StopRule, SuccessCriterion, evaluate_with, goal_estimate_bins, read_episodes, replay_stop_rule,
 };
 use roamflow::progress::{Bar, Progress};
 use roamflow::stage2::{Execute, SampledFrom, sampled_proposer};
@@ -85,6 +85,10 @@ struct Args {
     /// taken among (default 4).
     #[arg(long)]
     consensus_keep: Option<usize>,
+    /// With `--selection oracle-goal-pose` (a diagnostic): which part of the target's
+    /// position is the truth, the rest the heads' estimate (default position: both).
+    #[arg(long, value_parser = choice::<GoalPoseTruth>(GoalPoseTruth::NAMES))]
+    oracle_goal_pose_truth: Option<GoalPoseTruth>,
     /// With `--selection consensus` (not in the paper): only candidates that keep this many
     /// metres from the obstacles the depth frame shows can be chosen.
     #[arg(long)]
@@ -211,6 +215,7 @@ fn settings(args: &Args) -> Result<NavigateConfig, Box<dyn std::error::Error>> {
     set!(args.turn_radius_m => a.turn_radius_m);
     set!(args.selection => a.selection);
     set!(args.consensus_keep => a.consensus_keep);
+    set!(args.oracle_goal_pose_truth => a.oracle_goal_pose_truth);
     set!(args.consensus_memory => a.consensus_memory);
     if let Some(m) = args.consensus_clearance_m {
         a.consensus_clearance_m = Some(m);

@@ -44,9 +44,10 @@ pub mod run;
 pub mod sensors;
 
 pub use agent::{
-    Agent, AgentLog, Command, ExpertAgent, HeadLocalization, LOOK_AROUND_EVERY_STEPS, LOOK_DEG,
-    LearnedAgent, LearnedConfig, OracleLocalization, PrivilegedAgent, ProposalRequest, Propose,
-    Selection, ShadowAgent, StopConfig, StopRule, StraightAgent, Task,
+    Agent, AgentLog, Command, ExpertAgent, GoalPoseTruth, HeadLocalization,
+    LOOK_AROUND_EVERY_STEPS, LOOK_DEG, LearnedAgent, LearnedConfig, OracleLocalization,
+    PrivilegedAgent, ProposalRequest, Propose, Selection, ShadowAgent, StopConfig, StopRule,
+    StraightAgent, Task,
 };
 pub use benchmark::{
     Benchmark, BenchmarkConfig, EpisodeTrace, GraphKind, PreparedEpisode, PreparedScene,

@@ -23,8 +23,8 @@ pub mod shadow;
 pub mod stop;
 
 pub use learned::{
-    HeadLocalization, LearnedAgent, LearnedConfig, OracleLocalization, ProposalRequest, Propose,
-    Selection,
+    GoalPoseTruth, HeadLocalization, LearnedAgent, LearnedConfig, OracleLocalization,
+    ProposalRequest, Propose, Selection,
 };
 pub use reference::{ExpertAgent, StraightAgent};
 pub use shadow::ShadowAgent;

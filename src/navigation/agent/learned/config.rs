@@ -91,6 +91,41 @@ impl std::str::FromStr for Selection {
     }
 }
 
+/// With [`Selection::OracleGoalPose`] (a diagnostic): which part of the target's position
+/// is the truth, the rest being the heads' estimate as [`Selection::GoalPose`] has it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalPoseTruth {
+    /// The true position: bearing and range.
+    #[default]
+    Position,
+    /// The true bearing, the distance head's range.
+    Bearing,
+    /// The true range, the goal pose head's bearing.
+    Range,
+}
+
+impl GoalPoseTruth {
+    /// The names [`FromStr`](std::str::FromStr) takes.
+    pub const NAMES: &'static [&'static str] = &["position", "bearing", "range"];
+}
+
+impl std::str::FromStr for GoalPoseTruth {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "position" => Ok(Self::Position),
+            "bearing" => Ok(Self::Bearing),
+            "range" => Ok(Self::Range),
+            other => Err(Error::config(
+                "oracle_goal_pose_truth",
+                format!("unknown `{other}`: expected position, bearing or range"),
+            )),
+        }
+    }
+}
+
 /// Settings of the learned agent.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -124,6 +159,9 @@ pub struct LearnedConfig {
     /// from the estimated target. Default 2: half a metre costs as much as a quarter of one
     /// waypoint touching an obstacle in the evaluator's target.
     pub goal_pose_miss_weight: f32,
+    /// With [`Selection::OracleGoalPose`]: what of the target's position is the truth.
+    /// Default all of it.
+    pub oracle_goal_pose_truth: GoalPoseTruth,
     /// With [`Selection::Consensus`]: how many of the best-scored candidates the medoid
     /// is taken among (all of them count as the others it must agree with). Default 4, the
     /// better half of 8.
@@ -154,6 +192,7 @@ impl Default for LearnedConfig {
             tracker: TrackerConfig::default(),
             stop: StopConfig::default(),
             goal_pose_miss_weight: 2.0,
+            oracle_goal_pose_truth: GoalPoseTruth::Position,
             consensus_keep: 4,
             consensus_clearance_m: None,
             consensus_memory: 0,
@@ -221,6 +260,10 @@ mod tests {
             let parsed: Selection = name.parse().unwrap();
             assert_eq!(parsed.name(), name);
         }
+        for &name in GoalPoseTruth::NAMES {
+            assert!(name.parse::<GoalPoseTruth>().is_ok());
+        }
+        assert!("heading".parse::<GoalPoseTruth>().is_err());
         let err = "best".parse::<Selection>().unwrap_err().to_string();
         assert!(err.contains("consensus"), "{err}");
         let bad = LearnedConfig {

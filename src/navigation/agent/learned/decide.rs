@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use roamflow_world::{Pose2, RgbdFrame, Vec2, World};
 
-use super::config::Selection;
+use super::config::{GoalPoseTruth, Selection};
 use super::localize::Localize;
 use super::propose::ProposalRequest;
 use super::state::{LearnedAgent, Plan, Target};
@@ -166,10 +166,20 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     None => truth.goal.position(),
                 };
                 let local = truth.pose.to_local(at);
-                let (x, y) = (local.x, local.y);
-                let range = x.hypot(y);
+                let spacing = policy.policy().config.actions.spacing_m;
                 // The head's encoding: [x / R, y / R, cos, sin]; only the bearing is read.
-                let pose = [x, y, 1.0, 0.0];
+                let (pose, range) = match c.oracle_goal_pose_truth {
+                    GoalPoseTruth::Position => {
+                        ([local.x, local.y, 1.0, 0.0], local.x.hypot(local.y))
+                    }
+                    GoalPoseTruth::Bearing => {
+                        ([local.x, local.y, 1.0, 0.0], action.distance * spacing)
+                    }
+                    GoalPoseTruth::Range => (
+                        policy.goal_poses(&[observation], &[image])?[0],
+                        local.x.hypot(local.y),
+                    ),
+                };
                 goal_pose_choice(
                     &action.candidates,
                     &action.scores,

@@ -21,7 +21,7 @@ mod propose;
 mod state;
 mod step;
 
-pub use config::{LearnedConfig, Selection};
+pub use config::{GoalPoseTruth, LearnedConfig, Selection};
 pub(crate) use distance::{PoseDistance, topo};
 pub use localize::{HeadLocalization, OracleLocalization};
 pub use propose::{ProposalRequest, Propose};
