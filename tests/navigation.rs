@@ -1163,11 +1163,15 @@ fn consensus_selection_needs_no_truth_and_keeping_one_is_the_evaluators_choice()
         assert_eq!(consensus.method, "roamflow_il_consensus_selection");
         assert!(consensus.steps > 0 && consensus.localizations > 0);
     }
-    // The medoid of the single best is the evaluator's pick: the same episode, step for step.
-    let one = run(Selection::Consensus, 1, None);
+    // The medoid of the single best is the evaluator's pick, and so is the medoid of two
+    // (always equally far from each other: the better scored wins): the same episode, step
+    // for step.
     let evaluator = run(Selection::Evaluator, 1, None);
-    assert_eq!(
-        (one.end, one.steps, one.path_m),
-        (evaluator.end, evaluator.steps, evaluator.path_m)
-    );
+    for keep in [1, 2] {
+        let c = run(Selection::Consensus, keep, None);
+        assert_eq!(
+            (c.end, c.steps, c.path_m),
+            (evaluator.end, evaluator.steps, evaluator.path_m)
+        );
+    }
 }

@@ -108,7 +108,8 @@ pub struct OfflineMetrics {
     #[serde(default)]
     pub turned_waypoints: usize,
     /// ADE of the candidate the others agree with most (the medoid,
-    /// [`roamflow_evaluator::select_consensus`] keeping all; not in the paper), metres.
+    /// [`roamflow_evaluator::select_consensus`] keeping all; not in the paper), metres;
+    /// over the samples whose scores are finite (the evaluator's, or a baseline's own).
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub medoid_ade_m: f64,
     /// ADE of the medoid of the better-scored half (rounded up), metres.
@@ -197,6 +198,7 @@ pub fn evaluate(
     let (mut turned_heading, mut turned_still) = (0.0f64, 0.0f64);
     let (mut medoid_ade, mut medoid_close) = (0.0f64, 0.0f64);
     let (mut consensus_ade, mut consensus_close) = (0.0f64, 0.0f64);
+    let mut consensus_n = 0usize;
     let space = &policy.config.actions;
     for chunk in samples.chunks(batch_size.max(1)) {
         let images = batch_images(dataset, chunk, None, rng);
@@ -264,17 +266,23 @@ pub fn evaluate(
                 m.random_close_share += 1.0;
             }
             let flat: Vec<f32> = a.candidates.iter().flatten().flatten().copied().collect();
-            let horizon = s.waypoints.len();
+            // Scores that are not finite (a baseline's own costs can be) leave the sample
+            // out of the consensus figures, as of the rank correlation.
+            let horizon = a.candidates[0].len();
             let all = a.candidates.len();
-            for (keep, ade_sum, close) in [
-                (all, &mut medoid_ade, &mut medoid_close),
-                (all.div_ceil(2), &mut consensus_ade, &mut consensus_close),
-            ] {
-                let k = select_consensus(&a.scores, &flat, horizon, keep, None)?.index;
-                *ade_sum += errors[k];
-                if path_clearance(&clearance, &a.candidates[k], 0.05) < robot_radius {
-                    *close += 1.0;
+            let medoid = select_consensus(&a.scores, &flat, horizon, all, None);
+            let consensus = select_consensus(&a.scores, &flat, horizon, all.div_ceil(2), None);
+            if let (Ok(medoid), Ok(consensus)) = (medoid, consensus) {
+                for (k, ade_sum, close) in [
+                    (medoid.index, &mut medoid_ade, &mut medoid_close),
+                    (consensus.index, &mut consensus_ade, &mut consensus_close),
+                ] {
+                    *ade_sum += errors[k];
+                    if path_clearance(&clearance, &a.candidates[k], 0.05) < robot_radius {
+                        *close += 1.0;
+                    }
                 }
+                consensus_n += 1;
             }
             let targets = target_scores(&flat, s.waypoints.len(), &clearance, target)?;
             if let Ok(rho) = spearman(&a.scores, &targets)
@@ -336,7 +344,7 @@ pub fn evaluate(
     m.waypoint_heading_error_still_deg = per(still_heading, waypoint_heading_n);
     m.turned_heading_error_deg = per(turned_heading, m.turned_waypoints);
     m.turned_heading_error_still_deg = per(turned_still, m.turned_waypoints);
-    let per_sample = |v: f64| per(v, m.samples);
+    let per_sample = |v: f64| per(v, consensus_n);
     m.medoid_ade_m = per_sample(medoid_ade);
     m.medoid_close_share = per_sample(medoid_close);
     m.consensus_ade_m = per_sample(consensus_ade);

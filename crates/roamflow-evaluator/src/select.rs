@@ -52,7 +52,9 @@ pub fn select_random(scores: &[f32], rng: &mut impl Rng) -> Result<Selection> {
 /// [`select_best`]. `trajectories` holds one slice of `horizon` waypoints per score,
 /// flattened as `[x0, y0, x1, y1, ...]`. With `eligible` (one flag per score), only the
 /// flagged candidates can be kept (all of them still count as the others to agree with);
-/// where none is flagged, all are. Ties go to the lowest index.
+/// where none is flagged, all are. Ties go to the better score, then to the lower index
+/// (so that `keep` 1 is [`select_best`], and two candidates, always equally far from each
+/// other, give the better scored).
 pub fn select_consensus(
     scores: &[f32],
     trajectories: &[f32],
@@ -93,8 +95,13 @@ pub fn select_consensus(
     let mut order: Vec<usize> = (0..scores.len())
         .filter(|&k| !any_eligible || eligible.is_some_and(|f| f[k]))
         .collect();
-    // Best score first; a stable sort keeps the lower index first among equal scores.
-    order.sort_by(|&i, &j| scores[j].total_cmp(&scores[i]));
+    // Best score first; a stable sort keeps the lower index first among equal scores
+    // (finite, checked above: no NaN, and -0.0 equals 0.0 as in `select_best`).
+    order.sort_by(|&i, &j| {
+        scores[j]
+            .partial_cmp(&scores[i])
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
     let kept = &order[..keep.min(order.len())];
     let traj = |k: usize| &trajectories[k * stride..(k + 1) * stride];
     let spread = |k: usize| -> f64 {
@@ -103,10 +110,11 @@ pub fn select_consensus(
             .map(|j| mean_displacement(traj(k), traj(j)))
             .sum()
     };
+    // In score order with a strict comparison: ties go to the better scored.
     let mut best = (usize::MAX, f64::INFINITY);
     for &k in kept {
         let s = spread(k);
-        if s < best.1 || (s == best.1 && k < best.0) {
+        if s < best.1 {
             best = (k, s);
         }
     }
@@ -241,6 +249,23 @@ mod tests {
         assert_eq!(pick(&eligible), 0);
         assert_eq!(pick(&[false; 5]), 1);
         assert_eq!(pick(&[false, false, false, false, true]), 4);
+        // Two candidates are always equally far from each other: the better scored wins,
+        // and keeping one is the evaluator's choice, -0.0 and 0.0 alike.
+        let two = [line(0.1), line(-0.1)].concat();
+        assert_eq!(
+            select_consensus(&[0.0, 1.0], &two, 4, 2, None)
+                .unwrap()
+                .index,
+            1
+        );
+        assert_eq!(
+            select_consensus(&[-0.0, 0.0], &two, 4, 1, None)
+                .unwrap()
+                .index,
+            0
+        );
+        assert_eq!(select_best(&[-0.0, 0.0]).unwrap().index, 0);
+        assert!(select_consensus(&[], &[], 4, 1, None).is_err());
         // Bad input is an error.
         assert!(select_consensus(&scores, &flat, 4, 5, Some(&[true; 4])).is_err());
         assert!(select_consensus(&scores, &flat[..32], 4, 4, None).is_err());

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::plans::PlanSummary;
-use super::record::EpisodeResult;
+use super::record::{EpisodeResult, LocalizationRecord};
 use super::stats::{quantile, wilson95};
 
 /// The summary of a set of episodes (`summary.json`).
@@ -62,10 +62,12 @@ pub const DEPARTURE_M: f32 = 1.0;
 /// Whether an episode left its route: a localization made more than [`DEPARTURE_M`] from
 /// the graph's edges (never, for an episode without a localization log).
 pub fn left_route(result: &EpisodeResult) -> bool {
-    result
-        .localization_log
-        .iter()
-        .any(|l| l.off_route_m.is_some_and(|d| d > DEPARTURE_M))
+    result.localization_log.iter().any(departed)
+}
+
+/// Whether a localization was made more than [`DEPARTURE_M`] from the graph's edges.
+fn departed(l: &LocalizationRecord) -> bool {
+    l.off_route_m.is_some_and(|d| d > DEPARTURE_M)
 }
 
 /// Episodes that left their route: the first localization made more than
@@ -111,9 +113,7 @@ impl RouteDepartures {
         let (mut steps, mut headings) = (Vec::new(), Vec::new());
         for r in logged {
             let log = &r.localization_log;
-            let first = log
-                .iter()
-                .position(|l| l.off_route_m.is_some_and(|d| d > DEPARTURE_M));
+            let first = log.iter().position(departed);
             let before = &log[..first.unwrap_or(log.len())];
             out.localizations_before += before.len();
             out.correct_before += before.iter().filter(|l| l.correct).count();

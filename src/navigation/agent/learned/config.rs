@@ -126,6 +126,10 @@ impl std::str::FromStr for GoalPoseTruth {
     }
 }
 
+/// The most earlier decisions [`LearnedConfig::consensus_memory`] may keep (10 minutes at
+/// 2 Hz: odometry drift makes older points meaningless on a real robot).
+pub const MAX_CONSENSUS_MEMORY: usize = 1200;
+
 /// Settings of the learned agent.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -226,6 +230,15 @@ impl LearnedConfig {
                 format!("must be non-negative, got {}", self.goal_pose_miss_weight),
             ));
         }
+        if self.consensus_memory > MAX_CONSENSUS_MEMORY {
+            return Err(Error::config(
+                "agent.consensus_memory",
+                format!(
+                    "at most {MAX_CONSENSUS_MEMORY} decisions, got {}",
+                    self.consensus_memory
+                ),
+            ));
+        }
         if let Some(m) = self.consensus_clearance_m
             && !(m.is_finite() && m >= 0.0)
         {
@@ -268,6 +281,11 @@ mod tests {
         assert!(err.contains("consensus"), "{err}");
         let bad = LearnedConfig {
             consensus_keep: 0,
+            ..LearnedConfig::default()
+        };
+        assert!(bad.validate().is_err());
+        let bad = LearnedConfig {
+            consensus_memory: usize::MAX,
             ..LearnedConfig::default()
         };
         assert!(bad.validate().is_err());

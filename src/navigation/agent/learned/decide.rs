@@ -127,13 +127,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                     .index
             }
             Selection::OracleProgress => {
-                let truth = truth.ok_or_else(|| {
-                    Error::config(
-                        "selection",
-                        "oracle-progress selection needs the truth: run it as roamflow, \
-                         roamflow-oracle or roamflow-shadow",
-                    )
-                })?;
+                let truth = needs_truth(truth, c.selection)?;
                 oracle_progress_choice(
                     &action.candidates,
                     truth.world,
@@ -154,15 +148,16 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                 )
             }
             Selection::OracleGoalPose => {
-                let truth = truth.ok_or_else(|| {
-                    Error::config(
-                        "selection",
-                        "oracle-goal-pose selection needs the truth: run it as roamflow, \
-                         roamflow-oracle or roamflow-shadow",
-                    )
-                })?;
+                let truth = needs_truth(truth, c.selection)?;
                 let at = match image_node {
-                    Some(node) => truth.graph.poses[node].position(),
+                    Some(node) => truth
+                        .graph
+                        .poses
+                        .get(node)
+                        .ok_or_else(|| {
+                            Error::config("graph", format!("node {node} has no recording pose"))
+                        })?
+                        .position(),
                     None => truth.goal.position(),
                 };
                 let local = truth.pose.to_local(at);
@@ -204,7 +199,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                         let seen = config.depth_scan.obstacle_points(observation.depth, h, w)?;
                         let memory = &mut state.obstacle_memory;
                         memory.push_back((odometry, seen));
-                        while memory.len() > c.consensus_memory + 1 {
+                        while memory.len() > c.consensus_memory.saturating_add(1) {
                             memory.pop_front();
                         }
                         let obstacles = remembered_obstacles(memory, odometry);
@@ -237,6 +232,23 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         });
         Ok(Decision::Follow(plan))
     }
+}
+
+/// The truth a privileged selection reads, or a clear error where the agent gets none.
+fn needs_truth<'t, 'a>(
+    truth: Option<&'t Truth<'a>>,
+    selection: Selection,
+) -> Result<&'t Truth<'a>> {
+    truth.ok_or_else(|| {
+        Error::config(
+            "selection",
+            format!(
+                "{} selection needs the truth: run it as roamflow, roamflow-oracle or \
+                 roamflow-shadow",
+                selection.name()
+            ),
+        )
+    })
 }
 
 /// [`Selection::GoalPose`]: the candidate of the best `score - weight * miss`, where `miss`
@@ -289,7 +301,7 @@ fn depth_frame_clear(
     let needed = least.min(field([0.0, 0.0]));
     candidates
         .iter()
-        .map(|c| path_clearance(&field, c, ORACLE_CLEARANCE_STEP_M) >= needed)
+        .map(|c| path_clearance(&field, c, CLEARANCE_STEP_M) >= needed)
         .collect()
 }
 
@@ -311,8 +323,9 @@ fn remembered_obstacles(
         .collect()
 }
 
-/// Spacing of the clearance samples along a candidate's polyline, metres.
-const ORACLE_CLEARANCE_STEP_M: f32 = 0.05;
+/// Spacing of the clearance samples along a candidate's polyline (the oracle's and the
+/// depth frame's), metres.
+const CLEARANCE_STEP_M: f32 = 0.05;
 
 /// [`Selection::OracleProgress`]: of `candidates` (in the frame of the robot at `pose`), the
 /// one ending nearest `goal` by geodesic distance among those that keep `radius` clear of
@@ -332,7 +345,7 @@ fn oracle_progress_choice(
     let goal = goal.position();
     // (clear, minus the geodesic distance or the least clearance): larger is better.
     let score = |waypoints: &[[f32; 2]]| -> (bool, f32) {
-        let least = path_clearance(&clearance, waypoints, ORACLE_CLEARANCE_STEP_M);
+        let least = path_clearance(&clearance, waypoints, CLEARANCE_STEP_M);
         let end = to_world_frame(pose, *waypoints.last().unwrap_or(&[0.0, 0.0]));
         match world.geodesic_distance(Vec2::new(end[0], end[1]), goal) {
             Some(d) if least >= radius => (true, -d),
