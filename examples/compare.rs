@@ -165,8 +165,17 @@ fn compare_pair(
             d.only_b
         );
     }
-    // Where the runs logged their localizations: when and how episodes left their route.
+    // Where the runs logged their localizations: how often right, and when and how
+    // episodes left their route.
     for (name, run) in [("a", a), ("b", b)] {
+        let accuracy = Summary::of(&run[0].method, run, reach).localization_accuracy;
+        if accuracy.is_finite() {
+            let n: usize = run.iter().map(|r| r.localizations).sum();
+            println!(
+                "{name}: {:.1}% of {n} localizations right",
+                100.0 * accuracy
+            );
+        }
         if let Some(d) = RouteDepartures::of(run) {
             println!(
                 "{name}: {} of {} episodes left the route by more than {DEPARTURE_M} m (median \

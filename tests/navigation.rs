@@ -42,6 +42,15 @@ fn tiny_policy() -> RoamFlowPolicy {
 }
 
 /// The learned agent's settings with 2 candidates and this Stop.
+/// The paper's Stop rule that never fires, so that an untrained policy decides (and
+/// selects) at all.
+fn never_stop() -> StopConfig {
+    StopConfig {
+        stop_distance: -1e9,
+        ..StopConfig::paper()
+    }
+}
+
 fn two_candidates(stop: StopConfig) -> LearnedConfig {
     LearnedConfig {
         candidates: 2,
@@ -1087,11 +1096,7 @@ fn privileged_selections_run_only_where_the_truth_is_handed_on() {
     let (bench, scenes) = bench(1, GraphKind::Route);
     let policy = tiny_policy();
     let inference = policy.for_inference().unwrap();
-    // Never Stop, so that the untrained policy decides (and selects) at all.
-    let never = StopConfig {
-        stop_distance: -1e9,
-        ..StopConfig::paper()
-    };
+    let never = never_stop();
     for (selection, label) in [
         (Selection::OracleProgress, "oracle_progress"),
         (Selection::OracleGoalPose, "oracle_goal_pose"),
@@ -1134,10 +1139,7 @@ fn consensus_selection_needs_no_truth_and_keeping_one_is_the_evaluators_choice()
     let (bench, scenes) = bench(1, GraphKind::Route);
     let policy = tiny_policy();
     let inference = policy.for_inference().unwrap();
-    let never = StopConfig {
-        stop_distance: -1e9,
-        ..StopConfig::paper()
-    };
+    let never = never_stop();
     let run = |selection, keep, clearance: Option<f32>| {
         let config = LearnedConfig {
             selection,

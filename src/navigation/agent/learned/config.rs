@@ -46,6 +46,16 @@ pub enum Selection {
 }
 
 impl Selection {
+    /// Every selection, in the order of [`Selection::NAMES`].
+    pub const ALL: [Selection; 6] = [
+        Self::Evaluator,
+        Self::Random,
+        Self::OracleProgress,
+        Self::GoalPose,
+        Self::OracleGoalPose,
+        Self::Consensus,
+    ];
+
     /// The names [`FromStr`](std::str::FromStr) takes.
     pub const NAMES: &'static [&'static str] = &[
         "evaluator",
@@ -73,21 +83,18 @@ impl std::str::FromStr for Selection {
     type Err = Error;
 
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "evaluator" => Ok(Self::Evaluator),
-            "random" => Ok(Self::Random),
-            "oracle-progress" => Ok(Self::OracleProgress),
-            "goal-pose" => Ok(Self::GoalPose),
-            "oracle-goal-pose" => Ok(Self::OracleGoalPose),
-            "consensus" => Ok(Self::Consensus),
-            other => Err(Error::config(
-                "selection",
-                format!(
-                    "unknown selection `{other}`: expected evaluator, random, oracle-progress, \
-                     goal-pose, oracle-goal-pose or consensus"
-                ),
-            )),
-        }
+        Self::ALL
+            .into_iter()
+            .find(|selection| selection.name() == s)
+            .ok_or_else(|| {
+                Error::config(
+                    "selection",
+                    format!(
+                        "unknown selection `{s}`: expected one of {}",
+                        Self::NAMES.join(", ")
+                    ),
+                )
+            })
     }
 }
 
@@ -259,16 +266,8 @@ mod tests {
 
     #[test]
     fn selection_names_parse_back_and_unknown_ones_are_refused() {
-        let all = [
-            Selection::Evaluator,
-            Selection::Random,
-            Selection::OracleProgress,
-            Selection::GoalPose,
-            Selection::OracleGoalPose,
-            Selection::Consensus,
-        ];
-        assert_eq!(Selection::NAMES.len(), all.len());
-        assert!(all.iter().all(|s| Selection::NAMES.contains(&s.name())));
+        let names: Vec<&str> = Selection::ALL.iter().map(|s| s.name()).collect();
+        assert_eq!(names, Selection::NAMES);
         for &name in Selection::NAMES {
             let parsed: Selection = name.parse().unwrap();
             assert_eq!(parsed.name(), name);

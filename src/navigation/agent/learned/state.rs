@@ -198,9 +198,10 @@ impl PrivilegedAgent for LearnedAgent<'_, OracleLocalization> {
     }
 }
 
-/// The paper's agent (localization by the distance head) handed the truth for
-/// [`Selection::OracleProgress`] only, a diagnostic: `navigate --methods roamflow
-/// --selection oracle-progress`. The head's localization and everything else ignore it.
+/// The paper's agent (localization by the distance head) handed the truth for a
+/// privileged selection only ([`Selection::OracleProgress`], [`Selection::OracleGoalPose`]),
+/// a diagnostic: `navigate --methods roamflow --selection oracle-progress`. The head's
+/// localization and everything else ignore it.
 pub struct TruthForSelection<'p>(pub LearnedAgent<'p, HeadLocalization>);
 
 impl PrivilegedAgent for TruthForSelection<'_> {
