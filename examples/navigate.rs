@@ -77,8 +77,8 @@ struct Args {
     /// not in the paper: the evaluator's score less `agent.goal_pose_miss_weight` points per
     /// metre the candidate passes from the target the goal pose and distance heads estimate;
     /// or `oracle-goal-pose`, a privileged diagnostic: `goal-pose` with the true position of
-    /// the image steered to; or `consensus`, not in the paper: the medoid of the
-    /// `--consensus-keep` best scored).
+    /// the image steered to; or `consensus`, the default since session 28, not in the paper:
+    /// the medoid of the `--consensus-keep` best scored; `evaluator` is the paper's rule).
     #[arg(long, value_parser = choice::<Selection>(Selection::NAMES))]
     selection: Option<Selection>,
     /// With `--selection consensus`: how many of the best-scored candidates the medoid is
@@ -90,11 +90,12 @@ struct Args {
     #[arg(long, value_parser = choice::<GoalPoseTruth>(GoalPoseTruth::NAMES))]
     oracle_goal_pose_truth: Option<GoalPoseTruth>,
     /// With `--selection consensus` (not in the paper): only candidates that keep this many
-    /// metres from the obstacles the depth frame shows can be chosen.
-    #[arg(long)]
-    consensus_clearance_m: Option<f32>,
+    /// metres from the obstacles the depth frame shows can be chosen (default 0.25; `off`:
+    /// no such filter).
+    #[arg(long, value_parser = clearance)]
+    consensus_clearance_m: Option<Clearance>,
     /// With `--consensus-clearance-m`: the obstacles of this many earlier decisions' depth
-    /// frames count too, moved by odometry (default 0).
+    /// frames count too, moved by odometry (default 10).
     #[arg(long)]
     consensus_memory: Option<usize>,
     /// Comma-separated methods.
@@ -159,7 +160,7 @@ struct Args {
     /// `sampled.json`.
     #[arg(long)]
     sampled: Option<String>,
-    /// With `--sampled`: execute the one sampled chain (`sampled`, Algorithm 1) or the
+    /// With `--sampled` (and no `--selection`, the evaluator's selection): execute the one sampled chain (`sampled`, Algorithm 1) or the
     /// evaluator's choice of `--candidates` chains (`evaluator_choice`, and
     /// `evaluator_choice_joint`, which executes the same).
     #[arg(long, value_parser = choice::<Execute>(Execute::NAMES), default_value = "sampled")]
@@ -171,6 +172,20 @@ struct Args {
     /// made.
     #[arg(long)]
     replay_stops: Option<PathBuf>,
+}
+
+/// `--consensus-clearance-m`: metres, or `off` (`None`).
+#[derive(Clone, Copy, Debug)]
+struct Clearance(Option<f32>);
+
+fn clearance(text: &str) -> Result<Clearance, String> {
+    match text {
+        "off" => Ok(Clearance(None)),
+        n => n
+            .parse()
+            .map(|m| Clearance(Some(m)))
+            .map_err(|_| format!("expected metres or `off`, got `{n}`")),
+    }
 }
 
 /// The defaults, then the file, then the flags.
@@ -217,8 +232,13 @@ fn settings(args: &Args) -> Result<NavigateConfig, Box<dyn std::error::Error>> {
     set!(args.consensus_keep => a.consensus_keep);
     set!(args.oracle_goal_pose_truth => a.oracle_goal_pose_truth);
     set!(args.consensus_memory => a.consensus_memory);
-    if let Some(m) = args.consensus_clearance_m {
-        a.consensus_clearance_m = Some(m);
+    if let Some(Clearance(m)) = args.consensus_clearance_m {
+        a.consensus_clearance_m = m;
+    }
+    // What a `--sampled` proposer executes is its own choice (Stage II's rollouts use the
+    // evaluator's selection), unless a selection is asked for.
+    if args.sampled.is_some() && args.selection.is_none() {
+        a.selection = Selection::Evaluator;
     }
     if args.stop_heuristics {
         a.stop = StopConfig::heuristics();

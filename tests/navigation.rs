@@ -298,7 +298,7 @@ fn every_agent_runs_the_same_episodes() {
         .run_scenes(&scenes, &mut agents, Some(tmp.path()), |_, _| {})
         .unwrap();
     for (results, agent) in all.iter().zip([
-        "roamflow_il",
+        "roamflow_il_consensus_selection",
         "roamflow_il_random_selection_oracle_localization",
         "straight",
     ]) {
@@ -324,7 +324,9 @@ fn every_agent_runs_the_same_episodes() {
             assert!(s.inference_ms_mean > 0.0, "act was timed");
         }
     }
-    let figure = tmp.path().join("episode_000_roamflow_il.png");
+    let figure = tmp
+        .path()
+        .join("episode_000_roamflow_il_consensus_selection.png");
     let img = image::open(&figure).expect("the figure is a PNG");
     assert!(img.width() > 100 && img.height() > 100);
 }
@@ -1063,7 +1065,10 @@ fn a_shadowing_agent_drives_as_the_expert_and_scores_the_learners_plans_on_its_p
         &mut LearnedAgent::oracle(&inference, config.clone()).unwrap(),
     );
     for ((e, s), d) in expert.iter().zip(&shadowed).zip(&driving) {
-        assert_eq!(s.method, "roamflow_il_oracle_localization_shadowing_expert");
+        assert_eq!(
+            s.method,
+            "roamflow_il_consensus_selection_oracle_localization_shadowing_expert"
+        );
         // The expert's drive, to the pose.
         assert_eq!(
             (s.end, s.steps, s.path_m, s.success),

@@ -285,9 +285,10 @@ fn navigate_runs_the_sampled_transport_of_a_run_or_a_fresh_head_and_refuses_a_fo
         .policy()
         .save_stage(run.join("policy.rfp"), 2)
         .unwrap();
+    // Stage II's evaluation executes the proposer's choice: the paper's selection.
     let mut agent = LearnedConfig {
         candidates: 2,
-        ..LearnedConfig::default()
+        ..LearnedConfig::paper_selection()
     };
     agent.stop.stop_distance = -1.0;
     let config = NavigateConfig {

@@ -149,7 +149,7 @@ impl Default for Stage2Config {
                 figures: 0,
                 ..BenchmarkConfig::default()
             },
-            agent: LearnedConfig::default(),
+            agent: LearnedConfig::paper_selection(),
             execute: Execute::Sampled,
             transport: TransportConfig::default(),
             noise: NoiseHeadConfig::default(),
@@ -190,7 +190,7 @@ impl Stage2Config {
             },
             agent: LearnedConfig {
                 candidates: 2,
-                ..LearnedConfig::default()
+                ..LearnedConfig::paper_selection()
             },
             value_hidden: vec![32],
             update: UpdateConfig {
@@ -232,7 +232,8 @@ impl Stage2Config {
         if self.agent.selection != Selection::Evaluator {
             return Err(Error::config(
                 "agent.selection",
-                "must be `evaluator`: the rollout's proposer decides what is executed",
+                "must be `evaluator` (Stage II's default; the navigation default is \
+                 `consensus`): the rollout's proposer decides what is executed",
             ));
         }
         for (field, lr) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)] {

@@ -41,7 +41,9 @@ pub enum Selection {
     /// Not in the paper: the medoid of the [`LearnedConfig::consensus_keep`] best-scored
     /// candidates, the one whose polyline is nearest on average to all the others
     /// ([`roamflow_evaluator::select_consensus`]): the generator's densest mode, with the
-    /// evaluator's worst left out.
+    /// evaluator's worst left out. The learned agent's default ([`LearnedConfig::default`],
+    /// with its clearance filter and memory) since session 28; this enum's own default stays
+    /// the paper's [`Selection::Evaluator`].
     Consensus,
 }
 
@@ -143,7 +145,9 @@ pub const MAX_CONSENSUS_MEMORY: usize = 1200;
 pub struct LearnedConfig {
     /// Candidate trajectories per decision. Default 8.
     pub candidates: usize,
-    /// How one is chosen. Default [`Selection::Evaluator`].
+    /// How one is chosen. Default [`Selection::Consensus`] with its depth-frame clearance
+    /// and memory (not in the paper; it passed its val rule in session 27, see
+    /// `docs/results.md`); [`LearnedConfig::paper_selection`] is the paper's evaluator.
     pub selection: Selection,
     /// Decide every this many control steps. Default 5 (2 Hz, one waypoint stride).
     pub replan_every: usize,
@@ -180,11 +184,13 @@ pub struct LearnedConfig {
     /// With [`Selection::Consensus`] (not in the paper): only the candidates whose
     /// polyline keeps this many metres from every obstacle point of the current depth
     /// frame (or, where the robot is nearer already, comes no nearer) can be chosen;
-    /// where none does, all can. `None`: no such filter. Default `None`.
+    /// where none does, all can. `None`: no such filter. Default 0.25 m (half a robot
+    /// diameter; 0.35 m did no better on val).
     pub consensus_clearance_m: Option<f32>,
     /// With [`LearnedConfig::consensus_clearance_m`]: the obstacle points of this many
     /// earlier decisions' depth frames count too, carried into the robot's frame now by
-    /// odometry (a short memory of what has left the camera's view). Default 0.
+    /// odometry (a short memory of what has left the camera's view). Default 10 (5 s at
+    /// the default 2 Hz decisions).
     pub consensus_memory: usize,
     /// Seed of the sampling noise (with the episode index).
     pub seed: u64,
@@ -194,7 +200,7 @@ impl Default for LearnedConfig {
     fn default() -> Self {
         Self {
             candidates: 8,
-            selection: Selection::Evaluator,
+            selection: Selection::Consensus,
             replan_every: 5,
             localize_every: 10,
             track_index: 1,
@@ -205,14 +211,26 @@ impl Default for LearnedConfig {
             goal_pose_miss_weight: 2.0,
             oracle_goal_pose_truth: GoalPoseTruth::Position,
             consensus_keep: 4,
-            consensus_clearance_m: None,
-            consensus_memory: 0,
+            consensus_clearance_m: Some(0.25),
+            consensus_memory: 10,
             seed: 0,
         }
     }
 }
 
 impl LearnedConfig {
+    /// The default settings with the paper's selection: the evaluator's best-scored
+    /// candidate, no consensus, no clearance filter, no memory (what Stage II's rollouts
+    /// execute, and the rows before session 28).
+    pub fn paper_selection() -> Self {
+        Self {
+            selection: Selection::Evaluator,
+            consensus_clearance_m: None,
+            consensus_memory: 0,
+            ..Self::default()
+        }
+    }
+
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
         if self.candidates == 0
