@@ -615,8 +615,69 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
     assert!(loaded.config.encoder.goal_pose_head);
     assert_eq!(
         loaded.goal_poses(&[obs], &[goal]).unwrap(),
-        fitted.valid().goal_poses(&[obs], &[goal]).unwrap()
+        fitted.clone().valid().goal_poses(&[obs], &[goal]).unwrap()
     );
+
+    // The offline bearing figures: the guesses "straight ahead", "the expert's last
+    // waypoint" and "the true heading of the goal view", by hand, over the goals at least
+    // a tenth of the head's range away; the policy's own estimates are angles.
+    let config = Stage1Config {
+        policy: fitted.config.clone(),
+        val_samples: 24,
+        ..Stage1Config::tiny()
+    };
+    let samples: Vec<_> = roamflow::stage1::validation_samples(&train, &config)
+        .unwrap()
+        .into_iter()
+        .filter(|s| s.kind.imitated())
+        .collect();
+    let m = roamflow::stage1::evaluate(
+        &fitted.valid(),
+        &train,
+        &roamflow::stage1::distance_fields(&train).unwrap(),
+        &samples,
+        2,
+        &config.target,
+        config.robot_radius,
+        4,
+        &mut ChaCha8Rng::seed_from_u64(4),
+    )
+    .unwrap();
+    let gap = |a: f32, b: f32| {
+        let d = (a - b).rem_euclid(std::f32::consts::TAU);
+        d.min(std::f32::consts::TAU - d).to_degrees() as f64
+    };
+    let (mut ahead, mut expert, mut true_heading) = (vec![], vec![], vec![]);
+    for s in &samples {
+        let Some(t) = s.goal_pose else { continue };
+        if t[0].hypot(t[1]) < 0.1 {
+            continue;
+        }
+        let bearing = t[1].atan2(t[0]);
+        let w = s.waypoints.last().unwrap();
+        ahead.push(gap(0.0, bearing));
+        expert.push(gap(w[1].atan2(w[0]), bearing));
+        true_heading.push(gap(t[3].atan2(t[2]), bearing));
+    }
+    assert!(!ahead.is_empty(), "some goals are away from the robot");
+    for (figure, by_hand) in [
+        (m.goal_bearing_error_ahead_deg, mean(&ahead)),
+        (m.goal_bearing_from_expert_deg, mean(&expert)),
+        (m.goal_bearing_from_true_heading_deg, mean(&true_heading)),
+    ] {
+        assert!(
+            (figure - by_hand).abs() < 1e-3,
+            "{figure} vs {by_hand}: {m:?}"
+        );
+    }
+    for estimate in [
+        m.goal_bearing_error_deg,
+        m.goal_bearing_from_heading_deg,
+        m.goal_bearing_from_plans_deg,
+        m.goal_bearing_from_mean_plan_deg,
+    ] {
+        assert!((0.0..=180.0).contains(&estimate), "{m:?}");
+    }
 }
 
 #[test]

@@ -84,6 +84,25 @@ pub struct OfflineMetrics {
     /// The same for the guess "straight ahead" (the baseline the head must beat).
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub goal_bearing_error_ahead_deg: f64,
+    /// The bearing to the goal read from other estimates, on the same goals as
+    /// [`OfflineMetrics::goal_bearing_error_deg`]: the goal pose head's relative heading of
+    /// the goal view taken as the bearing (views along a route face the way on).
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub goal_bearing_from_heading_deg: f64,
+    /// The same with the true relative heading (how good that proxy could be).
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub goal_bearing_from_true_heading_deg: f64,
+    /// The same with the generator's candidates: each one's last waypoint, the mean over
+    /// the candidates.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub goal_bearing_from_plans_deg: f64,
+    /// The same with the candidates' mean last waypoint.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub goal_bearing_from_mean_plan_deg: f64,
+    /// The same with the expert's last target waypoint (what plans that imitate it
+    /// perfectly would give).
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub goal_bearing_from_expert_deg: f64,
     /// Mean error of the goal pose head's relative heading of the goal view, degrees; NaN
     /// without the head.
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
@@ -194,6 +213,8 @@ pub fn evaluate(
     let has_pose_head = policy.config.encoder.goal_pose_head;
     let (mut bearing, mut bearing_ahead, mut bearing_n) = (0.0f64, 0.0f64, 0usize);
     let (mut heading, mut heading_n) = (0.0f64, 0usize);
+    let (mut from_heading, mut from_true_heading) = (0.0f64, 0.0f64);
+    let (mut from_plans, mut from_mean_plan, mut from_expert) = (0.0f64, 0.0f64, 0.0f64);
     let (mut waypoint_heading, mut still_heading, mut waypoint_heading_n) = (0.0f64, 0.0f64, 0);
     let (mut turned_heading, mut turned_still) = (0.0f64, 0.0f64);
     let (mut medoid_ade, mut medoid_close) = (0.0f64, 0.0f64);
@@ -206,13 +227,30 @@ pub fn evaluate(
         let actions = policy.act_batch(&observations, &goals, candidates, rng)?;
         if has_pose_head {
             let predicted = policy.goal_poses(&observations, &goals)?;
-            for (s, p) in chunk.iter().zip(&predicted) {
+            for ((s, p), a) in chunk.iter().zip(&predicted).zip(&actions) {
                 let Some(t) = s.goal_pose else { continue };
                 let angle = |v: [f32; 2]| v[1].atan2(v[0]) as f64;
                 let gap = |a: f64, b: f64| wrap_angle((a - b) as f32).abs().to_degrees() as f64;
                 if t[0].hypot(t[1]) >= 0.1 {
                     bearing += gap(angle([p[0], p[1]]), angle([t[0], t[1]]));
                     bearing_ahead += gap(0.0, angle([t[0], t[1]]));
+                    let truth = angle([t[0], t[1]]);
+                    from_heading += gap(angle([p[2], p[3]]), truth);
+                    from_true_heading += gap(angle([t[2], t[3]]), truth);
+                    let ends: Vec<[f32; 2]> = a
+                        .candidates
+                        .iter()
+                        .filter_map(|c| c.last().copied())
+                        .collect();
+                    let n = ends.len().max(1) as f32;
+                    let mean = ends
+                        .iter()
+                        .fold([0.0f32; 2], |m, e| [m[0] + e[0] / n, m[1] + e[1] / n]);
+                    from_mean_plan += gap(angle(mean), truth);
+                    from_plans +=
+                        ends.iter().map(|&e| gap(angle(e), truth)).sum::<f64>() / n as f64;
+                    let expert = s.waypoints.last().map_or([1.0, 0.0], |w| [w[0], w[1]]);
+                    from_expert += gap(angle(expert), truth);
                     bearing_n += 1;
                 }
                 heading += gap(angle([p[2], p[3]]), angle([t[2], t[3]]));
@@ -339,6 +377,11 @@ pub fn evaluate(
     m.near_shuffled_goal_ade_m = per(near_other, m.near_samples);
     m.goal_bearing_error_deg = per(bearing, bearing_n);
     m.goal_bearing_error_ahead_deg = per(bearing_ahead, bearing_n);
+    m.goal_bearing_from_heading_deg = per(from_heading, bearing_n);
+    m.goal_bearing_from_true_heading_deg = per(from_true_heading, bearing_n);
+    m.goal_bearing_from_plans_deg = per(from_plans, bearing_n);
+    m.goal_bearing_from_mean_plan_deg = per(from_mean_plan, bearing_n);
+    m.goal_bearing_from_expert_deg = per(from_expert, bearing_n);
     m.goal_heading_error_deg = per(heading, heading_n);
     m.waypoint_heading_error_deg = per(waypoint_heading, waypoint_heading_n);
     m.waypoint_heading_error_still_deg = per(still_heading, waypoint_heading_n);
