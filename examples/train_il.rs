@@ -108,6 +108,11 @@ struct Args {
     /// this many extra times per epoch (0, the default: every frame once).
     #[arg(long)]
     turn_repeats: Option<usize>,
+    /// Not in the paper: draw each frame within 2 strides of a branch point (a start pose
+    /// that several trajectories share, as `collect --nearby-goals-from` writes them: the
+    /// same view, different goals, different actions) this many extra times per epoch.
+    #[arg(long)]
+    branch_repeats: Option<usize>,
     /// Label imitated goals with the strides elapsed along the demonstration, as every run
     /// before 2026-12-19 did, instead of the pose distance that every other goal gets.
     #[arg(long)]
@@ -155,6 +160,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     config.evaluator_only |= args.evaluator_only;
     if let Some(p) = args.final_goal_prob {
         config.samples.final_goal_prob = p;
+    }
+    if let Some(k) = args.branch_repeats {
+        config.samples.branch_repeats = k;
     }
     if let Some(k) = args.turn_repeats {
         config.samples.turn_repeats = k;
@@ -254,6 +262,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             || args.final_goal_prob.is_some()
             || args.max_goal_strides.is_some()
             || args.turn_repeats.is_some()
+            || args.branch_repeats.is_some()
             || args.evaluator_progress_weight.is_some()
             || args.shards.is_some()
             || args.temporal_distance_label

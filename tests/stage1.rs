@@ -1232,6 +1232,35 @@ fn nomad_runs_on_rgb_only_and_older_checkpoints_keep_their_depth_backbone() {
 }
 
 #[test]
+fn branch_repeats_draw_the_frames_near_a_shared_start_more_often_and_only_them() {
+    use roamflow::stage1::samples::{SampleConfig, sample_indices, training_indices};
+    let (_turn, _tmp, mut train, _device) = tiny_run("branch-repeats", 2);
+    let stride = 5;
+    let on = SampleConfig {
+        branch_repeats: 3,
+        branch_strides: 1,
+        ..SampleConfig::default()
+    };
+    // The tiny demonstrations start apart: nothing repeats.
+    assert_eq!(
+        training_indices(&train, &on, stride),
+        sample_indices(&train)
+    );
+    // A second trajectory from the first one's start (as `collect --nearby-goals-from`
+    // writes them): the first stride of both is drawn 1 + 3 times, nothing else more.
+    let copy = train.trajectories[0].clone();
+    train.trajectories.push(copy);
+    let branched = [0, train.trajectories.len() - 1];
+    let drawn = training_indices(&train, &on, stride);
+    for index in sample_indices(&train) {
+        let copies = drawn.iter().filter(|&&d| d == index).count();
+        let near_start = branched.contains(&index.trajectory) && index.frame < stride;
+        assert_eq!(copies, if near_start { 4 } else { 1 }, "{index:?}");
+    }
+    assert_eq!(drawn.len(), sample_indices(&train).len() + 2 * stride * 3);
+}
+
+#[test]
 fn turn_repeats_draw_the_turning_frames_more_often_and_only_them() {
     use roamflow::stage1::samples::{
         SampleConfig, TURN_LOOKAHEAD_STRIDES, sample_indices, training_indices,

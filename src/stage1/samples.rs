@@ -86,6 +86,16 @@ pub struct SampleConfig {
     /// The turn that makes a frame a turning one for [`Self::turn_repeats`], degrees.
     /// Default 45.
     pub turn_threshold_deg: f32,
+    /// Not in the paper (off by default): each frame within [`Self::branch_strides`]
+    /// strides of the start of a trajectory that shares its start pose with another
+    /// trajectory of the scene (a *branch point*: `collect --nearby-goals-from` plans from
+    /// one state to several goals) is drawn this many extra times per epoch. There the same
+    /// view asks for different actions by goal, so only the goal image can lower the loss;
+    /// elsewhere the view alone mostly says where the demonstration went. Default 0.
+    pub branch_repeats: usize,
+    /// How many strides from a branch point its frames count for [`Self::branch_repeats`].
+    /// Default 2.
+    pub branch_strides: usize,
 }
 
 /// How far ahead (in waypoint strides) a frame's turn is measured for
@@ -112,6 +122,8 @@ impl Default for SampleConfig {
             augment: Augmentation::default(),
             turn_repeats: 0,
             turn_threshold_deg: 45.0,
+            branch_repeats: 0,
+            branch_strides: 2,
         }
     }
 }
@@ -173,6 +185,8 @@ impl SampleConfig {
             augment: Augmentation::default(),
             turn_repeats: 0,
             turn_threshold_deg: 45.0,
+            branch_repeats: 0,
+            branch_strides: 2,
         }
     }
 
@@ -205,6 +219,12 @@ impl SampleConfig {
             return Err(Error::config(
                 "samples.turn_repeats",
                 format!("at most {MAX_TURN_REPEATS}, got {}", self.turn_repeats),
+            ));
+        }
+        if self.branch_repeats > MAX_TURN_REPEATS {
+            return Err(Error::config(
+                "samples.branch_repeats",
+                format!("at most {MAX_TURN_REPEATS}, got {}", self.branch_repeats),
             ));
         }
         if !(self.turn_threshold_deg.is_finite()
@@ -255,37 +275,72 @@ pub fn sample_indices(dataset: &Dataset) -> Vec<SampleIndex> {
 
 /// The training samples of a dataset: every usable frame ([`sample_indices`]), each
 /// turning one ([`SampleConfig::turn_repeats`]: the net heading change from the frame to
-/// [`TURN_LOOKAHEAD_STRIDES`] strides later, as the plans' turn table measures it)
-/// repeated, in dataset order. `stride` is the control steps between waypoints. A
-/// trajectory with fewer poses than frames counts as not turning (the sampler rejects it
-/// with an error).
+/// [`TURN_LOOKAHEAD_STRIDES`] strides later, as the plans' turn table measures it) and
+/// each one near a branch point ([`SampleConfig::branch_repeats`], [`shared_starts`])
+/// repeated, the two counts added, in dataset order. `stride` is the control steps between
+/// waypoints. A trajectory with fewer poses than frames counts as not turning (the sampler
+/// rejects it with an error).
 pub fn training_indices(
     dataset: &Dataset,
     samples: &SampleConfig,
     stride: usize,
 ) -> Vec<SampleIndex> {
     let all = sample_indices(dataset);
-    if samples.turn_repeats == 0 {
+    if samples.turn_repeats == 0 && samples.branch_repeats == 0 {
         return all;
     }
     let threshold = samples.turn_threshold_deg.to_radians();
     let ahead = stride * TURN_LOOKAHEAD_STRIDES;
+    let branching = if samples.branch_repeats > 0 {
+        let starts: Vec<Option<(usize, Pose2)>> = dataset
+            .trajectories
+            .iter()
+            .map(|t| t.poses.first().map(|&p| (t.scene, p)))
+            .collect();
+        shared_starts(&starts)
+    } else {
+        vec![false; dataset.trajectories.len()]
+    };
+    let branch_frames = samples.branch_strides.saturating_mul(stride);
     let mut out = Vec::with_capacity(all.len());
     for index in all {
         let poses = &dataset.trajectories[index.trajectory].poses;
         let later = poses.get(index.frame + ahead).or(poses.last());
-        let turning = match (poses.get(index.frame), later) {
-            (Some(now), Some(later)) => wrap_angle(later.yaw - now.yaw).abs() > threshold,
-            _ => false,
-        };
-        let copies = if turning {
-            samples.turn_repeats.saturating_add(1)
-        } else {
-            1
-        };
+        let turning = samples.turn_repeats > 0
+            && match (poses.get(index.frame), later) {
+                (Some(now), Some(later)) => wrap_angle(later.yaw - now.yaw).abs() > threshold,
+                _ => false,
+            };
+        let branch = branching[index.trajectory] && index.frame < branch_frames;
+        let copies = 1usize
+            .saturating_add(if turning { samples.turn_repeats } else { 0 })
+            .saturating_add(if branch { samples.branch_repeats } else { 0 });
         out.extend(std::iter::repeat_n(index, copies));
     }
     out
+}
+
+/// Which trajectories start where another of the same scene starts (within 1 cm and
+/// 0.01 rad): the branch points of [`SampleConfig::branch_repeats`]. `starts[i]` is
+/// trajectory `i`'s scene and first pose (`None`: an empty trajectory, never a branch).
+pub fn shared_starts(starts: &[Option<(usize, Pose2)>]) -> Vec<bool> {
+    let key = |(scene, p): (usize, Pose2)| {
+        let q = |v: f32, step: f32| (v / step).round() as i64;
+        (
+            scene,
+            q(p.x, 0.01),
+            q(p.y, 0.01),
+            q(wrap_angle(p.yaw), 0.01),
+        )
+    };
+    let mut counts = std::collections::HashMap::new();
+    for start in starts.iter().flatten() {
+        *counts.entry(key(*start)).or_insert(0usize) += 1;
+    }
+    starts
+        .iter()
+        .map(|s| s.is_some_and(|s| counts[&key(s)] > 1))
+        .collect()
 }
 
 /// What the goal of a sample is, and so which losses it trains.
@@ -591,5 +646,34 @@ fn apply_jitter(rgb: &mut [u8], brightness: f32, contrast: f32) {
         *v = ((*v as f32 - 128.0) * contrast + 128.0 + brightness)
             .round()
             .clamp(0.0, 255.0) as u8;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shared_starts_mark_every_trajectory_of_a_branch_point_and_nothing_else() {
+        let p = |x: f32, y: f32, yaw: f32| Pose2::new(x, y, yaw);
+        let starts = [
+            Some((0, p(1.0, 2.0, 0.5))),
+            Some((0, p(1.004, 2.0, 0.5))), // the same start within a centimetre
+            Some((1, p(1.0, 2.0, 0.5))),   // another scene
+            Some((0, p(1.0, 2.0, 1.5))),   // another heading
+            None,                          // an empty trajectory
+            Some((0, p(3.0, 2.0, std::f32::consts::PI))),
+            Some((0, p(3.0, 2.0, -std::f32::consts::PI))), // the same heading, wrapped
+        ];
+        assert_eq!(
+            shared_starts(&starts),
+            vec![true, true, false, false, false, true, true]
+        );
+        assert!(shared_starts(&[]).is_empty());
+        let bad = SampleConfig {
+            branch_repeats: MAX_TURN_REPEATS + 1,
+            ..SampleConfig::default()
+        };
+        assert!(bad.validate().is_err());
     }
 }
