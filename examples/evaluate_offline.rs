@@ -13,7 +13,10 @@
 //! `--out DIR` also
 //! writes them, and the settings (`config.toml`, which `--config` reads back), there. The
 //! goal-use figures are `random_ade_m` against `shuffled_goal_ade_m` (all samples) and
-//! `near_goal_ade_m` against `near_shuffled_goal_ade_m` (goals within the action horizon).
+//! `near_goal_ade_m` against `near_shuffled_goal_ade_m` (goals within the action horizon),
+//! and, on held-out data with branch points (`collect --nearby-goals-from`: one view,
+//! several goals), `branch_goal_use` (`roamflow::stage1::BranchGoalUse`: the plans toward
+//! each goal against the same plans toward a sibling's).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -26,8 +29,8 @@ use roamflow::config_file;
 use roamflow::dataset::Dataset;
 use roamflow::device::DeviceSpec;
 use roamflow::stage1::{
-    LocalizationConfig, SampleConfig, Stage1Config, distance_fields, evaluate, route_localization,
-    scene_worlds, validation_samples,
+    LocalizationConfig, SampleConfig, Stage1Config, branch_goal_use, distance_fields, evaluate,
+    route_localization, scene_worlds, validation_samples,
 };
 use serde::{Deserialize, Serialize};
 
@@ -153,9 +156,12 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         scene_worlds(&val)?.as_slice(),
         &c.localization,
     )?;
+    // Only where the held-out data has branch points (`collect --nearby-goals-from`).
+    let branches = branch_goal_use(&policy, &val, c.candidates, c.seed)?;
     let text = serde_json::to_string_pretty(&serde_json::json!({
         "trajectories": metrics,
         "route_localization": localization,
+        "branch_goal_use": branches,
     }))?;
     if let Some(out) = &args.out {
         std::fs::create_dir_all(out)?;

@@ -1232,6 +1232,42 @@ fn nomad_runs_on_rgb_only_and_older_checkpoints_keep_their_depth_backbone() {
 }
 
 #[test]
+fn branch_goal_use_compares_the_plans_toward_sibling_goals_from_one_view() {
+    use roamflow::stage1::branch_goal_use;
+    let (_turn, _tmp, mut train, _device) = tiny_run("branch-goal-use", 2);
+    let policy = PolicyConfig::tiny().init(&Device::flex()).unwrap().valid();
+    // No shared start, no figure.
+    assert!(branch_goal_use(&policy, &train, 3, 0).unwrap().is_none());
+    // A sibling of trajectory 0 along the same poses: with the same goal as well, the goal
+    // changes nothing (the same noise toward both).
+    let twin = train.trajectories[0].clone();
+    train.trajectories.push(twin);
+    let same = branch_goal_use(&policy, &train, 3, 0).unwrap().unwrap();
+    assert_eq!((same.branch_points, same.demonstrations), (1, 2));
+    assert_eq!(same.own_goal_ade_m, same.sibling_goal_ade_m);
+    assert_eq!((same.plan_spread_m, same.expert_spread_m), (0.0, 0.0));
+    assert!(same.own_goal_ade_m > 0.0);
+    // With another goal image (trajectory 1's last frame), the same view's plans move.
+    let last = train.trajectories[1].frames.last().unwrap().clone();
+    *train
+        .trajectories
+        .last_mut()
+        .unwrap()
+        .frames
+        .last_mut()
+        .unwrap() = last;
+    let moved = branch_goal_use(&policy, &train, 3, 0).unwrap().unwrap();
+    assert_eq!(moved.expert_spread_m, 0.0, "the same demonstrated path");
+    assert!(moved.plan_spread_m > 0.0, "{moved:?}");
+    assert_ne!(moved.own_goal_ade_m, moved.sibling_goal_ade_m);
+    // The same seed, the same figures.
+    assert_eq!(
+        branch_goal_use(&policy, &train, 3, 0).unwrap().unwrap(),
+        moved
+    );
+}
+
+#[test]
 fn branch_repeats_draw_the_frames_near_a_shared_start_more_often_and_only_them() {
     use roamflow::stage1::samples::{SampleConfig, sample_indices, training_indices};
     let (_turn, _tmp, mut train, _device) = tiny_run("branch-repeats", 2);

@@ -188,6 +188,96 @@ fn ade(a: &[[f32; 2]], b: &[[f32; 2]]) -> f64 {
         / a.len().max(1) as f64
 }
 
+/// Goal use where only the goal can tell the actions apart: at each branch point of a
+/// dataset ([`branch_points`](super::samples::branch_points): one view, several
+/// demonstrations to different goals, as `collect --nearby-goals-from` writes them), the
+/// plans from the shared first frame toward each demonstration's final frame, against the
+/// same plans (the same noise) toward a sibling demonstration's final frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BranchGoalUse {
+    /// Demonstrations scored (each with the next sibling of its branch point).
+    pub demonstrations: usize,
+    /// Branch points they come from.
+    pub branch_points: usize,
+    /// Mean ADE (over the candidates) of the plans toward the demonstration's own goal to
+    /// its waypoints, metres.
+    pub own_goal_ade_m: f64,
+    /// The same plans made toward the sibling's goal, still scored against the
+    /// demonstration's waypoints: a goal-blind policy scores as with its own goal.
+    pub sibling_goal_ade_m: f64,
+    /// ADE between the two demonstrations' own waypoints: what a policy that follows each
+    /// goal perfectly would score with the sibling's goal.
+    pub expert_spread_m: f64,
+    /// Mean ADE between the plans toward the two goals (candidate by candidate, the same
+    /// noise): how far the goal moves the plans.
+    pub plan_spread_m: f64,
+}
+
+/// [`BranchGoalUse`] of `policy` on `dataset`, with `candidates` plans per goal and the
+/// noise seeded by `seed`; `None` if the dataset has no branch point.
+pub fn branch_goal_use(
+    policy: &RoamFlowPolicy,
+    dataset: &Dataset,
+    candidates: usize,
+    seed: u64,
+) -> Result<Option<BranchGoalUse>> {
+    use rand::SeedableRng;
+    let groups = super::samples::branch_points(dataset);
+    if groups.is_empty() {
+        return Ok(None);
+    }
+    let actions = &policy.config.actions;
+    let mut m = BranchGoalUse {
+        branch_points: groups.len(),
+        ..BranchGoalUse::default()
+    };
+    for group in &groups {
+        for (k, &i) in group.iter().enumerate() {
+            let j = group[(k + 1) % group.len()];
+            let (own, sibling) = (&dataset.trajectories[i], &dataset.trajectories[j]);
+            let (Some(first), Some(own_goal), Some(sibling_goal)) =
+                (own.frames.first(), own.frames.last(), sibling.frames.last())
+            else {
+                continue;
+            };
+            let expert = actions.future_waypoints(&own.poses, 0)?;
+            let sibling_expert = actions.future_waypoints(&sibling.poses, 0)?;
+            let observation = crate::policy::Observation {
+                rgb: &first.rgb,
+                depth: &first.depth,
+            };
+            // The same noise toward both goals, so that only the goal differs.
+            let stream = seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(stream);
+            let toward_own = policy.act(&observation, &own_goal.rgb, candidates, &mut rng)?;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(stream);
+            let toward_sibling =
+                policy.act(&observation, &sibling_goal.rgb, candidates, &mut rng)?;
+            let n = toward_own.candidates.len().max(1) as f64;
+            let mean = |plans: &[Vec<[f32; 2]>], to: &[[f32; 2]]| {
+                plans.iter().map(|p| ade(p, to)).sum::<f64>() / n
+            };
+            m.own_goal_ade_m += mean(&toward_own.candidates, &expert);
+            m.sibling_goal_ade_m += mean(&toward_sibling.candidates, &expert);
+            m.expert_spread_m += ade(&expert, &sibling_expert);
+            m.plan_spread_m += toward_own
+                .candidates
+                .iter()
+                .zip(&toward_sibling.candidates)
+                .map(|(a, b)| ade(a, b))
+                .sum::<f64>()
+                / n;
+            m.demonstrations += 1;
+        }
+    }
+    let n = m.demonstrations.max(1) as f64;
+    m.own_goal_ade_m /= n;
+    m.sibling_goal_ade_m /= n;
+    m.expert_spread_m /= n;
+    m.plan_spread_m /= n;
+    Ok(Some(m))
+}
+
 /// Evaluates `policy` (on a plain device) on `samples` of `dataset`, whose scenes have the
 /// distance fields `fields` (one per `dataset.scenes` entry).
 #[allow(clippy::too_many_arguments)]

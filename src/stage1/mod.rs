@@ -36,7 +36,7 @@ pub mod trainer;
 pub use config::Stage1Config;
 pub use distill::{DistillConfig, DistillRecord, distill, student_method};
 pub use localization::{LocalizationConfig, LocalizationMetrics, route_localization};
-pub use metrics::{OfflineMetrics, evaluate};
+pub use metrics::{BranchGoalUse, OfflineMetrics, branch_goal_use, evaluate};
 pub use samples::{
     Augmentation, DistanceLabel, GoalKind, Sample, SampleConfig, SampleIndex, SceneGeodesic,
     draw_sample, pose_distance_strides, relative_goal_pose, sample_indices,

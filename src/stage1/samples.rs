@@ -291,16 +291,12 @@ pub fn training_indices(
     }
     let threshold = samples.turn_threshold_deg.to_radians();
     let ahead = stride * TURN_LOOKAHEAD_STRIDES;
-    let branching = if samples.branch_repeats > 0 {
-        let starts: Vec<Option<(usize, Pose2)>> = dataset
-            .trajectories
-            .iter()
-            .map(|t| t.poses.first().map(|&p| (t.scene, p)))
-            .collect();
-        shared_starts(&starts)
-    } else {
-        vec![false; dataset.trajectories.len()]
-    };
+    let mut branching = vec![false; dataset.trajectories.len()];
+    if samples.branch_repeats > 0 {
+        for i in branch_points(dataset).into_iter().flatten() {
+            branching[i] = true;
+        }
+    }
     let branch_frames = samples.branch_strides.saturating_mul(stride);
     let mut out = Vec::with_capacity(all.len());
     for index in all {
@@ -324,23 +320,46 @@ pub fn training_indices(
 /// 0.01 rad): the branch points of [`SampleConfig::branch_repeats`]. `starts[i]` is
 /// trajectory `i`'s scene and first pose (`None`: an empty trajectory, never a branch).
 pub fn shared_starts(starts: &[Option<(usize, Pose2)>]) -> Vec<bool> {
+    let mut shared = vec![false; starts.len()];
+    for group in start_groups(starts) {
+        for i in group {
+            shared[i] = true;
+        }
+    }
+    shared
+}
+
+/// The branch points of [`shared_starts`] as groups of trajectory indices (each of two or
+/// more, ascending), in the order of their first trajectory.
+pub fn start_groups(starts: &[Option<(usize, Pose2)>]) -> Vec<Vec<usize>> {
+    // Headings by their unit vector, so that -π and π are one.
     let key = |(scene, p): (usize, Pose2)| {
         let q = |v: f32, step: f32| (v / step).round() as i64;
-        (
-            scene,
-            q(p.x, 0.01),
-            q(p.y, 0.01),
-            q(wrap_angle(p.yaw), 0.01),
-        )
+        let (x, y) = (q(p.x, 0.01), q(p.y, 0.01));
+        (scene, x, y, q(p.yaw.cos(), 0.01), q(p.yaw.sin(), 0.01))
     };
-    let mut counts = std::collections::HashMap::new();
-    for start in starts.iter().flatten() {
-        *counts.entry(key(*start)).or_insert(0usize) += 1;
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut at = std::collections::HashMap::new();
+    for (i, start) in starts.iter().enumerate() {
+        let Some(start) = start else { continue };
+        let g = *at.entry(key(*start)).or_insert_with(|| {
+            groups.push(Vec::new());
+            groups.len() - 1
+        });
+        groups[g].push(i);
     }
-    starts
+    groups.retain(|g| g.len() > 1);
+    groups
+}
+
+/// The branch points of a dataset ([`start_groups`] of its trajectories' first poses).
+pub fn branch_points(dataset: &Dataset) -> Vec<Vec<usize>> {
+    let starts: Vec<Option<(usize, Pose2)>> = dataset
+        .trajectories
         .iter()
-        .map(|s| s.is_some_and(|s| counts[&key(s)] > 1))
-        .collect()
+        .map(|t| t.poses.first().map(|&p| (t.scene, p)))
+        .collect();
+    start_groups(&starts)
 }
 
 /// What the goal of a sample is, and so which losses it trains.
@@ -669,6 +688,7 @@ mod tests {
             shared_starts(&starts),
             vec![true, true, false, false, false, true, true]
         );
+        assert_eq!(start_groups(&starts), vec![vec![0, 1], vec![5, 6]]);
         assert!(shared_starts(&[]).is_empty());
         let bad = SampleConfig {
             branch_repeats: MAX_TURN_REPEATS + 1,
