@@ -160,7 +160,8 @@ struct Args {
     /// `sampled.json`.
     #[arg(long)]
     sampled: Option<String>,
-    /// With `--sampled` (and no `--selection`, the evaluator's selection): execute the one sampled chain (`sampled`, Algorithm 1) or the
+    /// With `--sampled` (and, unless `--selection` is given, the paper's selection, whatever
+    /// `--config` says): execute the one sampled chain (`sampled`, Algorithm 1) or the
     /// evaluator's choice of `--candidates` chains (`evaluator_choice`, and
     /// `evaluator_choice_joint`, which executes the same).
     #[arg(long, value_parser = choice::<Execute>(Execute::NAMES), default_value = "sampled")]
@@ -236,9 +237,13 @@ fn settings(args: &Args) -> Result<NavigateConfig, Box<dyn std::error::Error>> {
         a.consensus_clearance_m = m;
     }
     // What a `--sampled` proposer executes is its own choice (Stage II's rollouts use the
-    // evaluator's selection), unless a selection is asked for.
+    // paper's selection), unless `--selection` asks for another: this overrides the
+    // file's selection, and the run's `config.toml` says so.
     if args.sampled.is_some() && args.selection.is_none() {
-        a.selection = Selection::Evaluator;
+        let paper = roamflow::navigation::LearnedConfig::paper_selection();
+        a.selection = paper.selection;
+        a.consensus_clearance_m = paper.consensus_clearance_m;
+        a.consensus_memory = paper.consensus_memory;
     }
     if args.stop_heuristics {
         a.stop = StopConfig::heuristics();

@@ -273,7 +273,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
                  --init, --method, --heading, --goal-pose-weight, --final-goal-prob, --max-goal-strides, \
-                 --turn-repeats, --evaluator-progress-weight, --shards and --temporal-distance-label are ignored"
+                 --turn-repeats, --branch-repeats, --evaluator-progress-weight, --shards and \
+                 --temporal-distance-label are ignored"
             );
         }
         let mut t = Stage1Trainer::resume(&path, &train, val.as_ref(), &device)?;

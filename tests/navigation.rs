@@ -51,11 +51,13 @@ fn never_stop() -> StopConfig {
     }
 }
 
+/// The paper's agent (the evaluator's selection) with two candidates; the default's
+/// consensus selection has tests of its own.
 fn two_candidates(stop: StopConfig) -> LearnedConfig {
     LearnedConfig {
         candidates: 2,
         stop,
-        ..LearnedConfig::default()
+        ..LearnedConfig::paper_selection()
     }
 }
 
@@ -298,7 +300,7 @@ fn every_agent_runs_the_same_episodes() {
         .run_scenes(&scenes, &mut agents, Some(tmp.path()), |_, _| {})
         .unwrap();
     for (results, agent) in all.iter().zip([
-        "roamflow_il_consensus_selection",
+        "roamflow_il",
         "roamflow_il_random_selection_oracle_localization",
         "straight",
     ]) {
@@ -1065,10 +1067,7 @@ fn a_shadowing_agent_drives_as_the_expert_and_scores_the_learners_plans_on_its_p
         &mut LearnedAgent::oracle(&inference, config.clone()).unwrap(),
     );
     for ((e, s), d) in expert.iter().zip(&shadowed).zip(&driving) {
-        assert_eq!(
-            s.method,
-            "roamflow_il_consensus_selection_oracle_localization_shadowing_expert"
-        );
+        assert_eq!(s.method, "roamflow_il_oracle_localization_shadowing_expert");
         // The expert's drive, to the pose.
         assert_eq!(
             (s.end, s.steps, s.path_m, s.success),
@@ -1181,4 +1180,31 @@ fn consensus_selection_needs_no_truth_and_keeping_one_is_the_evaluators_choice()
             (evaluator.end, evaluator.steps, evaluator.path_m)
         );
     }
+    // The default agent is this selection with 0.25 m of clearance and 10 decisions of
+    // memory: the same episode as those settings spelled out.
+    let spelled_out = run(Selection::Consensus, 4, Some(0.25));
+    let mut default = LearnedAgent::new(
+        &inference,
+        LearnedConfig {
+            candidates: 2,
+            stop: never.clone(),
+            ..LearnedConfig::default()
+        },
+    )
+    .unwrap();
+    let by_default = bench
+        .run_scenes(
+            &scenes,
+            &mut [&mut default as &mut dyn PrivilegedAgent],
+            None,
+            |_, _| {},
+        )
+        .unwrap()
+        .remove(0)
+        .remove(0);
+    assert_eq!(by_default.method, "roamflow_il_consensus_selection");
+    assert_eq!(
+        (by_default.end, by_default.steps, by_default.path_m),
+        (spelled_out.end, spelled_out.steps, spelled_out.path_m)
+    );
 }

@@ -1265,6 +1265,32 @@ fn branch_goal_use_compares_the_plans_toward_sibling_goals_from_one_view() {
         branch_goal_use(&policy, &train, 3, 0).unwrap().unwrap(),
         moved
     );
+    // A sibling that goes another way (trajectory 1's path from trajectory 0's first
+    // pose and view): the demonstrations' spread is their waypoints' ADE, by hand.
+    train.trajectories.pop();
+    let mut other = train.trajectories[1].clone();
+    other.poses[0] = train.trajectories[0].poses[0];
+    other.frames[0] = train.trajectories[0].frames[0].clone();
+    train.trajectories.push(other);
+    let apart = branch_goal_use(&policy, &train, 3, 0).unwrap().unwrap();
+    let actions = &policy.config.actions;
+    let a = actions
+        .future_waypoints(&train.trajectories[0].poses, 0)
+        .unwrap();
+    let b = actions
+        .future_waypoints(&train.trajectories.last().unwrap().poses, 0)
+        .unwrap();
+    let by_hand = a
+        .iter()
+        .zip(&b)
+        .map(|(p, q)| ((p[0] - q[0]) as f64).hypot((p[1] - q[1]) as f64))
+        .sum::<f64>()
+        / a.len() as f64;
+    assert!(by_hand > 0.05, "the paths differ: {by_hand}");
+    assert!(
+        (apart.expert_spread_m - by_hand).abs() < 1e-5,
+        "{apart:?} vs {by_hand}"
+    );
 }
 
 #[test]

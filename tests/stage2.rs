@@ -378,3 +378,33 @@ fn navigate_runs_the_sampled_transport_of_a_run_or_a_fresh_head_and_refuses_a_fo
     assert!(err.contains("`roamflow` method only"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn stage2_configs_read_back_and_a_partial_agent_table_keeps_the_papers_selection() {
+    let dir = std::env::temp_dir().join(format!("roamflow-stage2-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // Every Stage II configuration reads back to itself (the clearance filter's `None`
+    // included: a resumed run compares the two).
+    for config in [Stage2Config::default(), Stage2Config::tiny(), tiny_config()] {
+        let path = dir.join("config.toml");
+        roamflow::config_file::save(&config, &path).unwrap();
+        let back: Stage2Config = roamflow::config_file::load(&path).unwrap();
+        assert_eq!(back, config);
+    }
+    // A file that sets one field of the agent gets the paper's selection for the rest,
+    // not the navigation default, and validates.
+    let path = dir.join("partial.toml");
+    std::fs::write(&path, "[agent.stop]\nalign_before_stop = false\n").unwrap();
+    let partial: Stage2Config = roamflow::config_file::load(&path).unwrap();
+    assert!(!partial.agent.stop.align_before_stop);
+    let paper = roamflow::navigation::LearnedConfig::paper_selection();
+    assert_eq!(partial.agent.selection, paper.selection);
+    assert_eq!(partial.agent.consensus_clearance_m, None);
+    partial.validate().unwrap();
+    // Asking for another selection is still refused, with the reason.
+    std::fs::write(&path, "[agent]\nselection = \"consensus\"\n").unwrap();
+    let consensus: Stage2Config = roamflow::config_file::load(&path).unwrap();
+    let err = consensus.validate().unwrap_err().to_string();
+    assert!(err.contains("evaluator"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

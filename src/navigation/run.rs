@@ -279,7 +279,8 @@ pub fn evaluate_with(
         ));
     }
     // The method and the stage name the results (`roamflow_il`, `roamflow_rl`, `nomad_il`;
-    // the agent adds `_random_selection` where it chooses at random).
+    // the agent adds its selection where it is not the paper's evaluator:
+    // `_consensus_selection` by default, `_random_selection` for the random ablation).
     let learned_label = match &policy {
         Some((p, stage)) => format!(
             "{}_{}",

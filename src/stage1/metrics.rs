@@ -81,12 +81,15 @@ pub struct OfflineMetrics {
     /// head.
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub goal_bearing_error_deg: f64,
-    /// The same for the guess "straight ahead" (the baseline the head must beat).
+    /// The same for the guess "straight ahead" (the baseline the head must beat), for
+    /// every policy (the goals of the same scene, at least a tenth of the head's range
+    /// away, as the figures below).
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub goal_bearing_error_ahead_deg: f64,
     /// The bearing to the goal read from other estimates, on the same goals as
     /// [`OfflineMetrics::goal_bearing_error_deg`]: the goal pose head's relative heading of
-    /// the goal view taken as the bearing (views along a route face the way on).
+    /// the goal view taken as the bearing (views along a route face the way on); NaN
+    /// without the head. The figures below need no head.
     #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub goal_bearing_from_heading_deg: f64,
     /// The same with the true relative heading (how good that proxy could be).
@@ -315,34 +318,42 @@ pub fn evaluate(
         let images = batch_images(dataset, chunk, None, rng);
         let (observations, goals) = images.views();
         let actions = policy.act_batch(&observations, &goals, candidates, rng)?;
-        if has_pose_head {
-            let predicted = policy.goal_poses(&observations, &goals)?;
-            for ((s, p), a) in chunk.iter().zip(&predicted).zip(&actions) {
-                let Some(t) = s.goal_pose else { continue };
-                let angle = |v: [f32; 2]| v[1].atan2(v[0]) as f64;
-                let gap = |a: f64, b: f64| wrap_angle((a - b) as f32).abs().to_degrees() as f64;
-                if t[0].hypot(t[1]) >= 0.1 {
-                    bearing += gap(angle([p[0], p[1]]), angle([t[0], t[1]]));
-                    bearing_ahead += gap(0.0, angle([t[0], t[1]]));
-                    let truth = angle([t[0], t[1]]);
+        // The head's estimates where it exists; the plans', the expert's and the true
+        // heading's bearings for every policy.
+        let predicted = if has_pose_head {
+            Some(policy.goal_poses(&observations, &goals)?)
+        } else {
+            None
+        };
+        for (k, (s, a)) in chunk.iter().zip(&actions).enumerate() {
+            let Some(t) = s.goal_pose else { continue };
+            let p = predicted.as_ref().map(|p| p[k]);
+            let angle = |v: [f32; 2]| v[1].atan2(v[0]) as f64;
+            let gap = |a: f64, b: f64| wrap_angle((a - b) as f32).abs().to_degrees() as f64;
+            if t[0].hypot(t[1]) >= 0.1 {
+                let truth = angle([t[0], t[1]]);
+                if let Some(p) = p {
+                    bearing += gap(angle([p[0], p[1]]), truth);
                     from_heading += gap(angle([p[2], p[3]]), truth);
-                    from_true_heading += gap(angle([t[2], t[3]]), truth);
-                    let ends: Vec<[f32; 2]> = a
-                        .candidates
-                        .iter()
-                        .filter_map(|c| c.last().copied())
-                        .collect();
-                    let n = ends.len().max(1) as f32;
-                    let mean = ends
-                        .iter()
-                        .fold([0.0f32; 2], |m, e| [m[0] + e[0] / n, m[1] + e[1] / n]);
-                    from_mean_plan += gap(angle(mean), truth);
-                    from_plans +=
-                        ends.iter().map(|&e| gap(angle(e), truth)).sum::<f64>() / n as f64;
-                    let expert = s.waypoints.last().map_or([1.0, 0.0], |w| [w[0], w[1]]);
-                    from_expert += gap(angle(expert), truth);
-                    bearing_n += 1;
                 }
+                bearing_ahead += gap(0.0, truth);
+                from_true_heading += gap(angle([t[2], t[3]]), truth);
+                let ends: Vec<[f32; 2]> = a
+                    .candidates
+                    .iter()
+                    .filter_map(|c| c.last().copied())
+                    .collect();
+                let n = ends.len().max(1) as f32;
+                let mean = ends
+                    .iter()
+                    .fold([0.0f32; 2], |m, e| [m[0] + e[0] / n, m[1] + e[1] / n]);
+                from_mean_plan += gap(angle(mean), truth);
+                from_plans += ends.iter().map(|&e| gap(angle(e), truth)).sum::<f64>() / n as f64;
+                let expert = s.waypoints.last().map_or([1.0, 0.0], |w| [w[0], w[1]]);
+                from_expert += gap(angle(expert), truth);
+                bearing_n += 1;
+            }
+            if let Some(p) = p {
                 heading += gap(angle([p[2], p[3]]), angle([t[2], t[3]]));
                 heading_n += 1;
             }
@@ -465,9 +476,16 @@ pub fn evaluate(
     let per = |v: f64, n: usize| if n > 0 { v / n as f64 } else { f64::NAN };
     m.near_goal_ade_m = per(near_own, m.near_samples);
     m.near_shuffled_goal_ade_m = per(near_other, m.near_samples);
-    m.goal_bearing_error_deg = per(bearing, bearing_n);
+    let with_head = |v: f64| {
+        if has_pose_head {
+            per(v, bearing_n)
+        } else {
+            f64::NAN
+        }
+    };
+    m.goal_bearing_error_deg = with_head(bearing);
     m.goal_bearing_error_ahead_deg = per(bearing_ahead, bearing_n);
-    m.goal_bearing_from_heading_deg = per(from_heading, bearing_n);
+    m.goal_bearing_from_heading_deg = with_head(from_heading);
     m.goal_bearing_from_true_heading_deg = per(from_true_heading, bearing_n);
     m.goal_bearing_from_plans_deg = per(from_plans, bearing_n);
     m.goal_bearing_from_mean_plan_deg = per(from_mean_plan, bearing_n);

@@ -221,6 +221,12 @@ impl SampleConfig {
                 format!("at most {MAX_TURN_REPEATS}, got {}", self.turn_repeats),
             ));
         }
+        if self.branch_repeats > 0 && self.branch_strides == 0 {
+            return Err(Error::config(
+                "samples.branch_strides",
+                "must be >= 1 where branch_repeats is set",
+            ));
+        }
         if self.branch_repeats > MAX_TURN_REPEATS {
             return Err(Error::config(
                 "samples.branch_repeats",
@@ -276,7 +282,7 @@ pub fn sample_indices(dataset: &Dataset) -> Vec<SampleIndex> {
 /// The training samples of a dataset: every usable frame ([`sample_indices`]), each
 /// turning one ([`SampleConfig::turn_repeats`]: the net heading change from the frame to
 /// [`TURN_LOOKAHEAD_STRIDES`] strides later, as the plans' turn table measures it) and
-/// each one near a branch point ([`SampleConfig::branch_repeats`], [`shared_starts`])
+/// each one near a branch point ([`SampleConfig::branch_repeats`], [`branch_points`])
 /// repeated, the two counts added, in dataset order. `stride` is the control steps between
 /// waypoints. A trajectory with fewer poses than frames counts as not turning (the sampler
 /// rejects it with an error).
@@ -316,21 +322,14 @@ pub fn training_indices(
     out
 }
 
-/// Which trajectories start where another of the same scene starts (within 1 cm and
-/// 0.01 rad): the branch points of [`SampleConfig::branch_repeats`]. `starts[i]` is
+/// The trajectories that start where another of the same scene starts, as groups of
+/// trajectory indices (each of two or more, ascending), in the order of their first
+/// trajectory: the branch points of [`SampleConfig::branch_repeats`]. `starts[i]` is
 /// trajectory `i`'s scene and first pose (`None`: an empty trajectory, never a branch).
-pub fn shared_starts(starts: &[Option<(usize, Pose2)>]) -> Vec<bool> {
-    let mut shared = vec![false; starts.len()];
-    for group in start_groups(starts) {
-        for i in group {
-            shared[i] = true;
-        }
-    }
-    shared
-}
-
-/// The branch points of [`shared_starts`] as groups of trajectory indices (each of two or
-/// more, ascending), in the order of their first trajectory.
+/// Starts are the same when they round to the same 1 cm cell and the same 0.01 steps of
+/// the heading's unit vector (`collect --nearby-goals-from` starts the demonstrations of
+/// one state from one pose, bit for bit; two starts 2 mm apart across a cell edge are not
+/// grouped).
 pub fn start_groups(starts: &[Option<(usize, Pose2)>]) -> Vec<Vec<usize>> {
     // Headings by their unit vector, so that -π and π are one.
     let key = |(scene, p): (usize, Pose2)| {
@@ -673,7 +672,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn shared_starts_mark_every_trajectory_of_a_branch_point_and_nothing_else() {
+    fn start_groups_gather_every_trajectory_of_a_branch_point_and_nothing_else() {
         let p = |x: f32, y: f32, yaw: f32| Pose2::new(x, y, yaw);
         let starts = [
             Some((0, p(1.0, 2.0, 0.5))),
@@ -684,16 +683,19 @@ mod tests {
             Some((0, p(3.0, 2.0, std::f32::consts::PI))),
             Some((0, p(3.0, 2.0, -std::f32::consts::PI))), // the same heading, wrapped
         ];
-        assert_eq!(
-            shared_starts(&starts),
-            vec![true, true, false, false, false, true, true]
-        );
         assert_eq!(start_groups(&starts), vec![vec![0, 1], vec![5, 6]]);
-        assert!(shared_starts(&[]).is_empty());
+        assert!(start_groups(&[]).is_empty());
+        assert!(start_groups(&starts[..1]).is_empty(), "a start of its own");
         let bad = SampleConfig {
             branch_repeats: MAX_TURN_REPEATS + 1,
             ..SampleConfig::default()
         };
         assert!(bad.validate().is_err());
+        let none = SampleConfig {
+            branch_repeats: 2,
+            branch_strides: 0,
+            ..SampleConfig::default()
+        };
+        assert!(none.validate().is_err());
     }
 }

@@ -96,7 +96,9 @@ pub struct Stage2Config {
     /// evaluation's (route graphs, 500 steps), one episode per scene.
     pub episodes: BenchmarkConfig,
     /// The closed loop (the same agent as evaluation). Its selection must be the
-    /// evaluator's.
+    /// evaluator's: what a file's `[agent]` table leaves out comes from
+    /// [`LearnedConfig::paper_selection`], not from the navigation default (consensus).
+    #[serde(deserialize_with = "paper_agent")]
     pub agent: LearnedConfig,
     /// What a decision executes. Default [`Execute::Sampled`] (Algorithm 1).
     pub execute: Execute,
@@ -133,6 +135,34 @@ pub struct Stage2Config {
     pub checkpoint_every: usize,
     /// Seed of episodes, sampling noise, minibatches and fresh weights.
     pub seed: u64,
+}
+
+/// [`Stage2Config::agent`] from a file: its fields laid over
+/// [`LearnedConfig::paper_selection`], table by table.
+fn paper_agent<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<LearnedConfig, D::Error> {
+    use serde::Deserialize;
+    fn overlay(base: &mut serde_json::Value, over: serde_json::Value) {
+        match (base, over) {
+            (serde_json::Value::Object(base), serde_json::Value::Object(over)) => {
+                for (key, value) in over {
+                    match base.get_mut(&key) {
+                        Some(slot) => overlay(slot, value),
+                        None => {
+                            base.insert(key, value);
+                        }
+                    }
+                }
+            }
+            (slot, value) => *slot = value,
+        }
+    }
+    let given = serde_json::Value::deserialize(d)?;
+    let mut merged =
+        serde_json::to_value(LearnedConfig::paper_selection()).map_err(serde::de::Error::custom)?;
+    overlay(&mut merged, given);
+    serde_json::from_value(merged).map_err(serde::de::Error::custom)
 }
 
 impl Default for Stage2Config {

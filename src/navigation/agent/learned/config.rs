@@ -186,6 +186,7 @@ pub struct LearnedConfig {
     /// frame (or, where the robot is nearer already, comes no nearer) can be chosen;
     /// where none does, all can. `None`: no such filter. Default 0.25 m (half a robot
     /// diameter; 0.35 m did no better on val).
+    #[serde(with = "clearance_serde")]
     pub consensus_clearance_m: Option<f32>,
     /// With [`LearnedConfig::consensus_clearance_m`]: the obstacle points of this many
     /// earlier decisions' depth frames count too, carried into the robot's frame now by
@@ -194,6 +195,38 @@ pub struct LearnedConfig {
     pub consensus_memory: usize,
     /// Seed of the sampling noise (with the episode index).
     pub seed: u64,
+}
+
+/// [`LearnedConfig::consensus_clearance_m`] in files: metres, or `"off"` for `None`
+/// (TOML has no null, and a left-out key takes the default, 0.25 m); JSON's `null` of files
+/// written before session 28 reads as `None` too.
+mod clearance_serde {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Repr {
+        Metres(f32),
+        Word(String),
+    }
+
+    pub fn serialize<S: Serializer>(value: &Option<f32>, s: S) -> Result<S::Ok, S::Error> {
+        match value {
+            Some(m) => s.serialize_f32(*m),
+            None => s.serialize_str("off"),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f32>, D::Error> {
+        match Option::<Repr>::deserialize(d)? {
+            Some(Repr::Metres(m)) => Ok(Some(m)),
+            Some(Repr::Word(w)) if w == "off" => Ok(None),
+            Some(Repr::Word(w)) => Err(serde::de::Error::custom(format!(
+                "consensus_clearance_m: expected metres or \"off\", got \"{w}\""
+            ))),
+            None => Ok(None),
+        }
+    }
 }
 
 impl Default for LearnedConfig {
@@ -281,6 +314,42 @@ impl LearnedConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_default_is_consensus_and_every_clearance_survives_a_config_file() {
+        let default = LearnedConfig::default();
+        assert_eq!(default.selection, Selection::Consensus);
+        assert_eq!(
+            (default.consensus_clearance_m, default.consensus_memory),
+            (Some(0.25), 10)
+        );
+        let paper = LearnedConfig::paper_selection();
+        assert_eq!(paper.selection, Selection::Evaluator);
+        assert_eq!(
+            (paper.consensus_clearance_m, paper.consensus_memory),
+            (None, 0)
+        );
+        assert_eq!(paper.stop, default.stop, "only the selection differs");
+        for config in [default, paper] {
+            let text = toml::to_string(&config).unwrap();
+            let back: LearnedConfig = toml::from_str(&text).unwrap();
+            assert_eq!(back, config, "{text}");
+            let json = serde_json::to_string(&config).unwrap();
+            assert_eq!(
+                serde_json::from_str::<LearnedConfig>(&json).unwrap(),
+                config
+            );
+        }
+        // JSON written before session 28 said `null`; a word other than `off` is an error.
+        let old: LearnedConfig =
+            serde_json::from_str(r#"{"selection": "consensus", "consensus_clearance_m": null}"#)
+                .unwrap();
+        assert_eq!(old.consensus_clearance_m, None);
+        let err = toml::from_str::<LearnedConfig>("consensus_clearance_m = \"none\"")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("off"), "{err}");
+    }
 
     #[test]
     fn selection_names_parse_back_and_unknown_ones_are_refused() {
