@@ -326,9 +326,7 @@ fn every_agent_runs_the_same_episodes() {
             assert!(s.inference_ms_mean > 0.0, "act was timed");
         }
     }
-    let figure = tmp
-        .path()
-        .join("episode_000_roamflow_il_consensus_selection.png");
+    let figure = tmp.path().join("episode_000_roamflow_il.png");
     let img = image::open(&figure).expect("the figure is a PNG");
     assert!(img.width() > 100 && img.height() > 100);
 }
