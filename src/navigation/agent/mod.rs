@@ -94,7 +94,8 @@ pub struct Snapshot {
 /// What an agent reports after an episode, for the benchmark to score against the truth.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct AgentLog {
-    /// Milliseconds of each decision (the network calls of the decision step).
+    /// Milliseconds of each decision: its network calls and, for a followed plan, the
+    /// selection (since session 28; before, the time stopped after the proposal).
     pub inference_ms: Vec<f64>,
     /// Each localization: the control step and the node the agent placed itself at.
     pub localizations: Vec<(usize, usize)>,

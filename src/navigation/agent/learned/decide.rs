@@ -92,16 +92,16 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         } else {
             goal_estimate.unwrap_or(f32::INFINITY)
         };
-        state
-            .log
-            .inference_ms
-            .push(started.elapsed().as_secs_f64() * 1e3);
+        // A decision's time runs to its outcome: the selection (and its extra network call
+        // or obstacle memory) counts where a plan is followed.
+        let elapsed_ms = |started: Instant| started.elapsed().as_secs_f64() * 1e3;
         if goal_distance.is_finite() {
             state.log.goal_estimates.push((step, goal_distance));
         }
         if goal_distance < s.stop_distance {
             state.stop_streak += 1;
             if state.stop_streak >= s.confirmations {
+                state.log.inference_ms.push(elapsed_ms(started));
                 return Ok(Decision::Stop);
             }
         } else {
@@ -114,6 +114,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         let near_goal_node = matches!(target, Target::Node { hops, .. }
             if s.look_around_within_hops.is_some_and(|n| hops <= n));
         if rested && (goal_distance < s.look_around_distance || at_goal_node || near_goal_node) {
+            state.log.inference_ms.push(elapsed_ms(started));
             return Ok(Decision::LookAround);
         }
         let chosen = match c.selection {
@@ -221,6 +222,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                 .index
             }
         };
+        state.log.inference_ms.push(elapsed_ms(started));
         let plan = Plan {
             waypoints: action.candidates[chosen].clone(),
             headings: action.headings.as_ref().map(|h| h[chosen].clone()),
