@@ -1142,37 +1142,34 @@ fn consensus_selection_needs_no_truth_and_keeping_one_is_the_evaluators_choice()
     let policy = tiny_policy();
     let inference = policy.for_inference().unwrap();
     let never = never_stop();
-    let run = |selection, keep, clearance: Option<f32>| {
-        let config = LearnedConfig {
+    let episode = |config: LearnedConfig| {
+        run(
+            &bench,
+            &scenes,
+            &mut LearnedAgent::new(&inference, config).unwrap(),
+        )
+        .remove(0)
+    };
+    let consensus = |selection, keep, clearance: Option<f32>| {
+        episode(LearnedConfig {
             selection,
             consensus_keep: keep,
             consensus_clearance_m: clearance,
             consensus_memory: 10,
             ..two_candidates(never.clone())
-        };
-        let mut agent = LearnedAgent::new(&inference, config).unwrap();
-        bench
-            .run_scenes(
-                &scenes,
-                &mut [&mut agent as &mut dyn PrivilegedAgent],
-                None,
-                |_, _| {},
-            )
-            .unwrap()
-            .remove(0)
-            .remove(0)
+        })
     };
     for clearance in [None, Some(0.25)] {
-        let consensus = run(Selection::Consensus, 2, clearance);
-        assert_eq!(consensus.method, "roamflow_il_consensus_selection");
-        assert!(consensus.steps > 0 && consensus.localizations > 0);
+        let result = consensus(Selection::Consensus, 2, clearance);
+        assert_eq!(result.method, "roamflow_il_consensus_selection");
+        assert!(result.steps > 0 && result.localizations > 0);
     }
     // The medoid of the single best is the evaluator's pick, and so is the medoid of two
     // (always equally far from each other: the better scored wins): the same episode, step
     // for step.
-    let evaluator = run(Selection::Evaluator, 1, None);
+    let evaluator = consensus(Selection::Evaluator, 1, None);
     for keep in [1, 2] {
-        let c = run(Selection::Consensus, keep, None);
+        let c = consensus(Selection::Consensus, keep, None);
         assert_eq!(
             (c.end, c.steps, c.path_m),
             (evaluator.end, evaluator.steps, evaluator.path_m)
@@ -1180,26 +1177,12 @@ fn consensus_selection_needs_no_truth_and_keeping_one_is_the_evaluators_choice()
     }
     // The default agent is this selection with 0.25 m of clearance and 10 decisions of
     // memory: the same episode as those settings spelled out.
-    let spelled_out = run(Selection::Consensus, 4, Some(0.25));
-    let mut default = LearnedAgent::new(
-        &inference,
-        LearnedConfig {
-            candidates: 2,
-            stop: never.clone(),
-            ..LearnedConfig::default()
-        },
-    )
-    .unwrap();
-    let by_default = bench
-        .run_scenes(
-            &scenes,
-            &mut [&mut default as &mut dyn PrivilegedAgent],
-            None,
-            |_, _| {},
-        )
-        .unwrap()
-        .remove(0)
-        .remove(0);
+    let spelled_out = consensus(Selection::Consensus, 4, Some(0.25));
+    let by_default = episode(LearnedConfig {
+        candidates: 2,
+        stop: never.clone(),
+        ..LearnedConfig::default()
+    });
     assert_eq!(by_default.method, "roamflow_il_consensus_selection");
     assert_eq!(
         (by_default.end, by_default.steps, by_default.path_m),

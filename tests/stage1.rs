@@ -131,6 +131,45 @@ fn tiny_trained(
     (base, first.into_policy())
 }
 
+/// 24 held-out samples of `train` whose goals the demonstration reaches, for a policy of
+/// `policy`'s configuration.
+fn imitated_val_samples(
+    train: &Dataset,
+    policy: &PolicyConfig,
+) -> Vec<roamflow::stage1::samples::Sample> {
+    let config = Stage1Config {
+        policy: policy.clone(),
+        val_samples: 24,
+        ..Stage1Config::tiny()
+    };
+    roamflow::stage1::validation_samples(train, &config)
+        .unwrap()
+        .into_iter()
+        .filter(|s| s.kind.imitated())
+        .collect()
+}
+
+/// The offline metrics of `policy` on `samples` (2 candidates, a fixed seed).
+fn offline_metrics(
+    policy: &RoamFlowPolicy,
+    train: &Dataset,
+    samples: &[roamflow::stage1::samples::Sample],
+) -> roamflow::stage1::OfflineMetrics {
+    let config = Stage1Config::tiny();
+    roamflow::stage1::evaluate(
+        policy,
+        train,
+        &roamflow::stage1::distance_fields(train).unwrap(),
+        samples,
+        2,
+        &config.target,
+        config.robot_radius,
+        8,
+        &mut ChaCha8Rng::seed_from_u64(4),
+    )
+    .unwrap()
+}
+
 /// Trains `start` under `config` into `dir` and returns the trainer.
 fn fit_from<'a>(
     config: Stage1Config,
@@ -621,28 +660,8 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
     // The offline bearing figures: the guesses "straight ahead", "the expert's last
     // waypoint" and "the true heading of the goal view", by hand, over the goals at least
     // a tenth of the head's range away; the policy's own estimates are angles.
-    let config = Stage1Config {
-        policy: fitted.config.clone(),
-        val_samples: 24,
-        ..Stage1Config::tiny()
-    };
-    let samples: Vec<_> = roamflow::stage1::validation_samples(&train, &config)
-        .unwrap()
-        .into_iter()
-        .filter(|s| s.kind.imitated())
-        .collect();
-    let m = roamflow::stage1::evaluate(
-        &fitted.valid(),
-        &train,
-        &roamflow::stage1::distance_fields(&train).unwrap(),
-        &samples,
-        2,
-        &config.target,
-        config.robot_radius,
-        4,
-        &mut ChaCha8Rng::seed_from_u64(4),
-    )
-    .unwrap();
+    let samples = imitated_val_samples(&train, &fitted.config);
+    let m = offline_metrics(&fitted.valid(), &train, &samples);
     let gap = |a: f32, b: f32| {
         let d = (a - b).rem_euclid(std::f32::consts::TAU);
         d.min(std::f32::consts::TAU - d).to_degrees() as f64
@@ -748,30 +767,8 @@ fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint(
 
     // The offline metrics score the headings against the expert's and against the
     // guess "no turn"; a policy without headings gets NaN.
-    let config = Stage1Config {
-        policy: fitted.config.clone(),
-        val_samples: 24,
-        ..Stage1Config::tiny()
-    };
-    let samples: Vec<_> = roamflow::stage1::validation_samples(&train, &config)
-        .unwrap()
-        .into_iter()
-        .filter(|s| s.kind.imitated())
-        .collect();
-    let offline = |policy: &RoamFlowPolicy| {
-        roamflow::stage1::evaluate(
-            policy,
-            &train,
-            &roamflow::stage1::distance_fields(&train).unwrap(),
-            &samples,
-            2,
-            &config.target,
-            config.robot_radius,
-            8,
-            &mut ChaCha8Rng::seed_from_u64(4),
-        )
-        .unwrap()
-    };
+    let samples = imitated_val_samples(&train, &fitted.config);
+    let offline = |policy: &RoamFlowPolicy| offline_metrics(policy, &train, &samples);
     let m = offline(&fitted);
     // The "no turn" guess is the mean size of the expert's heading change, by hand.
     let expert: Vec<f64> = samples

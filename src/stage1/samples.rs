@@ -215,22 +215,21 @@ impl SampleConfig {
                 "must be positive",
             ));
         }
-        if self.turn_repeats > MAX_TURN_REPEATS {
-            return Err(Error::config(
-                "samples.turn_repeats",
-                format!("at most {MAX_TURN_REPEATS}, got {}", self.turn_repeats),
-            ));
+        for (field, repeats) in [
+            ("samples.turn_repeats", self.turn_repeats),
+            ("samples.branch_repeats", self.branch_repeats),
+        ] {
+            if repeats > MAX_TURN_REPEATS {
+                return Err(Error::config(
+                    field,
+                    format!("at most {MAX_TURN_REPEATS}, got {repeats}"),
+                ));
+            }
         }
         if self.branch_repeats > 0 && self.branch_strides == 0 {
             return Err(Error::config(
                 "samples.branch_strides",
                 "must be >= 1 where branch_repeats is set",
-            ));
-        }
-        if self.branch_repeats > MAX_TURN_REPEATS {
-            return Err(Error::config(
-                "samples.branch_repeats",
-                format!("at most {MAX_TURN_REPEATS}, got {}", self.branch_repeats),
             ));
         }
         if !(self.turn_threshold_deg.is_finite()

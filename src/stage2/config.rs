@@ -137,32 +137,24 @@ pub struct Stage2Config {
     pub seed: u64,
 }
 
-/// [`Stage2Config::agent`] from a file: its fields laid over
-/// [`LearnedConfig::paper_selection`], table by table.
+/// [`Stage2Config::agent`] from a file: the fields its table leaves out are
+/// [`LearnedConfig::paper_selection`]'s (the nested tables, the same in both, fill
+/// themselves as everywhere else).
 fn paper_agent<'de, D: serde::Deserializer<'de>>(
     d: D,
 ) -> std::result::Result<LearnedConfig, D::Error> {
     use serde::Deserialize;
-    fn overlay(base: &mut serde_json::Value, over: serde_json::Value) {
-        match (base, over) {
-            (serde_json::Value::Object(base), serde_json::Value::Object(over)) => {
-                for (key, value) in over {
-                    match base.get_mut(&key) {
-                        Some(slot) => overlay(slot, value),
-                        None => {
-                            base.insert(key, value);
-                        }
-                    }
-                }
-            }
-            (slot, value) => *slot = value,
-        }
+    use serde::de::Error as _;
+    let mut table = serde_json::Map::deserialize(d)?;
+    let serde_json::Value::Object(paper) =
+        serde_json::to_value(LearnedConfig::paper_selection()).map_err(D::Error::custom)?
+    else {
+        return Err(D::Error::custom("the agent's settings are a table"));
+    };
+    for (key, value) in paper {
+        table.entry(key).or_insert(value);
     }
-    let given = serde_json::Value::deserialize(d)?;
-    let mut merged =
-        serde_json::to_value(LearnedConfig::paper_selection()).map_err(serde::de::Error::custom)?;
-    overlay(&mut merged, given);
-    serde_json::from_value(merged).map_err(serde::de::Error::custom)
+    serde_json::from_value(serde_json::Value::Object(table)).map_err(D::Error::custom)
 }
 
 impl Default for Stage2Config {

@@ -31,6 +31,9 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         let s = &c.stop;
         let policy = self.policy;
         let started = Instant::now();
+        // A decision's time runs to its outcome: the selection (and its extra network call
+        // or obstacle memory) counts where a plan is followed.
+        let elapsed_ms = || started.elapsed().as_secs_f64() * 1e3;
         let observation = Observation::from(frame);
         // While heading for a node, the every-decision rule first compares the frame with
         // the goal image; a goal recognised near enough becomes the policy's target.
@@ -43,10 +46,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         let state = self.state.as_mut().expect("begun");
         let near = goal_estimate.is_some_and(|d| d < s.stop_distance);
         if near && state.stop_streak + 1 >= s.confirmations {
-            state
-                .log
-                .inference_ms
-                .push(started.elapsed().as_secs_f64() * 1e3);
+            state.log.inference_ms.push(elapsed_ms());
             if let Some(d) = goal_estimate {
                 state.log.goal_estimates.push((step, d));
             }
@@ -92,16 +92,13 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         } else {
             goal_estimate.unwrap_or(f32::INFINITY)
         };
-        // A decision's time runs to its outcome: the selection (and its extra network call
-        // or obstacle memory) counts where a plan is followed.
-        let elapsed_ms = |started: Instant| started.elapsed().as_secs_f64() * 1e3;
         if goal_distance.is_finite() {
             state.log.goal_estimates.push((step, goal_distance));
         }
         if goal_distance < s.stop_distance {
             state.stop_streak += 1;
             if state.stop_streak >= s.confirmations {
-                state.log.inference_ms.push(elapsed_ms(started));
+                state.log.inference_ms.push(elapsed_ms());
                 return Ok(Decision::Stop);
             }
         } else {
@@ -114,7 +111,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
         let near_goal_node = matches!(target, Target::Node { hops, .. }
             if s.look_around_within_hops.is_some_and(|n| hops <= n));
         if rested && (goal_distance < s.look_around_distance || at_goal_node || near_goal_node) {
-            state.log.inference_ms.push(elapsed_ms(started));
+            state.log.inference_ms.push(elapsed_ms());
             return Ok(Decision::LookAround);
         }
         let chosen = match c.selection {
@@ -222,7 +219,7 @@ impl<'p, L: Localize> LearnedAgent<'p, L> {
                 .index
             }
         };
-        state.log.inference_ms.push(elapsed_ms(started));
+        state.log.inference_ms.push(elapsed_ms());
         let plan = Plan {
             waypoints: action.candidates[chosen].clone(),
             headings: action.headings.as_ref().map(|h| h[chosen].clone()),
