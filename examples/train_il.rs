@@ -89,6 +89,11 @@ struct Args {
     /// Train the evaluator only (encoder and generator frozen).
     #[arg(long)]
     evaluator_only: bool,
+    /// Train on N x N images (the datasets are resampled if theirs differ); with `--init`,
+    /// the checkpoint's weights carry over to the new size, since its backbones pool
+    /// globally.
+    #[arg(long)]
+    image_size: Option<usize>,
     /// Not in the paper: weight of a goal-progress term in the evaluator's target, per metre
     /// of geodesic distance to the goal that a candidate gains (0, the default: the paper's
     /// clearance and smoothness target alone).
@@ -208,6 +213,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             } else {
                 policy
             };
+            let policy = match args.image_size {
+                Some(n) => policy.with_image_size([n, n])?,
+                None => policy,
+            };
             if let Some(method) = &args.method
                 && method.method_name() != policy.config.method.method_name()
             {
@@ -235,6 +244,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             if args.heading {
                 config.policy = config.policy.clone().with_headings();
+            }
+            if let Some(n) = args.image_size {
+                config.policy.encoder.image_size = [n, n];
             }
             None
         }

@@ -67,7 +67,7 @@ fn collected_trajectories_match_the_simulator() {
         for k in [0, t.poses.len() / 2, t.poses.len() - 1] {
             let fresh = camera.render(t.poses[k]).unwrap();
             assert_eq!(t.frames[k].rgb, fresh.rgb(), "{} frame {k}", t.name);
-            for (a, b) in t.frames[k].depth.iter().zip(fresh.depth()) {
+            for (a, b) in t.frames[k].depth_m().iter().zip(fresh.depth()) {
                 assert!(
                     (a - b).abs() <= 0.0005 + 1e-6,
                     "{} frame {k}: {a} vs {b}",
@@ -119,10 +119,11 @@ fn resized_loading_averages_blocks() {
         &small.trajectories[0].frames[0],
     );
     assert_eq!(b.rgb.len(), 16 * 16 * 3);
-    assert_eq!(b.depth.len(), 16 * 16);
-    // Output pixel (0, 0) is the mean of input pixels (0..2, 0..2).
-    let mean_depth = (a.depth[0] + a.depth[1] + a.depth[32] + a.depth[33]) / 4.0;
-    assert!((b.depth[0] - mean_depth).abs() < 1e-5);
+    assert_eq!(b.depth_mm.len(), 16 * 16);
+    // Output pixel (0, 0) is the mean of input pixels (0..2, 0..2), back in whole millimetres.
+    let (ad, bd) = (a.depth_m(), b.depth_m());
+    let mean_depth = (ad[0] + ad[1] + ad[32] + ad[33]) / 4.0;
+    assert!((bd[0] - mean_depth).abs() <= 0.0005 + 1e-6);
     let mean_red = (a.rgb[0] as f32 + a.rgb[3] as f32 + a.rgb[96] as f32 + a.rgb[99] as f32) / 4.0;
     assert_eq!(b.rgb[0], mean_red.round() as u8);
     // Upsampling goes through bilinear interpolation and keeps values in range.
@@ -130,9 +131,9 @@ fn resized_loading_averages_blocks() {
     big.resize([40, 48]).unwrap();
     assert_eq!(big.image_size(), [40, 48]);
     let f = &big.trajectories[0].frames[0];
-    assert_eq!(f.depth.len(), 40 * 48);
-    let max = a.depth.iter().copied().fold(0.0, f32::max);
-    assert!(f.depth.iter().all(|&d| (0.0..=max + 1e-4).contains(&d)));
+    assert_eq!(f.depth_mm.len(), 40 * 48);
+    let max = a.depth_mm.iter().copied().max().unwrap();
+    assert!(f.depth_mm.iter().all(|&d| d <= max));
     assert!(Dataset::load_resized(dir.path(), [0, 16]).is_err());
 }
 

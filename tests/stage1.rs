@@ -92,9 +92,24 @@ fn act_seeded(policy: &RoamFlowPolicy, obs: &Observation<'_>, goal: &[u8], n: us
         .unwrap()
 }
 
-/// Frame `k` of trajectory `t` of `data` as an observation, with that trajectory's goal
-/// image.
-fn frame_and_goal(data: &Dataset, t: usize, k: usize) -> (Observation<'_>, &[u8]) {
+/// A dataset frame's colour and its depth in metres (the dataset keeps millimetres).
+struct FrameView<'a> {
+    rgb: &'a [u8],
+    depth: Vec<f32>,
+}
+
+impl FrameView<'_> {
+    fn observation(&self) -> Observation<'_> {
+        Observation {
+            rgb: self.rgb,
+            depth: &self.depth,
+        }
+    }
+}
+
+/// Frame `k` of trajectory `t` of `data`, to be seen as an observation, with that
+/// trajectory's goal image.
+fn frame_and_goal(data: &Dataset, t: usize, k: usize) -> (FrameView<'_>, &[u8]) {
     let trajectory = &data.trajectories[t];
     let frame = &trajectory.frames[k];
     let goal = &trajectory
@@ -102,9 +117,9 @@ fn frame_and_goal(data: &Dataset, t: usize, k: usize) -> (Observation<'_>, &[u8]
         .expect("a trajectory with frames")
         .rgb;
     (
-        Observation {
+        FrameView {
             rgb: &frame.rgb,
-            depth: &frame.depth,
+            depth: frame.depth_m(),
         },
         goal,
     )
@@ -280,7 +295,8 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
     let path = tmp.path().join("policy.rfp");
     policy.save(&path).unwrap();
     let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
-    let (obs, goal) = frame_and_goal(&train, 0, 0);
+    let (view, goal) = frame_and_goal(&train, 0, 0);
+    let obs = view.observation();
     let frame = &train.trajectories[0].frames[0];
     let a = act_seeded(&policy, &obs, goal, 8);
     let b = act_seeded(&loaded, &obs, goal, 8);
@@ -386,7 +402,7 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
             .act(
                 &Observation {
                     rgb: &short,
-                    depth: &frame.depth
+                    depth: &frame.depth_m()
                 },
                 goal,
                 4,
@@ -394,7 +410,7 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
             )
             .is_err()
     );
-    let mut nan_depth = frame.depth.clone();
+    let mut nan_depth = frame.depth_m();
     nan_depth[3] = f32::NAN;
     assert!(
         loaded
@@ -575,7 +591,8 @@ fn evaluator_only_fits_a_depth_scan_evaluator_and_freezes_the_rest() {
     let fitted = fit.into_policy();
 
     // Encoder and generator are untouched: the same candidates and distance, new scores.
-    let (obs, goal) = frame_and_goal(&train, 1, 4);
+    let (view, goal) = frame_and_goal(&train, 1, 4);
+    let obs = view.observation();
     let a = trained
         .act(&obs, goal, 6, &mut ChaCha8Rng::seed_from_u64(3))
         .unwrap();
@@ -633,7 +650,8 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
     assert!(without.validate().is_err());
     let start = trained.clone().with_goal_pose_head();
     assert!(start.config.encoder.goal_pose_head);
-    let (obs, goal) = frame_and_goal(&train, 1, 4);
+    let (view, goal) = frame_and_goal(&train, 1, 4);
+    let obs = view.observation();
     // Adding the head changes nothing else.
     let a = act_seeded(&trained, &obs, goal, 4);
     let b = act_seeded(&start, &obs, goal, 4);
@@ -703,7 +721,8 @@ fn goal_pose_target_trains_the_added_head_and_travels_with_the_checkpoint() {
 fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint() {
     let (_turn, tmp, train, device) = tiny_run("headings", 4);
     let (base, trained) = tiny_trained(&train, &device, &tmp.path().join("first"), 5);
-    let (obs, goal) = frame_and_goal(&train, 1, 4);
+    let (view, goal) = frame_and_goal(&train, 1, 4);
+    let obs = view.observation();
     let plain = trained.clone().valid();
     let plain = plain.act(&obs, goal, 2, &mut ChaCha8Rng::seed_from_u64(1));
     assert!(plain.unwrap().headings.is_none());
@@ -728,7 +747,8 @@ fn waypoint_headings_train_from_a_trained_policy_and_travel_with_the_checkpoint(
         let total: f32 = frames
             .iter()
             .map(|&k| {
-                let (obs, goal) = frame_and_goal(&train, 1, k);
+                let (view, goal) = frame_and_goal(&train, 1, k);
+                let obs = view.observation();
                 let action = policy.act(&obs, goal, 1, &mut rng).unwrap();
                 let expert = actions.future_headings(&trajectory.poses, k).unwrap();
                 let predicted = action.chosen_headings().unwrap();
@@ -912,7 +932,8 @@ fn meanflow_loss_alone_trains_the_goal_backbone() {
 #[test]
 fn baseline_generators_train_through_stage1_and_their_checkpoints_name_them() {
     let (_turn, tmp, train, _) = tiny_run("baselines", 2);
-    let (obs, goal) = frame_and_goal(&train, 0, 0);
+    let (view, goal) = frame_and_goal(&train, 0, 0);
+    let obs = view.observation();
     for name in ["nomad", "flownav"] {
         let method: GeneratorMethod = name.parse().unwrap();
         let mut config = Stage1Config {
@@ -1052,7 +1073,8 @@ fn navdp_trains_a_goal_blind_critic_on_its_own_labels() {
     let policy = RoamFlowPolicy::load(out.join("policy.rfp"), &Device::flex()).unwrap();
     assert_eq!(policy.config.method.method_name(), "navdp");
     // Goal-blind: the same observation and trajectories score the same whatever the goal.
-    let (obs, _) = frame_and_goal(&train, 0, 0);
+    let (view, _) = frame_and_goal(&train, 0, 0);
+    let obs = view.observation();
     let inference = policy.unfolded();
     let goals = [
         &train.trajectories[0].goal_frame().unwrap().rgb,
@@ -1143,7 +1165,8 @@ fn navibridger_trains_its_bridge_from_a_straight_line_ahead_on_rgb_only() {
     );
     let policy = RoamFlowPolicy::load(out.join("policy.rfp"), &Device::flex()).unwrap();
     assert_eq!(policy.config.method.method_name(), "navibridger");
-    let (obs, goal) = frame_and_goal(&train, 0, 0);
+    let (view, goal) = frame_and_goal(&train, 0, 0);
+    let obs = view.observation();
     let a = policy
         .act(&obs, goal, 1, &mut ChaCha8Rng::seed_from_u64(1))
         .unwrap();
@@ -1377,7 +1400,8 @@ fn turn_repeats_draw_the_turning_frames_more_often_and_only_them() {
 /// The largest difference between two policies' actions (candidates and scores) on one
 /// frame with the same noise.
 fn action_difference(a: &RoamFlowPolicy, b: &RoamFlowPolicy, data: &Dataset) -> f32 {
-    let (obs, goal) = frame_and_goal(data, 1, 5);
+    let (view, goal) = frame_and_goal(data, 1, 5);
+    let obs = view.observation();
     let act = |p: &RoamFlowPolicy| {
         p.clone()
             .valid()
@@ -1417,6 +1441,64 @@ fn all_weights(policy: &RoamFlowPolicy) -> Vec<Vec<f32>> {
     let mut c = Collect(Vec::new());
     policy.clone().valid().visit(&mut c);
     c.0
+}
+
+/// A policy trained at one resolution carries every weight to another (its backbones pool
+/// globally), runs there and only there, and fine-tunes on data of the new size.
+#[test]
+fn a_trained_policy_moves_to_another_image_size_and_fine_tunes_there() {
+    let (_turn, tmp, train, device) = tiny_run("image-size", 4);
+    let base = Stage1Config {
+        max_steps: Some(3),
+        ..Stage1Config::tiny()
+    };
+    assert_eq!(base.policy.image_size(), [32, 32]);
+    let mut first = Stage1Trainer::new(base.clone(), &train, None, &device).unwrap();
+    first.run(tmp.path().join("first"), &Silent).unwrap();
+    let trained = first.into_policy();
+
+    let larger = trained.clone().with_image_size([48, 48]).unwrap();
+    assert_eq!(larger.config.image_size(), [48, 48]);
+    assert_eq!(all_weights(&larger), all_weights(&trained));
+    assert!(trained.clone().with_image_size([0, 48]).is_err());
+
+    let mut train48 = train.clone();
+    train48.resize([48, 48]).unwrap();
+    let (view32, goal32) = frame_and_goal(&train, 1, 4);
+    let (view48, goal48) = frame_and_goal(&train48, 1, 4);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    assert!(
+        larger
+            .act(&view48.observation(), goal48, 2, &mut rng)
+            .is_ok()
+    );
+    assert!(
+        larger
+            .act(&view32.observation(), goal32, 2, &mut rng)
+            .is_err()
+    );
+    assert!(
+        trained
+            .act(&view48.observation(), goal48, 2, &mut rng)
+            .is_err()
+    );
+
+    // Fine-tuning at the new size: data of the old size is refused, the new size trains,
+    // and the checkpoint keeps the size.
+    let config = Stage1Config {
+        policy: larger.config.clone(),
+        ..base
+    };
+    assert!(
+        Stage1Trainer::from_policy(config.clone(), larger.clone(), &train, None, &device).is_err()
+    );
+    let mut tuned =
+        Stage1Trainer::from_policy(config, larger.clone(), &train48, None, &device).unwrap();
+    let summary = tuned.run(tmp.path().join("tuned"), &Silent).unwrap();
+    assert!(tuned.history().steps.iter().all(|s| s.loss.is_finite()));
+    let loaded = RoamFlowPolicy::load(&summary.policy_path, &Device::flex()).unwrap();
+    assert_eq!(loaded.config.image_size(), [48, 48]);
+    assert_ne!(all_weights(&loaded), all_weights(&larger));
 }
 
 /// Two shards on two threads: the same seed gives the same weights bit for bit (BatchNorm's

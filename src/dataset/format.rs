@@ -196,6 +196,11 @@ pub fn depth_to_mm(d: f32) -> u16 {
     }
 }
 
+/// Stored millimetres to metres.
+pub fn mm_to_depth(mm: u16) -> f32 {
+    mm as f32 / DEPTH_SCALE
+}
+
 fn encode<P, C>(path: &Path, image: &ImageBuffer<P, C>) -> Result<Vec<u8>, DatasetError>
 where
     P: image::PixelWithColorType,
@@ -248,20 +253,16 @@ pub(crate) fn decode_rgb(
     }
 }
 
-/// Reads a 16-bit grayscale millimetre PNG of the given size as metres.
+/// Reads a 16-bit grayscale millimetre PNG of the given size (millimetres, as stored).
 pub(crate) fn decode_depth(
     path: &Path,
     width: usize,
     height: usize,
-) -> Result<Vec<f32>, DatasetError> {
+) -> Result<Vec<u16>, DatasetError> {
     let image = decode(path)?;
     let fits = image.width() as usize == width && image.height() as usize == height;
     match image {
-        DynamicImage::ImageLuma16(buffer) if fits => Ok(buffer
-            .into_raw()
-            .into_iter()
-            .map(|mm| mm as f32 / DEPTH_SCALE)
-            .collect()),
+        DynamicImage::ImageLuma16(buffer) if fits => Ok(buffer.into_raw()),
         other => Err(format_error(
             path,
             &other,

@@ -9,17 +9,36 @@ use roamflow_world::{CameraConfig, Pose2, World, scene::Scene};
 use super::error::DatasetError;
 use super::format::{
     DEPTH_DIR, DatasetInfo, INDEX_FILE, META_FILE, RGB_DIR, TrajectoryMeta, decode_depth,
-    decode_rgb, frame_file, read_versioned, scene_path,
+    decode_rgb, depth_to_mm, frame_file, mm_to_depth, read_versioned, scene_path,
 };
 use super::resize::{check_size, resize_frame};
 
 /// One RGB-D frame.
+///
+/// Depth stays in the dataset's own encoding, whole millimetres in a `u16`: half the memory
+/// of metres in `f32` (a loaded 96x96 training set of 300,000 frames takes 14 GB instead of
+/// 20), and [`Frame::depth_m`] gives back exactly the metres a decoder to `f32` would.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
     /// Colour, `height x width x 3` (HWC), row-major, row 0 at the top.
     pub rgb: Vec<u8>,
+    /// Depth in millimetres, `height x width`, row-major; 0 where nothing was seen.
+    pub depth_mm: Vec<u16>,
+}
+
+impl Frame {
+    /// A frame from colour and depth in metres (rounded to the millimetre, as stored).
+    pub fn from_metres(rgb: Vec<u8>, depth: &[f32]) -> Frame {
+        Frame {
+            rgb,
+            depth_mm: depth.iter().map(|&d| depth_to_mm(d)).collect(),
+        }
+    }
+
     /// Depth in metres, `height x width`, row-major; 0 where nothing was seen.
-    pub depth: Vec<f32>,
+    pub fn depth_m(&self) -> Vec<f32> {
+        self.depth_mm.iter().map(|&mm| mm_to_depth(mm)).collect()
+    }
 }
 
 /// A scene of the dataset.
@@ -411,8 +430,8 @@ fn load_trajectory(
     for k in 0..n {
         let file = frame_file(k);
         let rgb = decode_rgb(&dir.join(RGB_DIR).join(&file), w, h)?;
-        let depth = decode_depth(&dir.join(DEPTH_DIR).join(&file), w, h)?;
-        let frame = Frame { rgb, depth };
+        let depth_mm = decode_depth(&dir.join(DEPTH_DIR).join(&file), w, h)?;
+        let frame = Frame { rgb, depth_mm };
         frames.push(match size {
             Some(size) => resize_frame(&frame, [h, w], size)?,
             None => frame,

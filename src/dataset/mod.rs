@@ -50,8 +50,8 @@ pub use collect::{CollectConfig, CollectSummary, StartState, collect, recovery_s
 pub use error::DatasetError;
 pub use format::{
     CREATED_BY, DEPTH_DIR, DEPTH_SCALE, DatasetInfo, FORMAT_VERSION, INDEX_FILE, META_FILE,
-    RGB_DIR, SCENES_DIR, TrajectoryMeta, depth_to_mm, frame_file, scene_name, scene_path,
-    trajectory_name,
+    RGB_DIR, SCENES_DIR, TrajectoryMeta, depth_to_mm, frame_file, mm_to_depth, scene_name,
+    scene_path, trajectory_name,
 };
 pub use load::{Dataset, Frame, SceneRecord, Trajectory};
 pub use nearby::{NearbyGoalConfig, nearby_goal_starts};

@@ -1,6 +1,6 @@
 //! Resampling frames to another size: area averaging when shrinking by whole factors,
 //! bilinear interpolation (pixel centres aligned) otherwise. Depth is resampled in metres
-//! exactly like a colour channel.
+//! exactly like a colour channel, then rounded back to the stored millimetre.
 
 use super::error::DatasetError;
 use super::load::Frame;
@@ -15,13 +15,13 @@ pub fn resize_frame(
 ) -> Result<Frame, DatasetError> {
     check_size(to)?;
     let pixels = from[0] * from[1];
-    if frame.rgb.len() != pixels * 3 || frame.depth.len() != pixels {
+    if frame.rgb.len() != pixels * 3 || frame.depth_mm.len() != pixels {
         return Err(DatasetError::Config {
             field: "frame".into(),
             reason: format!(
                 "{} colour bytes and {} depths do not make a {}x{} frame",
                 frame.rgb.len(),
-                frame.depth.len(),
+                frame.depth_mm.len(),
                 from[0],
                 from[1]
             ),
@@ -35,8 +35,8 @@ pub fn resize_frame(
         .into_iter()
         .map(|c| c.round().clamp(0.0, 255.0) as u8)
         .collect();
-    let depth = resample(&frame.depth, from, to, 1);
-    Ok(Frame { rgb, depth })
+    let depth = resample(&frame.depth_m(), from, to, 1);
+    Ok(Frame::from_metres(rgb, &depth))
 }
 
 pub(crate) fn check_size(size: [usize; 2]) -> Result<(), DatasetError> {
@@ -107,12 +107,12 @@ mod tests {
     #[test]
     fn whole_factor_shrink_averages_blocks() {
         // 2x4 depth, 2x2 blocks.
-        let frame = Frame {
-            rgb: (0..24).map(|v| v as u8 * 10).collect(),
-            depth: vec![1.0, 2.0, 5.0, 5.0, 3.0, 4.0, 5.0, 7.0],
-        };
+        let frame = Frame::from_metres(
+            (0..24).map(|v| v as u8 * 10).collect(),
+            &[1.0, 2.0, 5.0, 5.0, 3.0, 4.0, 5.0, 7.0],
+        );
         let small = resize_frame(&frame, [2, 4], [1, 2]).unwrap();
-        assert_eq!(small.depth, vec![2.5, 5.5]);
+        assert_eq!(small.depth_mm, vec![2500, 5500]);
         // Red of pixels 0, 1, 4, 5: 0, 30, 120, 150 -> 75.
         assert_eq!(small.rgb[0], 75);
         assert_eq!(small.rgb.len(), 6);
@@ -120,25 +120,23 @@ mod tests {
 
     #[test]
     fn bilinear_keeps_constants_and_interpolates() {
-        let frame = Frame {
-            rgb: vec![100; 3 * 3 * 3],
-            depth: vec![0.0, 1.0, 2.0, 0.0, 1.0, 2.0, 0.0, 1.0, 2.0],
-        };
+        let frame = Frame::from_metres(
+            vec![100; 3 * 3 * 3],
+            &[0.0, 1.0, 2.0, 0.0, 1.0, 2.0, 0.0, 1.0, 2.0],
+        );
         let big = resize_frame(&frame, [3, 3], [2, 5]).unwrap();
         assert!(big.rgb.iter().all(|&c| c == 100));
-        assert_eq!(big.depth.len(), 10);
+        assert_eq!(big.depth_mm.len(), 10);
         // Row is a ramp 0..2 sampled at x = (i + 0.5) * 3/5 - 0.5, clamped.
-        let expected = [0.0, 0.4, 1.0, 1.6, 2.0];
-        for (d, e) in big.depth[..5].iter().zip(expected) {
-            assert!((d - e).abs() < 1e-5, "{d} vs {e}");
-        }
+        let expected = [0, 400, 1000, 1600, 2000];
+        assert_eq!(big.depth_mm[..5], expected);
     }
 
     #[test]
     fn bad_sizes_are_errors() {
         let frame = Frame {
             rgb: vec![0; 12],
-            depth: vec![0.0; 4],
+            depth_mm: vec![0; 4],
         };
         assert!(resize_frame(&frame, [2, 2], [0, 2]).is_err());
         assert!(resize_frame(&frame, [3, 2], [1, 1]).is_err());

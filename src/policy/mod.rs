@@ -388,6 +388,22 @@ impl RoamFlowPolicy {
         }
     }
 
+    /// The same policy, every weight kept, for `[height, width]` observations and goal images
+    /// ([`ObservationEncoder::with_image_size`]): to fine-tune a trained policy at another
+    /// resolution. A size the configuration refuses (zero, or narrower than the depth scan's
+    /// bins) is an error.
+    pub fn with_image_size(self, size: [usize; 2]) -> Result<Self> {
+        let mut config = self.config.clone();
+        config.encoder.image_size = size;
+        config.validate()?;
+        let encoder = self.encoder.with_image_size(size)?;
+        Ok(Self {
+            encoder,
+            config,
+            ..self
+        })
+    }
+
     /// The same policy predicting a heading at every waypoint
     /// ([`PolicyConfig::with_headings`], not in the paper), every weight kept: the
     /// generator grows two zero-initialised channels

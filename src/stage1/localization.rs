@@ -139,9 +139,10 @@ pub fn route_localization(
                 .or_else(|| argmin(&line))
                 .expect("two nodes or more");
             let frame = &traj.frames[q];
+            let depth = frame.depth_m();
             let observation = Observation {
                 rgb: &frame.rgb,
-                depth: &frame.depth,
+                depth: &depth,
             };
             let mut predicted = Vec::with_capacity(nodes.len());
             for chunk in images.chunks(64) {

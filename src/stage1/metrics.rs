@@ -245,9 +245,10 @@ pub fn branch_goal_use(
             };
             let expert = actions.future_waypoints(&own.poses, 0)?;
             let sibling_expert = actions.future_waypoints(&sibling.poses, 0)?;
+            let depth = first.depth_m();
             let observation = crate::policy::Observation {
                 rgb: &first.rgb,
-                depth: &first.depth,
+                depth: &depth,
             };
             // The same noise toward both goals, so that only the goal differs.
             let stream = seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);

@@ -620,7 +620,7 @@ pub fn batch_images(
         let frame = &traj.frames[s.index.frame];
         let goal = &dataset.trajectories[s.goal_trajectory].frames[s.goal_frame];
         let mut rgb = frame.rgb.clone();
-        let mut depth = frame.depth.clone();
+        let mut depth = frame.depth_m();
         let mut goal_rgb = goal.rgb.clone();
         if let Some(a) = augment.filter(|a| a.enabled) {
             // One draw for both halves of the 6-channel input: deployment shows the

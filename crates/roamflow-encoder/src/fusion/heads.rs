@@ -145,4 +145,15 @@ impl ObservationEncoder {
         self.config.goal_pose_head = true;
         self
     }
+
+    /// The same encoder, every weight kept, taking `[height, width]` images: its backbones
+    /// pool globally and its tokens do not depend on the image size, so a trained encoder
+    /// runs (and can be fine-tuned) at another resolution. A zero size is an error.
+    pub fn with_image_size(mut self, size: [usize; 2]) -> Result<Self> {
+        let mut config = self.config.clone();
+        config.image_size = size;
+        config.validate()?;
+        self.config = config;
+        Ok(self)
+    }
 }
