@@ -1448,14 +1448,8 @@ fn all_weights(policy: &RoamFlowPolicy) -> Vec<Vec<f32>> {
 #[test]
 fn a_trained_policy_moves_to_another_image_size_and_fine_tunes_there() {
     let (_turn, tmp, train, device) = tiny_run("image-size", 4);
-    let base = Stage1Config {
-        max_steps: Some(3),
-        ..Stage1Config::tiny()
-    };
+    let (base, trained) = tiny_trained(&train, &device, &tmp.path().join("first"), 3);
     assert_eq!(base.policy.image_size(), [32, 32]);
-    let mut first = Stage1Trainer::new(base.clone(), &train, None, &device).unwrap();
-    first.run(tmp.path().join("first"), &Silent).unwrap();
-    let trained = first.into_policy();
 
     let larger = trained.clone().with_image_size([48, 48]).unwrap();
     assert_eq!(larger.config.image_size(), [48, 48]);

@@ -393,10 +393,10 @@ impl RoamFlowPolicy {
     /// resolution. A size the configuration refuses (zero, or narrower than the depth scan's
     /// bins) is an error.
     pub fn with_image_size(self, size: [usize; 2]) -> Result<Self> {
-        let mut config = self.config.clone();
-        config.encoder.image_size = size;
-        config.validate()?;
         let encoder = self.encoder.with_image_size(size)?;
+        let mut config = self.config.clone();
+        config.encoder = encoder.config.clone();
+        config.validate()?;
         Ok(Self {
             encoder,
             config,
