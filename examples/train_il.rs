@@ -6,6 +6,9 @@
 //! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
 //!     --config small --out out/runs/small
 //! # interrupted? the same command with --resume continues from out/runs/small/checkpoint/
+//! # trained at a constant rate to step 6,000? go on to 8,000, decaying toward zero over the last 2,000:
+//! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
+//!     --out out/runs/small --resume --max-steps 8000 --decay-steps 2000
 //!
 //! # add the auxiliary relative goal pose target and fine-tune everything, with nearer goals:
 //! cargo run --release --example train_il -- --data out/data/train --val out/data/val \
@@ -76,6 +79,11 @@ struct Args {
     /// Override the learning rate.
     #[arg(long)]
     lr: Option<f64>,
+    /// Not in the paper: decay the learning rate linearly toward zero over the run's last
+    /// this many steps (0: constant). Also when resuming, so that a run trained at a
+    /// constant rate ends with a decay and keeps its optimizer state
+    #[arg(long)]
+    decay_steps: Option<usize>,
     /// Seed of the run.
     #[arg(long)]
     seed: Option<u64>,
@@ -160,6 +168,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(lr) = args.lr {
         config.learning_rate = lr;
+    }
+    if let Some(d) = args.decay_steps {
+        config.decay_steps = d;
     }
     config.max_steps = args.max_steps.or(config.max_steps);
     config.evaluator_only |= args.evaluator_only;
@@ -271,6 +282,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut trainer = if args.resume {
         let path = roamflow::checkpoint::resumable_in(&args.out);
         if args.goal_pose_weight.is_some()
+            || args.lr.is_some()
+            || args.batch_size.is_some()
+            || args.seed.is_some()
             || args.final_goal_prob.is_some()
             || args.max_goal_strides.is_some()
             || args.turn_repeats.is_some()
@@ -284,7 +298,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
-                 --init, --method, --heading, --goal-pose-weight, --final-goal-prob, --max-goal-strides, \
+                 --init, --method, --heading, --lr, --batch-size, --seed, --goal-pose-weight, \
+                 --final-goal-prob, --max-goal-strides, \
                  --turn-repeats, --branch-repeats, --evaluator-progress-weight, --shards and \
                  --temporal-distance-label are ignored"
             );
@@ -299,6 +314,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         if let Some(k) = args.snapshot_every {
             t.set_snapshot_every(k);
+        }
+        if let Some(d) = args.decay_steps {
+            t.set_decay_steps(d);
         }
         t
     } else if let Some(policy) = start {

@@ -558,6 +558,82 @@ fn resumed_run_equals_uninterrupted_run_with(shards: usize, tmp: &Path, train: &
 }
 
 #[test]
+fn a_decay_added_when_resuming_equals_a_run_planned_with_it() {
+    let (_turn, tmp, train, device) = tiny_run("decay", 2);
+    let (total, decay, stop) = (6, 3, 3);
+    let config = Stage1Config {
+        max_steps: Some(total),
+        shards: 1,
+        ..Stage1Config::tiny()
+    };
+    let lr = config.learning_rate;
+
+    let mut planned = Stage1Trainer::new(
+        Stage1Config {
+            decay_steps: decay,
+            ..config.clone()
+        },
+        &train,
+        None,
+        &device,
+    )
+    .unwrap();
+    planned.run(tmp.path().join("planned"), &Silent).unwrap();
+    // Constant, then from the full rate down to lr / 3 over the last three steps.
+    let rates: Vec<f64> = planned
+        .history()
+        .steps
+        .iter()
+        .map(|s| s.learning_rate)
+        .collect();
+    let expected = [lr, lr, lr, lr, lr * 2.0 / 3.0, lr / 3.0];
+    assert_eq!(rates.len(), expected.len());
+    for (r, e) in rates.iter().zip(expected) {
+        assert!(
+            (r - e).abs() <= 1e-12 * e,
+            "rates {rates:?}, expected {expected:?}"
+        );
+    }
+
+    // Trained at a constant rate up to `stop`, then resumed with the decay.
+    let mut first = Stage1Trainer::new(
+        Stage1Config {
+            max_steps: Some(stop),
+            ..config.clone()
+        },
+        &train,
+        None,
+        &device,
+    )
+    .unwrap();
+    first.run(tmp.path().join("split"), &Silent).unwrap();
+    drop(first);
+    let mut resumed =
+        Stage1Trainer::resume(tmp.path().join("split/checkpoint"), &train, None, &device).unwrap();
+    resumed.set_max_steps(Some(total));
+    resumed.set_decay_steps(decay);
+    resumed.run(tmp.path().join("split"), &Silent).unwrap();
+    let diff = action_difference(planned.policy(), resumed.policy(), &train);
+    assert!(
+        diff < 1e-4,
+        "the resumed decay differs from the planned one by {diff}"
+    );
+    // The decay is kept in the run's checkpoint, for a later resume.
+    let again =
+        Stage1Trainer::resume(tmp.path().join("split/checkpoint"), &train, None, &device).unwrap();
+    assert_eq!(again.config().decay_steps, decay);
+
+    // And it changed the run: the same steps at a constant rate end elsewhere.
+    let mut constant = Stage1Trainer::new(config, &train, None, &device).unwrap();
+    constant.run(tmp.path().join("constant"), &Silent).unwrap();
+    let moved = action_difference(planned.policy(), constant.policy(), &train);
+    assert!(
+        moved > 1e-4,
+        "the decay did not change the weights ({moved})"
+    );
+}
+
+#[test]
 fn evaluator_only_fits_a_depth_scan_evaluator_and_freezes_the_rest() {
     let (_turn, tmp, train, device) = tiny_run("evaluator-only", 4);
     let (base, trained) = tiny_trained(&train, &device, &tmp.path().join("first"), 10);

@@ -16,10 +16,20 @@ use crate::policy::{PolicyConfig, named_scale};
 pub struct Stage1Config {
     /// The policy being trained.
     pub policy: PolicyConfig,
-    /// AdamW learning rate (constant after warm-up).
+    /// AdamW learning rate (constant after warm-up, until the decay of
+    /// [`Stage1Config::decay_steps`]).
     pub learning_rate: f64,
     /// Linear warm-up steps.
     pub warmup_steps: usize,
+    /// Not in the paper (its rate is constant): the last this many steps of the run decay
+    /// the learning rate linearly toward zero (a warm-up, stable, decay schedule), the
+    /// step at which the run ends being [`Stage1Trainer::total_steps`]. So a run trained at
+    /// a constant rate can be resumed with a decay over its last steps, keeping its
+    /// optimizer state (`train_il --resume --max-steps N --decay-steps D`). 0 (default):
+    /// constant.
+    ///
+    /// [`Stage1Trainer::total_steps`]: super::Stage1Trainer::total_steps
+    pub decay_steps: usize,
     /// AdamW weight decay.
     pub weight_decay: f32,
     /// Gradient-norm clip. By default per parameter tensor (burn's
@@ -120,6 +130,7 @@ impl Stage1Config {
             policy: PolicyConfig::paper(),
             learning_rate: 1e-5,
             warmup_steps: 0,
+            decay_steps: 0,
             weight_decay: 1e-6,
             grad_clip_norm: Some(1.0),
             grad_clip_global: false,

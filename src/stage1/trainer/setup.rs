@@ -329,13 +329,32 @@ impl<'a> Stage1Trainer<'a> {
             .valid()
     }
 
-    pub(super) fn learning_rate(&self) -> f64 {
+    /// Changes the decay at the end of the run ([`Stage1Config::decay_steps`]; 0:
+    /// constant), to resume a run trained at a constant rate with a decay over its last
+    /// steps. The steps before the decay are unchanged.
+    pub fn set_decay_steps(&mut self, steps: usize) {
+        self.config.decay_steps = steps;
+    }
+
+    /// The learning rate of the next step: linear warm-up, constant, then the linear
+    /// decay of [`Stage1Config::decay_steps`] over the last steps of the run.
+    pub fn learning_rate(&self) -> f64 {
+        let base = self.config.learning_rate;
         let w = self.config.warmup_steps;
-        if w == 0 {
-            self.config.learning_rate
+        let warm = if w == 0 {
+            1.0
         } else {
-            self.config.learning_rate * ((self.step + 1) as f64 / w as f64).min(1.0)
-        }
+            ((self.step + 1) as f64 / w as f64).min(1.0)
+        };
+        let d = self.config.decay_steps;
+        let left = self.total_steps().saturating_sub(self.step);
+        let decay = if d > 0 && left <= d {
+            // The last step runs at base / d, not at zero: no step is wasted.
+            left as f64 / d as f64
+        } else {
+            1.0
+        };
+        base * warm * decay
     }
 
     pub(super) fn batch_order(&mut self, epoch: usize) -> &[usize] {
