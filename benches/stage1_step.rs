@@ -42,10 +42,14 @@ fn stage1_step(c: &mut Criterion) {
     // The shipped checkpoint and its last run's settings (checkpoints/README.md): the
     // depth-scan evaluator, the goal pose head, nearer goals.
     let device = Device::flex().autodiff();
-    // Loaded once per trainer: clones of a module share its BatchNorm running state.
+    // Loaded once per trainer: clones of a module share its BatchNorm running state. At
+    // 64x64 whatever size the file was trained at (its backbones pool globally), so that the
+    // bench measures the same step as before.
     let load = || {
         RoamFlowPolicy::load("checkpoints/roamflow-small-il.rfp", &device.clone().inner())
             .expect("the shipped checkpoint")
+            .with_image_size([64, 64])
+            .expect("the shipped weights at 64x64")
     };
     let policy = load();
     let mut config = Stage1Config::small();
