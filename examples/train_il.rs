@@ -55,8 +55,9 @@ struct Args {
     val: Option<PathBuf>,
     /// Scale (`tiny`, `small` or `paper`), or a settings file (TOML or JSON of
     /// `Stage1Config`, as the `config.toml` a run writes); the flags below override it.
-    #[arg(long, default_value = "small")]
-    config: ScaleOrFile,
+    /// Default `small`.
+    #[arg(long)]
+    config: Option<ScaleOrFile>,
     /// Output folder.
     #[arg(long, default_value = "out/runs/stage1")]
     out: PathBuf,
@@ -154,8 +155,9 @@ struct Args {
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let device = DeviceSpec::parse(&args.device)?.device(true)?;
     let mut config = match &args.config {
-        ScaleOrFile::Scale(scale) => Stage1Config::named(scale.name())?,
-        ScaleOrFile::File(path) => config_file::load(path)?,
+        None => Stage1Config::named("small")?,
+        Some(ScaleOrFile::Scale(scale)) => Stage1Config::named(scale.name())?,
+        Some(ScaleOrFile::File(path)) => config_file::load(path)?,
     };
     if let Some(seed) = args.seed {
         config.seed = seed;
@@ -262,7 +264,14 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             None
         }
     };
-    let size = config.policy.image_size();
+    // A resumed run loads its data at its checkpoint's image size, whatever `--config` says.
+    let size = if args.resume {
+        Stage1Trainer::resumable_config(roamflow::checkpoint::resumable_in(&args.out))?
+            .policy
+            .image_size()
+    } else {
+        config.policy.image_size()
+    };
     let mut train = Dataset::load_resized(&args.data, size)?;
     for extra in &args.extra_data {
         train.append(Dataset::load_resized(extra, size)?)?;
@@ -281,7 +290,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     );
     let mut trainer = if args.resume {
         let path = roamflow::checkpoint::resumable_in(&args.out);
-        if args.goal_pose_weight.is_some()
+        if args.config.is_some()
+            || args.goal_pose_weight.is_some()
             || args.lr.is_some()
             || args.batch_size.is_some()
             || args.seed.is_some()
@@ -295,10 +305,13 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             || args.init.is_some()
             || args.method.is_some()
             || args.heading
+            || args.image_size.is_some()
+            || args.depth_scan.is_some()
+            || args.evaluator_only
         {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
-                 --init, --method, --heading, --lr, --batch-size, --seed, --goal-pose-weight, \
+                 --config, --init, --method, --image-size, --depth-scan, --evaluator-only, --heading, --lr, --batch-size, --seed, --goal-pose-weight, \
                  --final-goal-prob, --max-goal-strides, \
                  --turn-repeats, --branch-repeats, --evaluator-progress-weight, --shards and \
                  --temporal-distance-label are ignored"

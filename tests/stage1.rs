@@ -607,6 +607,13 @@ fn a_decay_added_when_resuming_equals_a_run_planned_with_it() {
     )
     .unwrap();
     first.run(tmp.path().join("split"), &Silent).unwrap();
+    // What `train_il --resume` reads first, to load the data at the run's image size; a
+    // policy file without the optimizers' state is not resumable.
+    assert_eq!(
+        Stage1Trainer::resumable_config(tmp.path().join("split/checkpoint")).unwrap(),
+        *first.config()
+    );
+    assert!(Stage1Trainer::resumable_config(tmp.path().join("split/policy.rfp")).is_err());
     drop(first);
     let mut resumed =
         Stage1Trainer::resume(tmp.path().join("split/checkpoint"), &train, None, &device).unwrap();

@@ -109,6 +109,12 @@ impl<'a> Stage1Trainer<'a> {
         )
     }
 
+    /// The configuration a resumable checkpoint continues with: its policy's image size is
+    /// the size to load the datasets at for [`resume`](Self::resume).
+    pub fn resumable_config(path: impl AsRef<Path>) -> Result<Stage1Config> {
+        Ok(read_resumable(path.as_ref())?.0.stage1)
+    }
+
     /// Continues the run saved in the resumable checkpoint `path` (written by
     /// [`save_checkpoint`](Self::save_checkpoint) or [`run`](Self::run)); `train` must be
     /// the dataset it was trained on.
@@ -119,26 +125,7 @@ impl<'a> Stage1Trainer<'a> {
         device: &Device,
     ) -> Result<Self> {
         let path = path.as_ref();
-        let (header, mut sections) = read_policy_checkpoint(path)?;
-        if header.kind != crate::policy::CheckpointKind::Stage1 || sections.len() != 3 {
-            return Err(Error::checkpoint(
-                path,
-                format!(
-                    "a `{}` checkpoint with {} sections is not resumable (need a Stage I \
-                     training checkpoint: weights and optimizer state)",
-                    header.kind,
-                    sections.len()
-                ),
-            ));
-        }
-        let state: TrainingState = serde_json::from_value(header.training.unwrap_or_default())
-            .map_err(|e| Error::checkpoint(path, format!("training state: {e}")))?;
-        if state.stage1.policy != header.config {
-            return Err(Error::checkpoint(
-                path,
-                "training state and policy configuration disagree",
-            ));
-        }
+        let (state, mut sections) = read_resumable(path)?;
         let n = training_indices(
             train,
             &state.stage1.samples,
@@ -365,4 +352,29 @@ impl<'a> Stage1Trainer<'a> {
         }
         &self.order.as_ref().expect("just set").1
     }
+}
+
+/// A Stage I training checkpoint's state and its sections (weights and the two optimizers').
+fn read_resumable(path: &Path) -> Result<(TrainingState, Vec<Vec<u8>>)> {
+    let (header, sections) = read_policy_checkpoint(path)?;
+    if header.kind != crate::policy::CheckpointKind::Stage1 || sections.len() != 3 {
+        return Err(Error::checkpoint(
+            path,
+            format!(
+                "a `{}` checkpoint with {} sections is not resumable (need a Stage I \
+                     training checkpoint: weights and optimizer state)",
+                header.kind,
+                sections.len()
+            ),
+        ));
+    }
+    let state: TrainingState = serde_json::from_value(header.training.unwrap_or_default())
+        .map_err(|e| Error::checkpoint(path, format!("training state: {e}")))?;
+    if state.stage1.policy != header.config {
+        return Err(Error::checkpoint(
+            path,
+            "training state and policy configuration disagree",
+        ));
+    }
+    Ok((state, sections))
 }
