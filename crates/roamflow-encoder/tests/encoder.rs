@@ -5,6 +5,14 @@ use roamflow_encoder::{
     EncoderConfig, EncoderError, EncoderInput, Frame, load_weights, save_weights,
 };
 
+/// The Flex device's generator is one per process, and the tests of this file run on
+/// parallel threads: a test that seeds it and then draws (weights, inputs, stochastic-depth
+/// masks) must not see another test's draws in between. Every test takes its turn.
+fn device_turn() -> std::sync::MutexGuard<'static, ()> {
+    static DEVICE_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn random_input(config: &EncoderConfig, b: usize, seed: u64, device: &Device) -> EncoderInput {
     device.seed(seed);
     let [h, w] = config.image_size;
@@ -25,6 +33,7 @@ fn values(t: Tensor<2>) -> Vec<f32> {
 
 #[test]
 fn component_counts_match_hand_derivation() {
+    let _turn = device_turn();
     let config = EncoderConfig::tiny();
     let enc = config.init(&Device::flex()).unwrap();
     let p = enc.param_counts();
@@ -71,6 +80,7 @@ fn component_counts_match_hand_derivation() {
 
 #[test]
 fn paper_config_is_b0_with_nomad_transformer() {
+    let _turn = device_turn();
     let c = EncoderConfig::paper();
     assert_eq!(
         (c.width_mult, c.depth_mult, c.image_size),
@@ -90,6 +100,7 @@ fn paper_config_is_b0_with_nomad_transformer() {
 
 #[test]
 fn output_shapes_with_context_frames() {
+    let _turn = device_turn();
     let device = Device::flex();
     let config = EncoderConfig {
         context_frames: 2,
@@ -104,6 +115,7 @@ fn output_shapes_with_context_frames() {
 
 #[test]
 fn bad_inputs_are_errors() {
+    let _turn = device_turn();
     let device = Device::flex();
     let config = EncoderConfig::tiny();
     let enc = config.init(&device).unwrap();
@@ -157,6 +169,7 @@ fn bad_inputs_are_errors() {
 
 #[test]
 fn goal_masking_hides_the_goal() {
+    let _turn = device_turn();
     let device = Device::flex();
     let config = EncoderConfig {
         context_frames: 1,
@@ -195,6 +208,7 @@ fn goal_masking_hides_the_goal() {
 
 #[test]
 fn checkpoint_round_trip_is_exact_and_truncation_is_an_error() {
+    let _turn = device_turn();
     let device = Device::flex();
     let config = EncoderConfig::tiny();
     let enc = config.init(&device).unwrap();
@@ -236,6 +250,7 @@ fn checkpoint_round_trip_is_exact_and_truncation_is_an_error() {
 
 #[test]
 fn one_to_many_equals_the_repeated_batch() {
+    let _turn = device_turn();
     use burn::module::Module;
     let device = Device::flex();
     let config = EncoderConfig {
@@ -265,6 +280,7 @@ fn one_to_many_equals_the_repeated_batch() {
 
 #[test]
 fn goal_pose_head_is_optional_and_added_without_touching_other_weights() {
+    let _turn = device_turn();
     let device = Device::flex();
     let config = EncoderConfig::tiny();
     let plain = config.init(&device).unwrap();
@@ -313,6 +329,7 @@ fn goal_pose_head_is_optional_and_added_without_touching_other_weights() {
 /// generator), while the default keeps drawing from the device's.
 #[test]
 fn tokens_then_fuse_is_forward_and_drop_path_seeds_fix_stochastic_depth() {
+    let _turn = device_turn();
     let device = Device::flex().autodiff();
     // Full depth: the tiny encoder's one block per stage has no residual to drop.
     let config = EncoderConfig {
