@@ -311,7 +311,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         {
             eprintln!(
                 "warning: --resume continues with the checkpoint's configuration; \
-                 --config, --init, --method, --image-size, --depth-scan, --evaluator-only, --heading, --lr, --batch-size, --seed, --goal-pose-weight, \
+                 --config, --init, --method, --image-size, --depth-scan, --evaluator-only, \
+                 --heading, --lr, --batch-size, --seed, --goal-pose-weight, \
                  --final-goal-prob, --max-goal-strides, \
                  --turn-repeats, --branch-repeats, --evaluator-progress-weight, --shards and \
                  --temporal-distance-label are ignored"
