@@ -11,6 +11,18 @@
 //! cargo run --release --example compare -- --a out/val-il --b out/val-rl
 //! cargo run --release --example compare -- --a out/val-il --b out/val-nomad --b out/val-flownav
 //! ```
+//!
+//! A side may be several runs of one agent on other seeds, joined by commas and listed in
+//! the same seed order on every side; their episodes are pooled (the `k`-th run's episode
+//! `i` becomes `100 k + i` for runs of up to 100 episodes):
+//!
+//! ```sh
+//! cargo run --release --example compare -- --a out/val-il-s0,out/val-il-s1 \
+//!     --b out/val-rl-s0,out/val-rl-s1
+//! ```
+//!
+//! Every comparison checks that its pairs are the same episodes (scene, start and goal) and
+//! stops with an error naming the first that differ.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -18,24 +30,51 @@ use std::process::ExitCode;
 use clap::Parser;
 use roamflow::navigation::{
     DEPARTURE_M, EpisodeResult, PlanSummary, RouteDepartures, Summary, left_route,
-    paired_difference, read_episodes, wilson95,
+    mismatched_episodes, paired_difference, pool_runs, pool_stride, read_episodes, wilson95,
 };
 
 #[derive(Parser, Debug)]
 #[command(about = "Compare two navigate runs on identical episodes")]
 struct Args {
-    /// The reference run's folder (its `episodes.jsonl`).
-    #[arg(long)]
-    a: PathBuf,
-    /// The compared run's folder; repeat it for a table of several runs against `--a`.
-    #[arg(long, required = true)]
-    b: Vec<PathBuf>,
+    /// The reference run's folder (its `episodes.jsonl`); several folders joined by commas
+    /// (other seeds) are pooled into one run.
+    #[arg(long, value_parser = run_folders)]
+    a: Folders,
+    /// The compared run's folder, or folders joined by commas as for `--a` (the same seeds
+    /// in the same order); repeat it for a table of several runs against `--a`.
+    #[arg(long, required = true, value_parser = run_folders)]
+    b: Vec<Folders>,
     /// Only this method's episodes of each run (default: the first method in each file).
     #[arg(long)]
     method: Option<String>,
     /// "Reached" means passing within this many metres of the goal.
     #[arg(long, default_value_t = 1.0)]
     reach_m: f32,
+}
+
+/// One side of a comparison: a run's folder, or several runs' folders to pool.
+#[derive(Clone, Debug)]
+struct Folders(Vec<PathBuf>);
+
+fn run_folders(value: &str) -> Result<Folders, String> {
+    let folders: Vec<PathBuf> = value.split(',').map(PathBuf::from).collect();
+    if folders.iter().any(|f| f.as_os_str().is_empty()) {
+        return Err(format!("`{value}`: an empty folder name"));
+    }
+    Ok(Folders(folders))
+}
+
+/// The name a side goes by in the output: its folder, or its folders joined by `+`.
+fn label(folders: &[PathBuf], full: bool) -> String {
+    let name = |f: &PathBuf| {
+        if full {
+            f.display().to_string()
+        } else {
+            f.file_name()
+                .map_or_else(|| f.display().to_string(), |n| n.to_string_lossy().into())
+        }
+    };
+    folders.iter().map(name).collect::<Vec<_>>().join("+")
 }
 
 fn episodes(
@@ -52,15 +91,79 @@ fn episodes(
     Ok(chosen)
 }
 
-fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    let a = episodes(&args.a, args.method.as_deref())?;
-    if let [b_dir] = args.b.as_slice() {
-        let b = episodes(b_dir, args.method.as_deref())?;
-        return compare_pair(&args, &a, b_dir, &b);
+/// Every side's episodes, each side's folders pooled with one stride for all sides.
+fn load_sides(
+    sides: &[&Folders],
+    method: Option<&str>,
+) -> Result<Vec<Vec<EpisodeResult>>, Box<dyn std::error::Error>> {
+    let seeds = sides[0].0.len();
+    if let Some(other) = sides.iter().find(|s| s.0.len() != seeds) {
+        return Err(format!(
+            "`{}` pools {seeds} runs but `{}` pools {}: list the same seeds, in the same \
+             order, on every side",
+            label(&sides[0].0, true),
+            label(&other.0, true),
+            other.0.len()
+        )
+        .into());
     }
-    let mut runs = vec![(args.a.clone(), a)];
-    for dir in &args.b {
-        runs.push((dir.clone(), episodes(dir, args.method.as_deref())?));
+    let mut loaded = Vec::with_capacity(sides.len());
+    for side in sides {
+        let runs = side
+            .0
+            .iter()
+            .map(|dir| episodes(dir, method))
+            .collect::<Result<Vec<_>, _>>()?;
+        loaded.push(runs);
+    }
+    let max_episode = loaded.iter().flatten().flatten().map(|r| r.episode).max();
+    let stride = pool_stride(max_episode.unwrap_or(0));
+    Ok(loaded
+        .into_iter()
+        .map(|runs| pool_runs(runs, stride).expect("the stride exceeds every episode index"))
+        .collect())
+}
+
+/// Stops when a pair is not the same episode: another scene, start or goal.
+fn check_same_episodes(
+    a_folders: &[PathBuf],
+    a: &[EpisodeResult],
+    b_folders: &[PathBuf],
+    b: &[EpisodeResult],
+) -> Result<(), Box<dyn std::error::Error>> {
+    let mismatched = mismatched_episodes(a, b);
+    if mismatched.is_empty() {
+        return Ok(());
+    }
+    let shown: Vec<String> = mismatched.iter().take(5).map(usize::to_string).collect();
+    Err(format!(
+        "`{}` and `{}` pair {} episodes that differ in scene, start or goal (pooled \
+         indices {}{}): they were not run on the same episodes (another split, family, seed \
+         or seed order)",
+        label(a_folders, true),
+        label(b_folders, true),
+        mismatched.len(),
+        shown.join(", "),
+        if mismatched.len() > shown.len() {
+            ", ..."
+        } else {
+            ""
+        }
+    )
+    .into())
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let sides: Vec<&Folders> = std::iter::once(&args.a).chain(&args.b).collect();
+    let mut loaded = load_sides(&sides, args.method.as_deref())?.into_iter();
+    let a = loaded.next().expect("the reference side");
+    let mut runs = vec![(label(&args.a.0, false), a)];
+    for (folders, b) in args.b.iter().zip(loaded) {
+        check_same_episodes(&args.a.0, &runs[0].1, &folders.0, &b)?;
+        runs.push((label(&folders.0, false), b));
+    }
+    if let [(_, a), (_, b)] = runs.as_slice() {
+        return compare_pair(&args, a, &args.b[0].0, b);
     }
     table(&runs, args.reach_m);
     Ok(())
@@ -68,7 +171,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 
 /// One row per run: its rates with their Wilson intervals and its paired differences
 /// against the first run (on the episodes both ran).
-fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
+fn table(runs: &[(String, Vec<EpisodeResult>)], reach_m: f32) {
     let reference = &runs[0].1;
     println!(
         "| run | method | episodes | SR [95%] | SPL | CR [95%] | reached | pose reached | ms per decision (mean / p95) | paired with ref | SR - ref [95%] | CR - ref [95%] |"
@@ -92,7 +195,7 @@ fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
             100.0 * d.ci95[1]
         )
     };
-    for (i, (dir, run)) in runs.iter().enumerate() {
+    for (i, (name, run)) in runs.iter().enumerate() {
         let s = Summary::of(&run[0].method, run, reach_m);
         let n = run.len();
         let successes = run.iter().filter(|r| r.success).count();
@@ -104,9 +207,7 @@ fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
             (diff(run, |r| r.success), diff(run, |r| r.collisions > 0))
         };
         println!(
-            "| {} | {} | {n} | {} | {:.3} | {} | {:.0}% | {:.0}% | {:.1} / {:.1} | {paired} | {dsr} | {dcr} |",
-            dir.file_name()
-                .map_or_else(|| dir.display().to_string(), |f| f.to_string_lossy().into()),
+            "| {name} | {} | {n} | {} | {:.3} | {} | {:.0}% | {:.0}% | {:.1} / {:.1} | {paired} | {dsr} | {dcr} |",
             s.method,
             rate(successes, n),
             s.spl,
@@ -122,14 +223,14 @@ fn table(runs: &[(PathBuf, Vec<EpisodeResult>)], reach_m: f32) {
 fn compare_pair(
     args: &Args,
     a: &[EpisodeResult],
-    b_dir: &std::path::Path,
+    b_folders: &[PathBuf],
     b: &[EpisodeResult],
 ) -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "a = {} ({}), b = {} ({})",
-        args.a.display(),
+        label(&args.a.0, true),
         a[0].method,
-        b_dir.display(),
+        label(b_folders, true),
         b[0].method
     );
     let reach = args.reach_m;

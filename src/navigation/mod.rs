@@ -57,8 +57,9 @@ pub use episode::{
     DEPARTURE_M, EpisodeResult, EstimateBin, GoalEstimate, LocalizationRecord, LossBreakdown,
     OFFSET_BIN_EDGES_M, OffsetBin, PairedDifference, PlanError, PlanSummary, ROUTE_NODES_AHEAD,
     Relabel, RelabelGoal, RouteDepartures, StopReplay, SuccessCriterion, Summary,
-    goal_estimate_bins, left_route, paired_difference, plan_errors, read_episodes,
-    read_visited_starts, replay_stop_rule, route_nodes_ahead, spl, wilson95,
+    goal_estimate_bins, left_route, mismatched_episodes, paired_difference, plan_errors, pool_runs,
+    pool_stride, read_episodes, read_visited_starts, replay_stop_rule, route_nodes_ahead, spl,
+    wilson95,
 };
 pub use graph::{GraphConfig, NavGraph, NodeViews, RecordedGraph, build_graph};
 pub use route::{

@@ -7,6 +7,7 @@
 //! shortened; CR is the share of episodes with at least one.
 
 mod plans;
+mod pool;
 mod record;
 mod relabel;
 mod stats;
@@ -16,6 +17,7 @@ mod summary;
 mod tests;
 
 pub use plans::{MIN_DIRECTION_M, PlanError, PlanSummary, TURN_BIN_EDGES_DEG, plan_errors};
+pub use pool::{mismatched_episodes, pool_runs, pool_stride};
 pub use record::{
     EpisodeResult, GoalEstimate, LocalizationRecord, SuccessCriterion, read_episodes, spl,
 };

@@ -327,3 +327,37 @@ fn wilson_intervals_match_known_values() {
     assert!(lo == 0.0 && (hi - 0.1135).abs() < 5e-4, "{hi}");
     assert_eq!(wilson95(0, 0), [0.0, 1.0]);
 }
+
+#[test]
+fn pooled_runs_pair_each_seeds_episode_with_itself() {
+    let run = |scene: &str, n: usize| -> Vec<EpisodeResult> {
+        (0..n)
+            .map(|i| EpisodeResult {
+                episode: i,
+                scene: scene.to_string(),
+                start: Pose2::new(i as f32, 0.0, 0.0),
+                success: i % 2 == 0,
+                ..EpisodeResult::default()
+            })
+            .collect()
+    };
+    assert_eq!(pool_stride(0), 100);
+    assert_eq!(pool_stride(99), 100);
+    assert_eq!(pool_stride(100), 200);
+    // Two seeds of 100 episodes on each side: 200 pairs, the second seed renumbered +100.
+    let a = pool_runs(vec![run("s0", 100), run("s1", 100)], 100).unwrap();
+    let b = pool_runs(vec![run("s0", 100), run("s1", 100)], 100).unwrap();
+    assert_eq!(a.len(), 200);
+    assert_eq!((a[150].episode, a[150].scene.as_str()), (150, "s1"));
+    assert_eq!(paired_difference(&a, &b, |r| r.success).n, 200);
+    assert!(mismatched_episodes(&a, &b).is_empty());
+    // The seeds listed in another order on one side pair other episodes: flagged.
+    let swapped = pool_runs(vec![run("s1", 100), run("s0", 100)], 100).unwrap();
+    assert_eq!(mismatched_episodes(&a, &swapped).len(), 200);
+    // Another start on one episode is flagged, and only that one.
+    let mut moved = b.clone();
+    moved[7].start.x += 0.5;
+    assert_eq!(mismatched_episodes(&a, &moved), vec![7]);
+    // A stride no larger than an episode index would merge two episodes: refused.
+    assert!(pool_runs(vec![run("s0", 101), run("s1", 1)], 100).is_none());
+}
