@@ -12,9 +12,10 @@
 //! cargo run --release --example compare -- --a out/val-il --b out/val-nomad --b out/val-flownav
 //! ```
 //!
-//! A side may be several runs of one agent on other seeds, joined by commas and listed in
-//! the same seed order on every side; their episodes are pooled (the `k`-th run's episode
-//! `i` becomes `100 k + i` for runs of up to 100 episodes):
+//! A side may be several runs of one agent on other seeds, joined by commas (so a folder
+//! name cannot hold one) and listed in the same seed order on every side; their episodes are
+//! pooled (the `k`-th run's episode `i` becomes `100 k + i` where every index is below 100,
+//! `200 k + i` below 200, and so on):
 //!
 //! ```sh
 //! cargo run --release --example compare -- --a out/val-il-s0,out/val-il-s1 \
@@ -116,12 +117,31 @@ fn load_sides(
             .collect::<Result<Vec<_>, _>>()?;
         loaded.push(runs);
     }
+    for (side, runs) in sides.iter().zip(&loaded) {
+        let method = &runs[0][0].method;
+        if let Some((dir, other)) = side
+            .0
+            .iter()
+            .zip(runs)
+            .find(|(_, r)| &r[0].method != method)
+        {
+            return Err(format!(
+                "`{}` holds method `{}` but `{}` holds `{method}`: pool one method (see --method)",
+                dir.display(),
+                other[0].method,
+                side.0[0].display()
+            )
+            .into());
+        }
+    }
+    let too_large = || "episode indices too large to pool".to_string();
     let max_episode = loaded.iter().flatten().flatten().map(|r| r.episode).max();
-    let stride = pool_stride(max_episode.unwrap_or(0));
-    Ok(loaded
-        .into_iter()
-        .map(|runs| pool_runs(runs, stride).expect("the stride exceeds every episode index"))
-        .collect())
+    let stride = pool_stride(max_episode.unwrap_or(0)).ok_or_else(too_large)?;
+    let mut pooled = Vec::with_capacity(loaded.len());
+    for runs in loaded {
+        pooled.push(pool_runs(runs, stride).ok_or_else(too_large)?);
+    }
+    Ok(pooled)
 }
 
 /// Stops when a pair is not the same episode: another scene, start or goal.

@@ -9,23 +9,25 @@
 use super::record::EpisodeResult;
 
 /// The renumbering stride for runs whose largest episode index is `max_episode`: the next
-/// multiple of 100 above it, so that runs of up to 100 episodes follow the results' "seed k
-/// renumbered +100 k".
-pub fn pool_stride(max_episode: usize) -> usize {
-    (max_episode / 100 + 1) * 100
+/// multiple of 100 above it, so that runs whose indices are all below 100 follow the
+/// results' "seed k renumbered +100 k". `None` if that overflows.
+pub fn pool_stride(max_episode: usize) -> Option<usize> {
+    (max_episode / 100).checked_add(1)?.checked_mul(100)
 }
 
 /// The episodes of `runs` as one run, the `k`-th run's episode `i` renumbered
 /// `k * stride + i`. `stride` must exceed every episode index (see [`pool_stride`]);
-/// `None` when one does not, since two episodes would then share an index.
+/// `None` when one does not (two runs' episodes would then share an index) or when a new
+/// index overflows. Indices stay unique if they were unique within each run.
 pub fn pool_runs(runs: Vec<Vec<EpisodeResult>>, stride: usize) -> Option<Vec<EpisodeResult>> {
     let mut pooled = Vec::with_capacity(runs.iter().map(Vec::len).sum());
     for (k, run) in runs.into_iter().enumerate() {
+        let offset = k.checked_mul(stride)?;
         for mut r in run {
             if r.episode >= stride {
                 return None;
             }
-            r.episode += k * stride;
+            r.episode = r.episode.checked_add(offset)?;
             pooled.push(r);
         }
     }
@@ -33,7 +35,8 @@ pub fn pool_runs(runs: Vec<Vec<EpisodeResult>>, stride: usize) -> Option<Vec<Epi
 }
 
 /// The episode indices both runs hold whose episodes differ: another scene (name or
-/// generator seed), start or goal (by more than a millimetre or a milliradian). A paired
+/// generator seed), start or goal (any coordinate by more than a millimetre, or the yaw by
+/// more than a milliradian, unwrapped: the same run writes the same float). A paired
 /// comparison is only meaningful where this is empty.
 pub fn mismatched_episodes(a: &[EpisodeResult], b: &[EpisodeResult]) -> Vec<usize> {
     let by_episode: std::collections::HashMap<usize, &EpisodeResult> =

@@ -341,9 +341,10 @@ fn pooled_runs_pair_each_seeds_episode_with_itself() {
             })
             .collect()
     };
-    assert_eq!(pool_stride(0), 100);
-    assert_eq!(pool_stride(99), 100);
-    assert_eq!(pool_stride(100), 200);
+    assert_eq!(pool_stride(0), Some(100));
+    assert_eq!(pool_stride(99), Some(100));
+    assert_eq!(pool_stride(100), Some(200));
+    assert_eq!(pool_stride(usize::MAX), None);
     // Two seeds of 100 episodes on each side: 200 pairs, the second seed renumbered +100.
     let a = pool_runs(vec![run("s0", 100), run("s1", 100)], 100).unwrap();
     let b = pool_runs(vec![run("s0", 100), run("s1", 100)], 100).unwrap();
@@ -360,4 +361,7 @@ fn pooled_runs_pair_each_seeds_episode_with_itself() {
     assert_eq!(mismatched_episodes(&a, &moved), vec![7]);
     // A stride no larger than an episode index would merge two episodes: refused.
     assert!(pool_runs(vec![run("s0", 101), run("s1", 1)], 100).is_none());
+    // A renumbering that would overflow is refused, not wrapped.
+    let stride = usize::MAX / 2 + 1;
+    assert!(pool_runs(vec![run("s0", 1), run("s1", 1), run("s2", 1)], stride).is_none());
 }
