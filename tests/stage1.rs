@@ -264,6 +264,23 @@ fn tiny_stage1_learns_and_checkpoints_round_trip() {
         e.metrics.samples
     );
     assert!(e.metrics.chosen_ade_m.is_finite() && e.metrics.best_ade_m <= e.metrics.chosen_ade_m);
+    // The held-out MeanFlow error is the rows' mean over both target kinds, so it lies
+    // between the fixed-target (r = t) part and the model-dependent (r != t) part.
+    let (mf, fixed, dependent) = (
+        e.val_meanflow_mse,
+        e.val_meanflow_mse_fixed_target,
+        e.val_meanflow_mse_model_target,
+    );
+    assert!(fixed.is_finite() && fixed > 0.0, "{fixed}");
+    if dependent > 0.0 {
+        let (lo, hi) = (fixed.min(dependent), fixed.max(dependent));
+        assert!(
+            mf >= lo * (1.0 - 1e-5) && mf <= hi * (1.0 + 1e-5),
+            "{mf} outside [{lo}, {hi}]"
+        );
+    } else {
+        assert!((mf - fixed).abs() <= 1e-5 * fixed, "{mf} vs {fixed}");
+    }
     for f in [
         "checkpoint/model.bpk",
         "checkpoint/state.json",

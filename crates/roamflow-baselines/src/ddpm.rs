@@ -399,6 +399,7 @@ pub(crate) fn regression_loss(pred: Tensor<3>, target: Tensor<3>) -> MeanFlowLos
         per_sample_error,
         mean_abs_target: target.abs().mean().detach(),
         share_r_neq_t: 0.0,
+        model_dependent_target: Vec::new(),
     }
 }
 

@@ -216,6 +216,32 @@ pub struct MeanFlowLoss {
     pub mean_abs_target: Tensor<1>,
     /// Share of rows with `r != t`.
     pub share_r_neq_t: f64,
+    /// For every row, whether its target contains the model's own output (MeanFlow's rows
+    /// with `r != t`, whose target `v − (t − r) du/dt` uses the current model's JVP). Only
+    /// the other rows' errors are against a fixed target, so only they compare between
+    /// two versions of a model. Empty when no row's target depends on the model.
+    pub model_dependent_target: Vec<bool>,
+}
+
+impl MeanFlowLoss {
+    /// The sum of [`per_sample_error`](Self::per_sample_error) over the rows whose target is
+    /// fixed and over those whose target depends on the model, with the two row counts:
+    /// `((fixed_sum, fixed_rows), (dependent_sum, dependent_rows))`. One host read.
+    pub fn error_by_target_kind(&self) -> Result<((f64, usize), (f64, usize))> {
+        let errors = to_vec(self.per_sample_error.clone().inner())?;
+        let mut fixed = (0.0, 0);
+        let mut dependent = (0.0, 0);
+        for (k, e) in errors.iter().enumerate() {
+            let part = if self.model_dependent_target.get(k).copied().unwrap_or(false) {
+                &mut dependent
+            } else {
+                &mut fixed
+            };
+            part.0 += *e as f64;
+            part.1 += 1;
+        }
+        Ok((fixed, dependent))
+    }
 }
 
 /// Host-side numbers describing one batch.
@@ -419,6 +445,11 @@ impl MeanFlow {
             per_sample_error,
             mean_abs_target: target.abs().mean(),
             share_r_neq_t: n_neq as f64 / b as f64,
+            model_dependent_target: if n_neq == 0 {
+                Vec::new()
+            } else {
+                times.t.iter().zip(&times.r).map(|(t, r)| t != r).collect()
+            },
         })
     }
 

@@ -65,12 +65,30 @@ fn with_r_equal_t_the_meanflow_loss_is_the_flow_matching_loss() {
         let loss = objective
             .loss_with(&model, x.clone(), cond.clone(), e.clone(), &times)
             .unwrap();
+        // The split by target kind: rows 4..8 are the fixed-target (flow-matching) ones.
+        assert_eq!(
+            loss.model_dependent_target,
+            [true, true, true, true, false, false, false, false]
+        );
+        let ((fixed, fixed_n), (dependent, dependent_n)) = loss.error_by_target_kind().unwrap();
+        assert_eq!((fixed_n, dependent_n), (4, 4));
+        let fm_rows = flow_matching_per_row(&model, &x, &cond, &e, &t);
+        let fm_fixed: f64 = fm_rows[4..].iter().sum();
+        assert!(
+            (fixed - fm_fixed).abs() / fm_fixed < 1e-5,
+            "{fixed} vs {fm_fixed}"
+        );
+        let all: f64 = to_vec(loss.per_sample_error.clone())
+            .unwrap()
+            .iter()
+            .map(|&v| v as f64)
+            .sum();
+        assert!((fixed + dependent - all).abs() / all < 1e-5);
         let mf_rows: Vec<f64> = to_vec(loss.per_sample_error)
             .unwrap()
             .into_iter()
             .map(f64::from)
             .collect();
-        let fm_rows = flow_matching_per_row(&model, &x, &cond, &e, &t);
         for row in 4..8 {
             let rel = (mf_rows[row] - fm_rows[row]).abs() / fm_rows[row];
             assert!(
@@ -94,6 +112,10 @@ fn with_r_equal_t_the_meanflow_loss_is_the_flow_matching_loss() {
         let loss = objective
             .loss_with(&model, x.clone(), cond.clone(), e.clone(), &times)
             .unwrap();
+        // No row depends on the model: every error is a fixed-target one.
+        assert!(loss.model_dependent_target.is_empty());
+        let ((_, fixed_n), (_, dependent_n)) = loss.error_by_target_kind().unwrap();
+        assert_eq!((fixed_n, dependent_n), (8, 0));
         let d = loss.diagnostics().unwrap();
         let expected = weighted_mean(&fm_rows, objective.config().adaptive_weight);
         assert!(

@@ -56,6 +56,10 @@ fn curves_figure(history: &History) -> Figure {
             Chart::new("MeanFlow MSE", "step", "mse")
                 .series("train", per_step(|s| s.meanflow_mse))
                 .series("val", per_epoch(|e| e.val_meanflow_mse))
+                .series(
+                    "val, r = t rows (fixed target)",
+                    per_epoch(|e| e.val_meanflow_mse_fixed_target),
+                )
                 .log_y(true),
             Chart::new("Evaluator MSE and ranking term", "step", "mse")
                 .series("train", per_step(|s| s.evaluator_loss))

@@ -47,8 +47,20 @@ pub struct EpochRecord {
     pub epoch: usize,
     /// Steps taken so far.
     pub step: usize,
-    /// MeanFlow MSE on the held-out samples.
+    /// MeanFlow MSE on the held-out samples. Its rows with `r != t` regress onto a target
+    /// built from the current model's own du/dt, so two validations of it do not compare
+    /// like for like; [`val_meanflow_mse_fixed_target`](Self::val_meanflow_mse_fixed_target)
+    /// does.
     pub val_meanflow_mse: f64,
+    /// MeanFlow MSE of the held-out rows drawn with `r = t`, whose target (`v = ε − x`)
+    /// does not depend on the model: the held-out MeanFlow figure to compare between
+    /// validations. 0 in records written before it existed.
+    #[serde(default)]
+    pub val_meanflow_mse_fixed_target: f64,
+    /// MeanFlow MSE of the held-out rows drawn with `r != t` (target from the model's own
+    /// du/dt). 0 in records written before it existed.
+    #[serde(default)]
+    pub val_meanflow_mse_model_target: f64,
     /// Distance MSE on the held-out samples.
     pub val_distance_loss: f64,
     /// Evaluator MSE on proposals for the held-out samples.
@@ -100,6 +112,10 @@ pub struct ValRow {
     pub step: usize,
     /// See [`EpochRecord::val_meanflow_mse`].
     pub val_meanflow_mse: f64,
+    /// See [`EpochRecord::val_meanflow_mse_fixed_target`].
+    pub val_meanflow_mse_fixed_target: f64,
+    /// See [`EpochRecord::val_meanflow_mse_model_target`].
+    pub val_meanflow_mse_model_target: f64,
     /// See [`EpochRecord::val_distance_loss`].
     pub val_distance_loss: f64,
     /// See [`EpochRecord::val_evaluator_loss`].
@@ -143,6 +159,8 @@ impl From<&EpochRecord> for ValRow {
             epoch: e.epoch,
             step: e.step,
             val_meanflow_mse: e.val_meanflow_mse,
+            val_meanflow_mse_fixed_target: e.val_meanflow_mse_fixed_target,
+            val_meanflow_mse_model_target: e.val_meanflow_mse_model_target,
             val_distance_loss: e.val_distance_loss,
             val_evaluator_loss: e.val_evaluator_loss,
             val_evaluator_ranking_loss: e.val_evaluator_ranking_loss,

@@ -262,6 +262,9 @@ impl<'a> Stage1Trainer<'a> {
         let (mut mf, mut mf_n, mut dist, mut eval, mut rank, mut n) =
             (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         let (mut pose, mut pose_n) = (0.0, 0.0);
+        // The MeanFlow error split by target kind: the rows with r = t regress onto v, a
+        // fixed target; the others onto a target built from the current model's du/dt.
+        let (mut fixed, mut fixed_n, mut dependent, mut dependent_n) = (0.0, 0, 0.0, 0);
         for chunk in self.val_set.chunks(self.config.batch_size) {
             let images = batch_images(val, chunk, None, &mut rng);
             let batch = BatchRef {
@@ -278,6 +281,11 @@ impl<'a> Stage1Trainer<'a> {
                 &BatchShare::of(chunk),
                 None,
             )?;
+            if let Some(m) = &l.meanflow {
+                let ((f, f_n), (d, d_n)) = m.error_by_target_kind()?;
+                (fixed, fixed_n, dependent, dependent_n) =
+                    (fixed + f, fixed_n + f_n, dependent + d, dependent_n + d_n);
+            }
             let imitated = chunk.iter().filter(|s| s.kind.imitated()).count() as f64;
             let v = to_vec(Tensor::cat(
                 vec![
@@ -322,6 +330,8 @@ impl<'a> Stage1Trainer<'a> {
             epoch,
             step: self.step,
             val_meanflow_mse: mf / mf_n.max(1.0),
+            val_meanflow_mse_fixed_target: fixed / fixed_n.max(1) as f64,
+            val_meanflow_mse_model_target: dependent / dependent_n.max(1) as f64,
             val_distance_loss: dist / n,
             val_evaluator_loss: eval / n,
             val_evaluator_ranking_loss: rank / n,
@@ -401,9 +411,10 @@ impl<'a> Stage1Trainer<'a> {
                 && let Some(e) = self.validate(record.epoch)?
             {
                 progress.note(&format!(
-                    "epoch {}: val mf {:.4}, ADE chosen {:.3} m / best {:.3} m / first with another goal {:.3} m, spearman {:.3}, close {:.1}%",
+                    "epoch {}: val mf {:.4} (r = t rows {:.4}), ADE chosen {:.3} m / best {:.3} m / first with another goal {:.3} m, spearman {:.3}, close {:.1}%",
                     e.epoch,
                     e.val_meanflow_mse,
+                    e.val_meanflow_mse_fixed_target,
                     e.metrics.chosen_ade_m,
                     e.metrics.best_ade_m,
                     e.metrics.shuffled_goal_ade_m,
