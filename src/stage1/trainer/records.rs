@@ -112,9 +112,11 @@ pub struct ValRow {
     pub step: usize,
     /// See [`EpochRecord::val_meanflow_mse`].
     pub val_meanflow_mse: f64,
-    /// See [`EpochRecord::val_meanflow_mse_fixed_target`].
+    /// See [`EpochRecord::val_meanflow_mse_fixed_target`] (0 in tables written before it).
+    #[serde(default)]
     pub val_meanflow_mse_fixed_target: f64,
-    /// See [`EpochRecord::val_meanflow_mse_model_target`].
+    /// See [`EpochRecord::val_meanflow_mse_model_target`] (0 in tables written before it).
+    #[serde(default)]
     pub val_meanflow_mse_model_target: f64,
     /// See [`EpochRecord::val_distance_loss`].
     pub val_distance_loss: f64,
