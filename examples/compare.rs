@@ -23,12 +23,17 @@
 //! ```
 //!
 //! Every comparison checks that its pairs are the same episodes (scene, start and goal) and
-//! stops with an error naming the first that differ.
+//! stops with an error naming the first that differ. It also stops when two of its runs were
+//! made on different machines (their `machine.json`: another CPU or instruction set), since a
+//! closed loop does not repeat across machines and the differences would mix the machines'
+//! with the agents'; `--across-machines` compares them anyway. Runs without the file (made
+//! before it was written) are not checked.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use roamflow::machine::mismatched_machines;
 use roamflow::navigation::{
     DEPARTURE_M, EpisodeResult, PlanSummary, RouteDepartures, Summary, left_route,
     mismatched_episodes, paired_difference, pool_runs, pool_stride, read_episodes, wilson95,
@@ -51,6 +56,10 @@ struct Args {
     /// "Reached" means passing within this many metres of the goal.
     #[arg(long, default_value_t = 1.0)]
     reach_m: f32,
+    /// Compare runs made on different machines (their `machine.json` differ), whose closed
+    /// loops do not repeat one another even with the same weights.
+    #[arg(long)]
+    across_machines: bool,
 }
 
 /// One side of a comparison: a run's folder, or several runs' folders to pool.
@@ -144,6 +153,28 @@ fn load_sides(
     Ok(pooled)
 }
 
+/// Stops when two of the runs were made on machines whose kernels round differently, unless
+/// `across_machines`; prints a note when it goes on anyway.
+fn check_same_machine(
+    sides: &[&Folders],
+    across_machines: bool,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let folders: Vec<&PathBuf> = sides.iter().flat_map(|s| &s.0).collect();
+    match mismatched_machines(&folders)? {
+        None => Ok(()),
+        Some(m) if across_machines => {
+            eprintln!("note: {m} (compared anyway: --across-machines)");
+            Ok(())
+        }
+        Some(m) => Err(format!(
+            "{m}: a closed loop does not repeat across machines, so the differences would \
+             mix the machines' with the agents'; rerun the reference on this machine, or pass \
+             --across-machines"
+        )
+        .into()),
+    }
+}
+
 /// Stops when a pair is not the same episode: another scene, start or goal.
 fn check_same_episodes(
     a_folders: &[PathBuf],
@@ -175,6 +206,7 @@ fn check_same_episodes(
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let sides: Vec<&Folders> = std::iter::once(&args.a).chain(&args.b).collect();
+    check_same_machine(&sides, args.across_machines)?;
     let mut loaded = load_sides(&sides, args.method.as_deref())?.into_iter();
     let a = loaded.next().expect("the reference side");
     let mut runs = vec![(label(&args.a.0, false), a)];

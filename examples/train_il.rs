@@ -338,6 +338,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     } else {
         Stage1Trainer::new(config, &train, val.as_ref(), &device)?
     };
+    if let Some(resumed) = roamflow::machine::record_run_machine(&args.out)? {
+        eprintln!("warning: {resumed}");
+    }
     println!(
         "{} steps per epoch, {} steps in total",
         trainer.steps_per_epoch(),

@@ -164,6 +164,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         config_file::save(&config, &args.out.join("config.toml"))?;
         Stage2Trainer::new(config, stage1, &device)?
     };
+    if let Some(resumed) = roamflow::machine::record_run_machine(&args.out)? {
+        eprintln!("warning: {resumed}");
+    }
     trainer.run(&args.out, &Bar::new("iterations").log_every(1))?;
     if let Some(last) = trainer.history().last() {
         println!(

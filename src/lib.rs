@@ -21,6 +21,8 @@
 //!   that runs them at 10 Hz on identical episodes (SR, SPL, CR, inference time).
 //! - [`plot`]: PNG line charts of training curves.
 //! - [`config_file`]: the config structs as TOML or JSON files, read strictly.
+//! - [`machine`]: the CPU and SIMD features a run was made on (closed-loop runs repeat on
+//!   one machine only).
 //!
 //! ## Quick start
 //!
@@ -50,6 +52,7 @@ pub mod dataset;
 pub mod device;
 pub mod error;
 pub mod guidance;
+pub mod machine;
 pub mod navigation;
 pub mod plot;
 pub mod policy;

@@ -717,6 +717,11 @@ fn configuration_files_are_strict_and_the_written_one_reruns_the_same() {
     assert_eq!(summaries.len(), 2);
     let written: NavigateConfig = config_file::load(&first.path().join("config.toml")).unwrap();
     assert_eq!(written, config);
+    // ... and the machine it ran on, which `compare` checks.
+    assert_eq!(
+        roamflow::machine::MachineInfo::read(first.path()).unwrap(),
+        Some(roamflow::machine::MachineInfo::current())
+    );
     let second = TempDir::new("navigate-b");
     evaluate(&written, second.path(), |_, _| {}).unwrap();
     let read = |dir: &TempDir| std::fs::read_to_string(dir.path().join("episodes.jsonl")).unwrap();

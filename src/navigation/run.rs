@@ -2,7 +2,8 @@
 //! a benchmark, the methods, and the output folder.
 //!
 //! [`evaluate`] writes into its folder the effective configuration (`config.toml`, which
-//! [`crate::config_file::load`] reads back to the same run), one `episodes.jsonl` line per
+//! [`crate::config_file::load`] reads back to the same run), the machine it ran on
+//! (`machine.json`, [`crate::machine`]), one `episodes.jsonl` line per
 //! episode as it finishes, `summary.json` and the top-down figures.
 
 use std::io::Write;
@@ -298,6 +299,8 @@ pub fn evaluate_with(
     let bench = Benchmark::new(config.benchmark.clone())?;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     crate::config_file::save(&config, &out.join("config.toml"))?;
+    // Closed-loop results repeat on one machine only; `compare` checks this file.
+    crate::machine::MachineInfo::current().write(out)?;
     let mut agents: Vec<Box<dyn PrivilegedAgent + '_>> = Vec::new();
     for method in &config.methods {
         agents.push(match method {
