@@ -166,7 +166,8 @@ impl std::fmt::Display for ResumedElsewhere {
 /// For a training run's `folder`: writes this machine into its [`MACHINE_FILE`] when the
 /// run begins there; when it is resumed on another machine than the one it began on, says
 /// so (the file keeps the first). Such a run goes on correctly but no longer repeats the
-/// uninterrupted run.
+/// uninterrupted run. A run begun before the file existed records the machine it is first
+/// resumed on.
 pub fn record_run_machine(folder: &Path) -> Result<Option<ResumedElsewhere>> {
     let here = MachineInfo::current();
     match MachineInfo::read(folder)? {
