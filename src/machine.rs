@@ -38,8 +38,8 @@ pub struct MachineInfo {
     pub cpu: String,
     /// The SIMD features detected at run time among those the kernels dispatch on.
     pub simd: Vec<String>,
-    /// Worker threads of the run (recorded, not compared: the benchmark and the Stage II
-    /// rollouts give the same results on one and two threads).
+    /// Worker threads of the run (recorded, not compared: the Stage II rollouts are tested
+    /// to give the same results on one and two threads).
     pub threads: usize,
 }
 
@@ -130,9 +130,9 @@ pub fn mismatched_machines<P: AsRef<Path>>(folders: &[P]) -> Result<Option<Machi
         };
         match &first {
             None => first = Some((dir.to_path_buf(), machine)),
-            Some((_, reference)) if !reference.same_kernels(&machine) => {
+            Some(reference) if !reference.1.same_kernels(&machine) => {
                 return Ok(Some(MachineMismatch {
-                    first: first.expect("matched Some"),
+                    first: reference.clone(),
                     other: (dir.to_path_buf(), machine),
                 }));
             }
