@@ -398,7 +398,6 @@ pub(crate) fn regression_loss(pred: Tensor<3>, target: Tensor<3>) -> MeanFlowLos
         loss,
         per_sample_error,
         mean_abs_target: target.abs().mean().detach(),
-        share_r_neq_t: 0.0,
         model_dependent_target: Vec::new(),
     }
 }

@@ -202,7 +202,7 @@ impl TimeSamples {
 
 /// The loss of one batch, as tensors (the loss keeps its autodiff graph). Every
 /// [`Objective`] returns one; an objective without a `(r, t)` sampler reports
-/// `share_r_neq_t = 0`, and `mean_abs_target` is the mean magnitude of whatever it regresses
+/// `share_r_neq_t() = 0`, and `mean_abs_target` is the mean magnitude of whatever it regresses
 /// onto.
 #[derive(Clone, Debug)]
 pub struct MeanFlowLoss {
@@ -214,16 +214,20 @@ pub struct MeanFlowLoss {
     pub per_sample_error: Tensor<1>,
     /// Mean of `|u_tgt|` over all elements (detached).
     pub mean_abs_target: Tensor<1>,
-    /// Share of rows with `r != t`.
-    pub share_r_neq_t: f64,
     /// For every row, whether its target contains the model's own output (MeanFlow's rows
     /// with `r != t`, whose target `v − (t − r) du/dt` uses the current model's JVP). Only
     /// the other rows' errors are against a fixed target, so only they compare between
-    /// two versions of a model. Empty when no row's target depends on the model.
+    /// two versions of a model. Empty for an objective without `(r, t)` times.
     pub model_dependent_target: Vec<bool>,
 }
 
 impl MeanFlowLoss {
+    /// Share of rows with `r != t` (0 for an objective without `(r, t)` times).
+    pub fn share_r_neq_t(&self) -> f64 {
+        let rows = self.model_dependent_target.len().max(1) as f64;
+        self.model_dependent_target.iter().filter(|&&d| d).count() as f64 / rows
+    }
+
     /// The sum of [`per_sample_error`](Self::per_sample_error) over the rows whose target is
     /// fixed and over those whose target depends on the model, with the two row counts:
     /// `((fixed_sum, fixed_rows), (dependent_sum, dependent_rows))`. One host read.
@@ -272,7 +276,7 @@ impl MeanFlowLoss {
             loss: values[0] as f64,
             mse: values[1] as f64,
             mean_abs_target: values[2] as f64,
-            share_r_neq_t: self.share_r_neq_t,
+            share_r_neq_t: self.share_r_neq_t(),
         })
     }
 }
@@ -444,12 +448,7 @@ impl MeanFlow {
             mse: per_sample_error.clone().mean(),
             per_sample_error,
             mean_abs_target: target.abs().mean(),
-            share_r_neq_t: n_neq as f64 / b as f64,
-            model_dependent_target: if n_neq == 0 {
-                Vec::new()
-            } else {
-                times.t.iter().zip(&times.r).map(|(t, r)| t != r).collect()
-            },
+            model_dependent_target: times.t.iter().zip(&times.r).map(|(t, r)| t != r).collect(),
         })
     }
 

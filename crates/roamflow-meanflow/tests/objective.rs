@@ -113,7 +113,8 @@ fn with_r_equal_t_the_meanflow_loss_is_the_flow_matching_loss() {
             .loss_with(&model, x.clone(), cond.clone(), e.clone(), &times)
             .unwrap();
         // No row depends on the model: every error is a fixed-target one.
-        assert!(loss.model_dependent_target.is_empty());
+        assert_eq!(loss.model_dependent_target, [false; 8]);
+        assert_eq!(loss.share_r_neq_t(), 0.0);
         let ((_, fixed_n), (_, dependent_n)) = loss.error_by_target_kind().unwrap();
         assert_eq!((fixed_n, dependent_n), (8, 0));
         let d = loss.diagnostics().unwrap();

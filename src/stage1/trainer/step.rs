@@ -259,11 +259,11 @@ impl<'a> Stage1Trainer<'a> {
         }
         let policy = self.policy().clone().valid();
         let mut rng = stream(self.config.seed, VAL_STREAM + 1 + epoch as u64);
-        let (mut mf, mut mf_n, mut dist, mut eval, mut rank, mut n) =
-            (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut dist, mut eval, mut rank, mut n) = (0.0, 0.0, 0.0, 0.0);
         let (mut pose, mut pose_n) = (0.0, 0.0);
-        // The MeanFlow error split by target kind: the rows with r = t regress onto v, a
-        // fixed target; the others onto a target built from the current model's du/dt.
+        // The MeanFlow error of the imitated rows, split by target kind: the rows with
+        // r = t regress onto v, a fixed target; the others onto a target built from the
+        // current model's du/dt.
         let (mut fixed, mut fixed_n, mut dependent, mut dependent_n) = (0.0, 0, 0.0, 0);
         for chunk in self.val_set.chunks(self.config.batch_size) {
             let images = batch_images(val, chunk, None, &mut rng);
@@ -286,26 +286,17 @@ impl<'a> Stage1Trainer<'a> {
                 (fixed, fixed_n, dependent, dependent_n) =
                     (fixed + f, fixed_n + f_n, dependent + d, dependent_n + d_n);
             }
-            let imitated = chunk.iter().filter(|s| s.kind.imitated()).count() as f64;
             let v = to_vec(Tensor::cat(
-                vec![
-                    l.meanflow_terms().1,
-                    l.distance,
-                    l.evaluator,
-                    l.evaluator_ranking,
-                    l.goal_pose,
-                ],
+                vec![l.distance, l.evaluator, l.evaluator_ranking, l.goal_pose],
                 0,
             ))?;
             let posed = chunk.iter().filter(|s| s.goal_pose.is_some()).count() as f64;
-            pose += v[4] as f64 * posed;
+            pose += v[3] as f64 * posed;
             pose_n += posed;
             let w = chunk.len() as f64;
-            mf += v[0] as f64 * imitated;
-            mf_n += imitated;
-            dist += v[1] as f64 * w;
-            eval += v[2] as f64 * w;
-            rank += v[3] as f64 * w;
+            dist += v[0] as f64 * w;
+            eval += v[1] as f64 * w;
+            rank += v[2] as f64 * w;
             n += w;
         }
         // Trajectory metrics where the expert's waypoints are the answer.
@@ -329,7 +320,7 @@ impl<'a> Stage1Trainer<'a> {
         Ok(Some(EpochRecord {
             epoch,
             step: self.step,
-            val_meanflow_mse: mf / mf_n.max(1.0),
+            val_meanflow_mse: (fixed + dependent) / (fixed_n + dependent_n).max(1) as f64,
             val_meanflow_mse_fixed_target: fixed / fixed_n.max(1) as f64,
             val_meanflow_mse_model_target: dependent / dependent_n.max(1) as f64,
             val_distance_loss: dist / n,
