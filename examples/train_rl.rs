@@ -18,7 +18,8 @@
 //! `checkpoint/` (resumable: the weights as a policy file, the heads, the optimizer states
 //! and `state.json`), `policy.rfp` (weights, marked Stage II), `rl.csv` (one row per
 //! iteration: return and each reward term, SR, CR, losses, KL, clip fraction, σ, decisions
-//! per second) and `rewards.png` (and `.svg`) into `--out`.
+//! per second) and `rewards.png` (and `.svg`) into `--out`; with `--snapshot-every N`, also
+//! the policy every N iterations under `snapshots/`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -83,6 +84,12 @@ struct Args {
     /// default, is the paper's reward).
     #[arg(long)]
     arrival_heading: Option<f32>,
+    /// Also keep the policy every this many iterations as
+    /// `snapshots/policy-iter-NNNNNN.rfp` (weights only, marked Stage II), to judge an
+    /// iteration other than the last afterwards. Does not change the run; `--resume` takes
+    /// it too. Default: the run's own (0, none, for a new run).
+    #[arg(long)]
+    snapshot_every: Option<usize>,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -101,13 +108,14 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         {
             eprintln!(
                 "warning: --resume continues with the run's own configuration (its config.toml); \
-                 only --iterations extends it, and --config, --decisions, --execute, --from-scratch, \
+                 only --iterations extends it (and --snapshot-every keeps other snapshots), and --config, --decisions, --execute, --from-scratch, \
                  --families, --max-steps, --actor-lr, --seed and --arrival-heading are ignored"
             );
         }
         let saved: Stage2Config = config_file::load(&args.out.join("config.toml"))?;
         let expected = Stage2Config {
             iterations: args.iterations.unwrap_or(saved.iterations),
+            snapshot_every: args.snapshot_every.unwrap_or(saved.snapshot_every),
             ..saved
         };
         let t = Stage2Trainer::resume(&checkpoint, Some(&expected), &device)?;
@@ -145,6 +153,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         if let Some(s) = args.seed {
             config.seed = s;
+        }
+        if let Some(n) = args.snapshot_every {
+            config.snapshot_every = n;
         }
         config.from_scratch |= args.from_scratch;
         let stage1 = RoamFlowPolicy::load(&args.init, &device.clone().inner())?;

@@ -4,8 +4,10 @@
 
 use burn::tensor::Device;
 use roamflow::policy::{PolicyConfig, RoamFlowPolicy, policy_stage};
+use roamflow::progress::Silent;
 use roamflow::stage2::{
-    IterationRecord, Stage2Config, Stage2Trainer, generator_response, read_curves, write_curves,
+    IterationRecord, Stage2Config, Stage2Trainer, generator_response, read_curves, snapshot_path,
+    write_curves,
 };
 use roamflow_world::Split;
 
@@ -84,16 +86,31 @@ fn stage2_trains_only_the_generator_after_the_critic_warm_up_and_resumes_exactly
     );
     assert_eq!(second.total_decisions, first.decisions + second.decisions);
 
-    // Resumed from after the first iteration, the second is the same.
+    // Resumed from after the first iteration, the second is the same, also when the
+    // resume asks for snapshots the run did not keep (they do not change the run).
+    let with_snapshots = Stage2Config {
+        snapshot_every: 1,
+        ..tiny_config()
+    };
     let mut resumed =
-        Stage2Trainer::resume(dir.join("checkpoint"), Some(&tiny_config()), &train).unwrap();
+        Stage2Trainer::resume(dir.join("checkpoint"), Some(&with_snapshots), &train).unwrap();
     assert_eq!(resumed.iteration(), 1);
-    let again = resumed.run_iteration().unwrap();
-    assert_eq!(deterministic(&again), deterministic(&second));
+    let run_dir = dir.join("resumed");
+    resumed.run(&run_dir, &Silent).unwrap();
+    let again = resumed.history().last().unwrap();
+    assert_eq!(deterministic(again), deterministic(&second));
     assert_eq!(
         bytes(&resumed.policy().generator),
         bytes(&trained.generator)
     );
+    // The snapshot of iteration 2 is the run's policy there, marked Stage II; none was
+    // kept for the iteration before the resume.
+    let snapshot = snapshot_path(&run_dir, 2);
+    assert!(snapshot.ends_with("snapshots/policy-iter-000002.rfp"));
+    assert_eq!(policy_stage(&snapshot).unwrap(), 2);
+    let kept = RoamFlowPolicy::load(&snapshot, &Device::flex()).unwrap();
+    assert_eq!(bytes(&kept.generator), bytes(&trained.generator));
+    assert!(!snapshot_path(&run_dir, 1).exists());
 
     // rl.csv reads back to the records.
     write_curves(trainer.history(), &dir).unwrap();

@@ -133,6 +133,12 @@ pub struct Stage2Config {
     pub from_scratch: bool,
     /// Write the resumable checkpoint every this many iterations. Default 1.
     pub checkpoint_every: usize,
+    /// Also keep the policy every this many iterations, as weights-only files marked Stage
+    /// II under `snapshots/` ([`snapshot_path`](crate::stage2::snapshot_path)), so that an
+    /// iteration other than the last can be judged in closed loop afterwards (session 33's
+    /// 300-iteration run peaked in training return near iteration 100, then fell). Does not
+    /// change the run, and `--resume` may change it. 0 (default): none.
+    pub snapshot_every: usize,
     /// Seed of episodes, sampling noise, minibatches and fresh weights.
     pub seed: u64,
 }
@@ -192,6 +198,7 @@ impl Default for Stage2Config {
             reward_scale: true,
             from_scratch: false,
             checkpoint_every: 1,
+            snapshot_every: 0,
             seed: 0,
         }
     }

@@ -10,4 +10,5 @@ mod update;
 
 pub use curves::{comparison_figure, read_curves, write_curves};
 pub use records::IterationRecord;
+pub use run::snapshot_path;
 pub use setup::Stage2Trainer;

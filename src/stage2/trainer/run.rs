@@ -54,8 +54,9 @@ impl Stage2Trainer {
 
     /// Runs to `config.iterations`, writing into `out`: `checkpoint/` (resumable, every
     /// `checkpoint_every` iterations and at the end), `policy.rfp` (weights only, marked
-    /// Stage II, with it), `rl.csv` and `rewards.png` (and `.svg`). Each iteration is
-    /// reported to `progress`.
+    /// Stage II, with it), `rl.csv` and `rewards.png` (and `.svg`), and every
+    /// `snapshot_every` iterations a [`snapshot_path`] file. Each iteration is reported to
+    /// `progress`.
     pub fn run(&mut self, out: impl AsRef<Path>, progress: &dyn Progress) -> Result<()> {
         let out = out.as_ref();
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
@@ -81,8 +82,25 @@ impl Stage2Trainer {
                 self.policy().save_stage(out.join("policy.rfp"), 2)?;
                 write_curves(&self.history, out)?;
             }
+            let every = self.config.snapshot_every;
+            if every > 0 && self.iteration.is_multiple_of(every) {
+                let path = snapshot_path(out, self.iteration);
+                let dir = path.parent().expect("a snapshot lies in a folder");
+                std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+                self.policy().save_stage(&path, 2)?;
+            }
         }
         progress.finish();
         Ok(())
     }
+}
+
+/// Where [`Stage2Trainer::run`] keeps the policy after `iteration` iterations when
+/// [`snapshot_every`](crate::stage2::Stage2Config::snapshot_every) asks for it:
+/// `<out>/snapshots/policy-iter-NNNNNN.rfp` (weights only, marked Stage II; zero-padded,
+/// so that the names sort by iteration). `navigate --checkpoint` reads it.
+pub fn snapshot_path(out: impl AsRef<Path>, iteration: usize) -> std::path::PathBuf {
+    out.as_ref()
+        .join("snapshots")
+        .join(format!("policy-iter-{iteration:06}.rfp"))
 }

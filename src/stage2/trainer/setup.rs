@@ -102,7 +102,8 @@ impl Stage2Trainer {
     /// Continues the run saved in `path` (the `checkpoint/` folder of a Stage II run, or
     /// the `checkpoint.rfp` file runs wrote before session 15).
     /// `expected`, when given, must equal the saved configuration except in `iterations`
-    /// (which it replaces, to extend a run).
+    /// and `snapshot_every` (which it replaces: to extend a run, and to keep other
+    /// snapshots, neither of which changes the run).
     pub fn resume(
         path: impl AsRef<Path>,
         expected: Option<&Stage2Config>,
@@ -127,6 +128,7 @@ impl Stage2Trainer {
         if let Some(expected) = expected {
             let same = Stage2Config {
                 iterations: config.iterations,
+                snapshot_every: config.snapshot_every,
                 ..expected.clone()
             } == config;
             if !same {
@@ -140,6 +142,7 @@ impl Stage2Trainer {
                 ));
             }
             config.iterations = expected.iterations;
+            config.snapshot_every = expected.snapshot_every;
         }
         let record = |bytes: Vec<u8>| checkpoint::optimizer_record(bytes, path);
         let critic_record = record(sections.pop().expect("five sections"))?;
@@ -235,7 +238,9 @@ fn stage2_differences(a: &Stage2Config, b: &Stage2Config) -> Vec<String> {
         return vec!["(not comparable)".into()];
     };
     a.iter()
-        .filter(|(k, v)| k.as_str() != "iterations" && b.get(*k) != Some(v))
+        .filter(|(k, v)| {
+            !matches!(k.as_str(), "iterations" | "snapshot_every") && b.get(*k) != Some(v)
+        })
         .map(|(k, _)| k.clone())
         .collect()
 }
