@@ -60,6 +60,8 @@ fn stage2_trains_only_the_generator_after_the_critic_warm_up_and_resumes_exactly
         "{first:?}"
     );
     assert!((0.08..=0.14).contains(&first.sigma), "σ = {}", first.sigma);
+    let explained = first.explained_variance.expect("the returns vary");
+    assert!(explained.is_finite() && explained <= 1.0, "{first:?}");
     // Warm-up: only the critic moved.
     let after_warmup = trainer.policy();
     assert_eq!(bytes(&after_warmup.generator), generator0);

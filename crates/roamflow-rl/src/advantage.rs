@@ -80,6 +80,28 @@ pub struct Advantages {
     pub returns: Vec<f32>,
 }
 
+impl Advantages {
+    /// How much of the returns' variance the critic's values explain, `1 - Var(R - V) /
+    /// Var(R)` with `R - V` the advantages (the usual PPO diagnostic): 1 for a perfect
+    /// critic, 0 for one no better than a constant, below 0 for one worse than that.
+    /// `None` when there are fewer than two steps or the returns do not vary.
+    pub fn explained_variance(&self) -> Option<f64> {
+        let variance = |x: &[f32]| {
+            let n = x.len() as f64;
+            let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+            x.iter()
+                .map(|&v| (f64::from(v) - mean).powi(2))
+                .sum::<f64>()
+                / n
+        };
+        if self.returns.len() < 2 || self.returns.len() != self.advantages.len() {
+            return None;
+        }
+        let returns = variance(&self.returns);
+        (returns > 0.0).then(|| 1.0 - variance(&self.advantages) / returns)
+    }
+}
+
 /// Advantages and returns of a rollout: `rewards`, `values` (`V(s_t)`) and `ends`, one per
 /// step in time order (several episodes back to back), and `last_value`, the value of the
 /// state after the last step when that step [`Continues`](EpisodeEnd::Continues) (ignored
@@ -138,6 +160,46 @@ pub fn gae(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn explained_variance_is_one_for_a_perfect_critic_zero_for_a_constant_and_none_without_spread()
+    {
+        let returns = vec![1.0f32, 2.0, 4.0, 7.0];
+        let with = |values: &[f32]| Advantages {
+            advantages: returns.iter().zip(values).map(|(r, v)| r - v).collect(),
+            returns: returns.clone(),
+        };
+        let perfect = with(&returns).explained_variance().unwrap();
+        assert!((perfect - 1.0).abs() < 1e-12, "{perfect}");
+        let constant = with(&[3.0; 4]).explained_variance().unwrap();
+        assert!(constant.abs() < 1e-12, "{constant}");
+        // Values that get the returns backwards explain less than nothing: with V = 8 - R,
+        // R - V = 2R - 8 has 4 Var(R), so 1 - 4 = -3.
+        let backwards: Vec<f32> = returns.iter().map(|r| 8.0 - r).collect();
+        let ev = with(&backwards).explained_variance().unwrap();
+        assert!((ev + 3.0).abs() < 1e-9, "{ev}");
+        // Half the spread explained: V = R / 2 + c leaves R - V = R / 2 - c, a quarter of
+        // the variance, so 0.75.
+        let half: Vec<f32> = returns.iter().map(|r| r / 2.0 + 1.0).collect();
+        let ev = with(&half).explained_variance().unwrap();
+        assert!((ev - 0.75).abs() < 1e-9, "{ev}");
+        assert_eq!(
+            Advantages {
+                advantages: vec![0.5; 3],
+                returns: vec![2.0; 3],
+            }
+            .explained_variance(),
+            None
+        );
+        assert_eq!(
+            Advantages {
+                advantages: vec![0.5],
+                returns: vec![2.0],
+            }
+            .explained_variance(),
+            None
+        );
+    }
 
     fn close(got: &[f32], want: &[f32]) {
         assert_eq!(got.len(), want.len());

@@ -95,6 +95,7 @@ impl Stage2Trainer {
         }
         let rollout_s = started.elapsed().as_secs_f64();
         let rollout = self.finish_rollout(pending)?;
+        let explained_variance = rollout.advantages.explained_variance();
         let update_started = Instant::now();
         let update = self.update(&rollout)?;
         let n = episodes.len() as f64;
@@ -118,6 +119,7 @@ impl Stage2Trainer {
             actor_updated: update.actor,
             policy_loss: update.policy_loss,
             value_loss: update.value_loss,
+            explained_variance,
             approx_kl: update.approx_kl,
             clip_fraction: update.clip_fraction,
             epochs: update.epochs,

@@ -44,6 +44,12 @@ pub struct IterationRecord {
     pub policy_loss: f64,
     /// Mean value loss.
     pub value_loss: f64,
+    /// How much of the rollout's return variance (GAE's targets) the critic explained
+    /// before this update ([`roamflow_rl::Advantages::explained_variance`]): near 0, the
+    /// advantages are the returns less a constant. Empty in rows written before
+    /// 2026-12-25 and when the returns do not vary.
+    #[serde(default)]
+    pub explained_variance: Option<f64>,
     /// Mean approximate KL of the last epoch run.
     pub approx_kl: f64,
     /// Mean clip fraction.
