@@ -10,7 +10,8 @@
 //!   apart so that curves can show it.
 //! - [`gae`]: generalized advantage estimation over a rollout of several episodes, with
 //!   truncated episodes (the step limit) bootstrapped from the value of their last state
-//!   and terminated ones not.
+//!   and terminated ones not; [`Advantages::explained_variance`] says how much of the
+//!   returns' variance the critic explains.
 //!
 //! - [`clipped_objective`]: the clipped PPO loss with one ratio per whole sampled chain,
 //!   its log-probability normalized per dimension and step and the log-ratio clamped
