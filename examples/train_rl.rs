@@ -108,8 +108,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         {
             eprintln!(
                 "warning: --resume continues with the run's own configuration (its config.toml); \
-                 only --iterations extends it (and --snapshot-every keeps other snapshots), and --config, --decisions, --execute, --from-scratch, \
-                 --families, --max-steps, --actor-lr, --seed and --arrival-heading are ignored"
+                 only --iterations extends it (and --snapshot-every keeps other snapshots), and \
+                 --config, --decisions, --execute, --from-scratch, --families, --max-steps, \
+                 --actor-lr, --seed and --arrival-heading are ignored"
             );
         }
         let saved: Stage2Config = config_file::load(&args.out.join("config.toml"))?;

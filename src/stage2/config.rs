@@ -135,8 +135,9 @@ pub struct Stage2Config {
     pub checkpoint_every: usize,
     /// Also keep the policy every this many iterations, as weights-only files marked Stage
     /// II under `snapshots/` ([`snapshot_path`](crate::stage2::snapshot_path)), so that an
-    /// iteration other than the last can be judged in closed loop afterwards (session 33's
-    /// 300-iteration run peaked in training return near iteration 100, then fell). Does not
+    /// iteration other than the last can be judged in closed loop afterwards (the training
+    /// return of session 33's 300-iteration run rose over its first 100 iterations and fell
+    /// after 200). Does not
     /// change the run, and `--resume` may change it. 0 (default): none.
     pub snapshot_every: usize,
     /// Seed of episodes, sampling noise, minibatches and fresh weights.

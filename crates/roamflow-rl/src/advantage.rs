@@ -94,9 +94,10 @@ impl Advantages {
                 .sum::<f64>()
                 / n
         };
-        if self.returns.len() < 2 || self.returns.len() != self.advantages.len() {
+        if self.returns.len() != self.advantages.len() {
             return None;
         }
+        // No steps give a NaN variance and one step a zero one: both `None` here.
         let returns = variance(&self.returns);
         (returns > 0.0).then(|| 1.0 - variance(&self.advantages) / returns)
     }
