@@ -19,7 +19,8 @@
 //! and `state.json`), `policy.rfp` (weights, marked Stage II), `rl.csv` (one row per
 //! iteration: return and each reward term, SR, CR, losses, KL, clip fraction, σ, decisions
 //! per second) and `rewards.png` (and `.svg`) into `--out`; with `--snapshot-every N`, also
-//! the policy every N iterations under `snapshots/`.
+//! the policy every N iterations under `snapshots/`; with `--dump-rollouts DIR`, each
+//! rollout's transitions as the critic saw them.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -90,6 +91,11 @@ struct Args {
     /// it too. Default: the run's own (0, none, for a new run).
     #[arg(long)]
     snapshot_every: Option<usize>,
+    /// Also write each rollout's transitions (rewards, the simulator's state, values,
+    /// returns, advantages, and `C_t` as raw `f32`) into this folder, for studying the
+    /// critic offline. Does not change the run.
+    #[arg(long)]
+    dump_rollouts: Option<PathBuf>,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -176,6 +182,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         config_file::save(&config, &args.out.join("config.toml"))?;
         Stage2Trainer::new(config, stage1, &device)?
     };
+    if let Some(dir) = &args.dump_rollouts {
+        trainer = trainer.dump_rollouts_to(dir);
+    }
     if let Some(resumed) = roamflow::machine::record_run_machine(&args.out)? {
         eprintln!("warning: {resumed}");
     }

@@ -6,8 +6,8 @@ use burn::tensor::Device;
 use roamflow::policy::{PolicyConfig, RoamFlowPolicy, policy_stage};
 use roamflow::progress::Silent;
 use roamflow::stage2::{
-    IterationRecord, Stage2Config, Stage2Trainer, generator_response, read_curves, snapshot_path,
-    write_curves,
+    CriticConfig, IterationRecord, Stage2Config, Stage2Trainer, generator_response, read_curves,
+    snapshot_path, write_curves,
 };
 use roamflow_world::Split;
 
@@ -147,6 +147,60 @@ fn stage2_trains_only_the_generator_after_the_critic_warm_up_and_resumes_exactly
     assert_eq!(policy_stage(&path).unwrap(), 2);
     let loaded = RoamFlowPolicy::load(&path, &Device::flex()).unwrap();
     assert_eq!(bytes(&loaded.generator), bytes(&trained.generator));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_privileged_critic_with_its_own_epochs_leaves_the_rollout_alone_and_resumes_exactly() {
+    let dir = std::env::temp_dir().join(format!("roamflow-stage2-critic-{}", std::process::id()));
+    let train = Device::flex().autodiff();
+    let privileged = Stage2Config {
+        critic: CriticConfig {
+            extra_epochs: 2,
+            privileged: true,
+        },
+        ..tiny_config()
+    };
+    let mut paper = Stage2Trainer::new(tiny_config(), tiny_policy(), &train).unwrap();
+    let mut other = Stage2Trainer::new(privileged.clone(), tiny_policy(), &train)
+        .unwrap()
+        .dump_rollouts_to(dir.join("rollouts"));
+    let (a, b) = (
+        paper.run_iteration().unwrap(),
+        other.run_iteration().unwrap(),
+    );
+    // The critic does not act: the same episodes, decisions and rewards.
+    assert_eq!(
+        (a.decisions, a.episodes, a.mean_return, a.sr, a.cr),
+        (b.decisions, b.episodes, b.mean_return, b.sr, b.cr)
+    );
+    // It reads other inputs and trains longer, so it is another critic.
+    assert!(b.value_loss.is_finite() && b.value_loss > 0.0, "{b:?}");
+    assert_ne!(a.value_loss, b.value_loss);
+    assert_ne!(bytes(paper.critic()), bytes(other.critic()));
+    // The dump holds one row and one `C_t` per transition.
+    let csv = std::fs::read_to_string(dir.join("rollouts/iter-000000.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(lines[0].starts_with("index,step,end,reward,"), "{}", lines[0]);
+    assert_eq!(lines.len(), 1 + b.decisions);
+    assert!(lines.last().unwrap().contains(",truncated,"), "{csv}");
+    let width = PolicyConfig::tiny().encoder.d_model;
+    let contexts = std::fs::metadata(dir.join("rollouts/iter-000000-context.f32")).unwrap();
+    assert_eq!(contexts.len() as usize, b.decisions * width * 4);
+    other.save_checkpoint(dir.join("checkpoint")).unwrap();
+    let second = other.run_iteration().unwrap();
+    assert!(second.actor_updated);
+    let mut resumed =
+        Stage2Trainer::resume(dir.join("checkpoint"), Some(&privileged), &train).unwrap();
+    let again = resumed.run_iteration().unwrap();
+    assert_eq!(deterministic(&again), deterministic(&second));
+    assert_eq!(bytes(resumed.critic()), bytes(other.critic()));
+    // The run's critic is not the paper's: resuming it with the paper's settings is refused.
+    let err = Stage2Trainer::resume(dir.join("checkpoint"), Some(&tiny_config()), &train)
+        .err()
+        .expect("another critic")
+        .to_string();
+    assert!(err.contains("critic"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

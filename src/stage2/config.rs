@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::navigation::{BenchmarkConfig, LearnedConfig, Selection};
+use crate::stage2::rollout::SimulatorState;
 
 /// What a decision executes during training.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -71,6 +72,55 @@ impl std::str::FromStr for Execute {
     }
 }
 
+/// How the critic is trained and what it reads, beyond its widths and learning rate.
+/// The defaults are the critic the runs up to session 34 trained: `C_t` only, trained in
+/// the PPO epochs alone.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CriticConfig {
+    /// Critic-only passes over the rollout after the PPO epochs (minibatches of
+    /// `update.minibatch_size`). The critic is a small MLP on cached inputs, so these cost
+    /// little beside a rollout; the PPO epochs alone (3 to 10 of 4 minibatches, fewer when
+    /// the KL stops them) give it a few dozen Adam steps per iteration. Default 0.
+    pub extra_epochs: usize,
+    /// Not in the paper (whose critic reads `C_t`): the critic also reads
+    /// [`PRIVILEGED_FEATURES`] values from the simulator at each decision (the geodesic
+    /// distance to the goal in units of 10 m, the fraction of the step limit left, the
+    /// heading error to the goal's heading over π), an asymmetric actor-critic. The
+    /// critic is used in training only, so the policy still sees only its image and goal.
+    /// `C_t` holds the current subgoal image, not the distance left along the route nor the
+    /// steps left before the limit, which decide most of the return. Default false.
+    pub privileged: bool,
+}
+
+/// How many values [`CriticConfig::privileged`] appends to `C_t`.
+pub const PRIVILEGED_FEATURES: usize = 3;
+
+impl CriticConfig {
+    /// Values the critic reads beside `C_t`.
+    pub fn extra_inputs(&self) -> usize {
+        if self.privileged {
+            PRIVILEGED_FEATURES
+        } else {
+            0
+        }
+    }
+
+    /// The values appended to `C_t` for a decision in `state` of an episode limited to
+    /// `max_steps` control steps (none unless [`privileged`](Self::privileged)).
+    pub fn features(&self, state: &SimulatorState, max_steps: usize) -> Vec<f32> {
+        if !self.privileged {
+            return Vec::new();
+        }
+        let left = max_steps.saturating_sub(state.step) as f32 / max_steps.max(1) as f32;
+        vec![
+            state.geodesic_m / 10.0,
+            left,
+            state.heading_error_rad / std::f32::consts::PI,
+        ]
+    }
+}
+
 /// Everything a Stage II run depends on (the paper's Section III-C and Algorithm 1, Stage
 /// II). The defaults are the paper's where it gives a value (σ in 0.08–0.14, γ 0.99, λ
 /// 0.95, a batch of 1,000 decisions, rewards +5 / −0.01 / −0.1) and ReinFlow's or DPPO's
@@ -108,6 +158,9 @@ pub struct Stage2Config {
     pub noise: NoiseHeadConfig,
     /// Hidden widths of the value head on `C_t`. Default `[256, 256]`.
     pub value_hidden: Vec<usize>,
+    /// What the critic reads and how long it trains per iteration. Default: `C_t` only,
+    /// in the PPO epochs only.
+    pub critic: CriticConfig,
     /// The reward (the paper's Eq. 12).
     pub reward: RewardConfig,
     /// GAE. Default γ 0.99, λ 0.95 (the paper's).
@@ -183,6 +236,7 @@ impl Default for Stage2Config {
             transport: TransportConfig::default(),
             noise: NoiseHeadConfig::default(),
             value_hidden: vec![256, 256],
+            critic: CriticConfig::default(),
             reward: RewardConfig::default(),
             gae: GaeConfig::default(),
             ppo: PpoConfig::default(),
@@ -290,5 +344,33 @@ impl Stage2Config {
         self.gae.validate()?;
         self.ppo.validate()?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_privileged_features_are_the_scaled_distance_steps_left_and_heading_error() {
+        let state = SimulatorState {
+            geodesic_m: 7.5,
+            step: 125,
+            heading_error_rad: std::f32::consts::FRAC_PI_2,
+        };
+        let paper = CriticConfig::default();
+        assert_eq!(paper.extra_inputs(), 0);
+        assert!(paper.features(&state, 500).is_empty());
+        let privileged = CriticConfig {
+            privileged: true,
+            ..CriticConfig::default()
+        };
+        assert_eq!(privileged.extra_inputs(), PRIVILEGED_FEATURES);
+        assert_eq!(privileged.features(&state, 500), [0.75, 0.75, 0.5]);
+        // At or past the limit nothing is left (a truncation's bootstrap state).
+        let end = SimulatorState { step: 500, ..state };
+        assert_eq!(privileged.features(&end, 500)[1], 0.0);
+        let past = SimulatorState { step: 640, ..state };
+        assert_eq!(privileged.features(&past, 500)[1], 0.0);
     }
 }

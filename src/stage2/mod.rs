@@ -39,8 +39,8 @@ pub mod rollout;
 pub mod sampled;
 pub mod trainer;
 
-pub use config::{Execute, Stage2Config};
-pub use rollout::{DecisionRecord, StochasticProposer, episode_transitions};
+pub use config::{CriticConfig, Execute, PRIVILEGED_FEATURES, Stage2Config};
+pub use rollout::{DecisionRecord, SimulatorState, StochasticProposer, episode_transitions};
 pub use sampled::{SampledFrom, generator_response, sampled_proposer, sampling_actor};
 pub use trainer::{
     IterationRecord, Stage2Trainer, comparison_figure, read_curves, snapshot_path, write_curves,

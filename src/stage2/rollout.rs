@@ -159,6 +159,20 @@ impl Propose for StochasticProposer {
     }
 }
 
+/// Where the episode stood at a decision, from the simulator: what a privileged critic
+/// reads beside `C_t` ([`CriticConfig::privileged`](super::config::CriticConfig::privileged)).
+/// The policy never sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimulatorState {
+    /// Geodesic distance from the robot to the goal, metres (off the navmesh: the last
+    /// known one).
+    pub geodesic_m: f32,
+    /// Control steps driven so far.
+    pub step: usize,
+    /// The robot's heading error to the goal's heading, radians in `[0, π]`.
+    pub heading_error_rad: f32,
+}
+
 /// How one transition ends.
 #[derive(Clone, Debug, PartialEq)]
 pub enum TransitionEnd {
@@ -166,9 +180,13 @@ pub enum TransitionEnd {
     Continues,
     /// The agent stopped after it (successfully or not).
     Terminated,
-    /// The step limit cut the episode: the value of this condition (`C_T` of the final
-    /// frame with the last goal image) bootstraps it.
-    Truncated(Vec<f32>),
+    /// The step limit cut the episode: the value of the final state bootstraps it.
+    Truncated {
+        /// `C_T` of the final frame with the last goal image.
+        context: Vec<f32>,
+        /// The simulator's state at the end.
+        state: SimulatorState,
+    },
 }
 
 /// One PPO transition before values are known.
@@ -184,6 +202,8 @@ pub struct PendingTransition {
     pub terms: RewardTerms,
     /// How it ends.
     pub end: TransitionEnd,
+    /// The simulator's state when the decision was taken.
+    pub state: SimulatorState,
 }
 
 /// The transitions of one finished episode. `records` are its decisions in order; a
@@ -205,10 +225,10 @@ pub fn episode_transitions(
     let Some(last) = executed.last() else {
         return Ok(Vec::new());
     };
-    let last_end = if trace.stopped {
-        TransitionEnd::Terminated
+    let bootstrap_context = if trace.stopped {
+        None
     } else {
-        TransitionEnd::Truncated(bootstrap(last)?)
+        Some(bootstrap(last)?)
     };
     // Geodesic distance to the goal at a step; off the navmesh (pressed into an obstacle)
     // the last known one stands in.
@@ -229,8 +249,10 @@ pub fn episode_transitions(
         .chain(std::iter::once(steps))
         .collect();
     let m = executed.len();
+    // The last transition's end is settled after the loop (a truncation needs the final
+    // state); `Terminated` marks it meanwhile.
     let mut ends = vec![TransitionEnd::Continues; m - 1];
-    ends.push(last_end);
+    ends.push(TransitionEnd::Terminated);
     let mut transitions = Vec::with_capacity(m);
     // The robot's heading error to the goal's heading at a step.
     let heading_error_at = |step: usize| wrap_angle(trace.poses[step].yaw - goal.yaw).abs();
@@ -241,6 +263,11 @@ pub fn episode_transitions(
         let heading_after = heading_error_at(until);
         let contact_steps = trace.contacts[r.step..until].iter().filter(|&&c| c).count();
         let last = end != TransitionEnd::Continues;
+        let state = SimulatorState {
+            geodesic_m: before,
+            step: r.step,
+            heading_error_rad: heading_before,
+        };
         let terms = reward.decision(&Decision {
             geodesic_before_m: before,
             geodesic_after_m: after,
@@ -257,7 +284,18 @@ pub fn episode_transitions(
             old_log_prob: r.log_prob,
             terms,
             end,
+            state,
         });
+    }
+    if let (Some(context), Some(last)) = (bootstrap_context, transitions.last_mut()) {
+        last.end = TransitionEnd::Truncated {
+            context,
+            state: SimulatorState {
+                geodesic_m: before,
+                step: steps,
+                heading_error_rad: heading_before,
+            },
+        };
     }
     Ok(transitions)
 }
@@ -452,10 +490,29 @@ mod tests {
         )
         .unwrap();
         assert_eq!(asked, [15]);
+        let geo = |p: Pose2| {
+            world
+                .geodesic_distance(p.position(), goal.position())
+                .unwrap()
+        };
+        let error = |step: usize| wrap_angle(trace.poses[step].yaw - goal.yaw).abs();
         assert_eq!(
             ts.last().unwrap().end,
-            TransitionEnd::Truncated(vec![9.0; 4])
+            TransitionEnd::Truncated {
+                context: vec![9.0; 4],
+                state: SimulatorState {
+                    geodesic_m: geo(trace.poses[20]),
+                    step: 20,
+                    heading_error_rad: error(20),
+                }
+            }
         );
+        // Each transition carries the state of its own decision.
+        for (k, t) in ts.iter().enumerate() {
+            assert_eq!(t.state.step, 5 * k);
+            assert_eq!(t.state.geodesic_m, geo(trace.poses[5 * k]));
+            assert_eq!(t.state.heading_error_rad, error(5 * k));
+        }
         assert!(ts.iter().all(|t| t.terms.success == 0.0));
         // An episode that executed no decision has no transition.
         let stopped = EpisodeTrace {

@@ -11,6 +11,7 @@ use rayon::prelude::*;
 use roamflow_meanflow::{ConditionalUnet1D, StochasticPolicy, VelocityModel};
 use roamflow_rl::{EpisodeEnd, RewardTerms, RolloutBuffer, Transition};
 
+use super::dump::{DumpRow, write_rollout};
 use super::records::IterationRecord;
 use super::setup::{AGENT_SALT, EPISODE_SALT, Stage2Trainer, mix};
 use crate::error::{Error, Result};
@@ -27,6 +28,8 @@ use crate::stage2::rollout::{
 pub(super) struct Sample {
     pub(super) context: Vec<f32>,
     pub(super) states: Vec<f32>,
+    /// What the critic reads beside `context` (empty unless it is privileged).
+    pub(super) critic_extra: Vec<f32>,
 }
 
 impl Stage2Trainer {
@@ -138,26 +141,43 @@ impl Stage2Trainer {
         pending: Vec<PendingTransition>,
     ) -> Result<roamflow_rl::Rollout<Sample>> {
         let d = self.base.config.encoder.d_model;
-        let mut contexts: Vec<f32> = Vec::with_capacity(pending.len() * d);
-        for t in &pending {
-            contexts.extend_from_slice(&t.context);
+        let critic = &self.config.critic;
+        let max_steps = self.config.episodes.max_steps;
+        let width = d + critic.extra_inputs();
+        let extras: Vec<Vec<f32>> = pending
+            .iter()
+            .map(|t| critic.features(&t.state, max_steps))
+            .collect();
+        let mut inputs: Vec<f32> = Vec::with_capacity(pending.len() * width);
+        for (t, extra) in pending.iter().zip(&extras) {
+            inputs.extend_from_slice(&t.context);
+            inputs.extend_from_slice(extra);
         }
         for t in &pending {
-            if let TransitionEnd::Truncated(next) = &t.end {
-                contexts.extend_from_slice(next);
+            if let TransitionEnd::Truncated { context, state } = &t.end {
+                inputs.extend_from_slice(context);
+                inputs.extend(critic.features(state, max_steps));
             }
         }
-        let values = self.values(contexts, d)?;
+        let values = self.values(inputs, width)?;
         let mut bootstrap = values[pending.len()..].iter().copied();
         let mut buffer = RolloutBuffer::new();
-        for (t, &value) in pending.into_iter().zip(&values) {
-            let end = match t.end {
+        let mut dump_rows = Vec::new();
+        for ((t, &value), critic_extra) in pending.into_iter().zip(&values).zip(extras) {
+            let end = match &t.end {
                 TransitionEnd::Continues => EpisodeEnd::Continues,
                 TransitionEnd::Terminated => EpisodeEnd::Terminated,
-                TransitionEnd::Truncated(_) => EpisodeEnd::Truncated {
+                TransitionEnd::Truncated { .. } => EpisodeEnd::Truncated {
                     next_value: bootstrap.next().expect("one value per truncation"),
                 },
             };
+            if self.rollout_dump.is_some() {
+                dump_rows.push(DumpRow {
+                    terms: t.terms,
+                    state: t.state,
+                    end: DumpRow::end_name(&t.end),
+                });
+            }
             let raw = t.terms.total();
             let reward = if self.config.reward_scale {
                 self.reward_scale.scale(raw, end)?
@@ -168,6 +188,7 @@ impl Stage2Trainer {
                 payload: Sample {
                     context: t.context,
                     states: t.states,
+                    critic_extra,
                 },
                 old_log_prob: t.old_log_prob,
                 reward,
@@ -175,10 +196,14 @@ impl Stage2Trainer {
                 end,
             })?;
         }
-        Ok(buffer.finish(0.0, &self.config.gae)?)
+        let rollout = buffer.finish(0.0, &self.config.gae)?;
+        if let Some(dir) = &self.rollout_dump {
+            write_rollout(dir, self.iteration, &rollout, &dump_rows, d)?;
+        }
+        Ok(rollout)
     }
 
-    /// The critic's values of `contexts` (`[n, d]` row-major), in chunks.
+    /// The critic's values of its inputs (`[n, d]` row-major), in chunks.
     fn values(&self, contexts: Vec<f32>, d: usize) -> Result<Vec<f32>> {
         let critic = self.value().clone().valid();
         let device = self.base.device();

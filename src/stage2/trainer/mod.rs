@@ -2,6 +2,7 @@
 //! generator θ and the noise head θ' with the encoder and evaluator frozen.
 
 mod curves;
+mod dump;
 mod iteration;
 mod records;
 mod run;

@@ -18,6 +18,7 @@ use crate::stage2::config::Stage2Config;
 pub(super) const EPISODE_SALT: u64 = 0x57A6_E2E9;
 pub(super) const AGENT_SALT: u64 = 0xA6E7_5A17;
 pub(super) const UPDATE_SALT: u64 = 0x0BDA_7E55;
+pub(super) const CRITIC_SALT: u64 = 0xC217_1C05;
 const INIT_SALT: u64 = 0x1217_5C2A;
 
 /// The Stage II trainer (see the [module](crate::stage2) docs).
@@ -34,6 +35,8 @@ pub struct Stage2Trainer {
     pub(super) iteration: usize,
     pub(super) history: Vec<IterationRecord>,
     pub(super) device: Device,
+    /// Where each rollout is written for offline study ([`Self::dump_rollouts_to`]).
+    pub(super) rollout_dump: Option<std::path::PathBuf>,
 }
 
 pub(super) fn mix(seed: u64, salt: u64, i: usize) -> u64 {
@@ -80,7 +83,7 @@ impl Stage2Trainer {
         let noise = config.noise.init(velocity.shape(), device)?;
         let actor = StochasticPolicy::new(velocity, noise, config.transport.clone())?;
         let value = ValueConfig {
-            input_dim: policy_config.encoder.d_model,
+            input_dim: policy_config.encoder.d_model + config.critic.extra_inputs(),
             hidden: config.value_hidden.clone(),
             seed: mix(config.seed, INIT_SALT, 1),
         }
@@ -96,6 +99,7 @@ impl Stage2Trainer {
             iteration: 0,
             history: Vec::new(),
             device: device.clone(),
+            rollout_dump: None,
         })
     }
 
@@ -187,6 +191,14 @@ impl Stage2Trainer {
         Ok(trainer)
     }
 
+    /// Also write each rollout's transitions into `dir` (`iter-NNNNNN.csv`, its `C_t` and a
+    /// `.json` of the shapes), for studying the critic's targets offline. Does not change
+    /// the run.
+    pub fn dump_rollouts_to(mut self, dir: impl Into<std::path::PathBuf>) -> Self {
+        self.rollout_dump = Some(dir.into());
+        self
+    }
+
     /// The settings.
     pub fn config(&self) -> &Stage2Config {
         &self.config
@@ -212,6 +224,11 @@ impl Stage2Trainer {
         self.value
             .as_ref()
             .expect("the critic is back after each update")
+    }
+
+    /// The critic as it is now (on the training device).
+    pub fn critic(&self) -> &ValueHead {
+        self.value()
     }
 
     /// The stochastic actor as it is now (generator and noise head), on a plain device: what

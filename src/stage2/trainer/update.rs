@@ -7,7 +7,7 @@ use roamflow_meanflow::VelocityModel;
 use roamflow_rl::{MinibatchReport, RlError, clipped_objective, run_update, value_loss};
 
 use super::iteration::Sample;
-use super::setup::{Stage2Trainer, UPDATE_SALT, mix};
+use super::setup::{CRITIC_SALT, Stage2Trainer, UPDATE_SALT, mix};
 use crate::error::{Error, Result};
 use crate::policy::to_vec;
 use crate::stage1::clip::clip_global_norm;
@@ -30,96 +30,108 @@ impl Stage2Trainer {
         let mut failure: Option<Error> = None;
         let actor_optimizer = &mut self.actor_optimizer;
         let critic_optimizer = &mut self.critic_optimizer;
-        let report = run_update(
-            rollout,
-            &c.update,
-            mix(c.seed, UPDATE_SALT, self.iteration),
-            actor_moves,
-            |mb| {
-                let mut step = || -> Result<MinibatchReport> {
-                    let n = mb.indices.len();
-                    let per_chain = k1 * shape.horizon * shape.action_dim;
-                    let chains = c.execute.chains_per_transition(c.agent.candidates);
-                    let mut ctx = Vec::with_capacity(n * d);
-                    let mut states = Vec::new();
-                    let mut old = Vec::with_capacity(n);
-                    for &i in mb.indices {
-                        let t = &rollout.transitions[i];
-                        if t.payload.states.len() != chains * per_chain {
-                            return Err(Error::Input {
-                                what: "rollout chain",
-                                reason: format!(
-                                    "{} values, expected {chains} chains of {per_chain}",
-                                    t.payload.states.len()
-                                ),
-                            });
-                        }
-                        ctx.extend_from_slice(&t.payload.context);
-                        states.extend_from_slice(&t.payload.states);
-                        old.push(t.old_log_prob);
+        let critic_width = d + c.critic.extra_inputs();
+        let mut step_on = |mb: roamflow_rl::Minibatch<'_>| {
+            let mut step = || -> Result<MinibatchReport> {
+                let n = mb.indices.len();
+                let per_chain = k1 * shape.horizon * shape.action_dim;
+                let chains = c.execute.chains_per_transition(c.agent.candidates);
+                let mut ctx = Vec::with_capacity(n * d);
+                let mut critic_in = Vec::with_capacity(n * critic_width);
+                let mut states = Vec::new();
+                let mut old = Vec::with_capacity(n);
+                for &i in mb.indices {
+                    let t = &rollout.transitions[i];
+                    if t.payload.states.len() != chains * per_chain {
+                        return Err(Error::Input {
+                            what: "rollout chain",
+                            reason: format!(
+                                "{} values, expected {chains} chains of {per_chain}",
+                                t.payload.states.len()
+                            ),
+                        });
                     }
-                    let ctx = rows_tensor(ctx, n, d, &device);
-                    let returns = Tensor::<1>::from_floats(mb.returns.as_slice(), &device);
-                    // The critic.
-                    let value = value_slot.as_ref().expect("critic in its slot");
-                    let loss = value_loss(value.forward(ctx.clone())?, returns)?;
-                    let v = scalar(&loss)?;
-                    if !v.is_finite() {
-                        return Err(diverged("value loss", v));
-                    }
-                    let mut grads = GradientsParams::from_grads(loss.backward(), value);
-                    if let Some(max) = c.grad_clip_norm {
-                        clip_global_norm(value, &mut grads, max);
-                    }
-                    let value = value_slot.take().expect("critic in its slot");
-                    value_slot = Some(critic_optimizer.step(c.critic_lr, value, grads));
-                    stats.value_loss += v as f64;
-                    value_batches += 1;
-                    if !mb.actor {
-                        return Ok(MinibatchReport::default());
-                    }
-                    // The actor: the chains' log-probabilities under the current θ, θ'.
-                    let actor = actor_slot.as_ref().expect("actor in its slot");
-                    let states = Tensor::<4>::from_data(
-                        TensorData::new(states, [n * chains, k1, shape.horizon, shape.action_dim]),
-                        &device,
-                    );
-                    let likelihood = actor.tuple_log_prob(states, ctx, chains)?;
-                    let entropy = (c.ppo.entropy_coef > 0.0).then_some(likelihood.entropy);
-                    let out = clipped_objective(
-                        likelihood.log_prob,
-                        Tensor::<1>::from_floats(old.as_slice(), &device),
-                        Tensor::<1>::from_floats(mb.advantages.as_slice(), &device),
-                        entropy,
-                        &c.ppo,
-                    )?;
-                    let l = scalar(&out.loss)?;
-                    if !l.is_finite() {
-                        return Err(diverged("policy loss", l));
-                    }
-                    let mut grads = GradientsParams::from_grads(out.loss.backward(), actor);
-                    if let Some(max) = c.grad_clip_norm {
-                        clip_global_norm(actor, &mut grads, max);
-                    }
-                    let actor = actor_slot.take().expect("actor in its slot");
-                    actor_slot = Some(actor_optimizer.step(c.actor_lr, actor, grads));
-                    stats.policy_loss += l as f64;
-                    stats.clip_fraction += out.clip_fraction as f64;
-                    actor_batches += 1;
-                    Ok(MinibatchReport {
-                        approx_kl: out.approx_kl,
-                    })
-                };
-                step().map_err(|e| {
-                    let reason = e.to_string();
-                    failure = Some(e);
-                    RlError::InvalidConfig {
-                        field: "update",
-                        reason,
-                    }
+                    ctx.extend_from_slice(&t.payload.context);
+                    critic_in.extend_from_slice(&t.payload.context);
+                    critic_in.extend_from_slice(&t.payload.critic_extra);
+                    states.extend_from_slice(&t.payload.states);
+                    old.push(t.old_log_prob);
+                }
+                let ctx = rows_tensor(ctx, n, d, &device);
+                let returns = Tensor::<1>::from_floats(mb.returns.as_slice(), &device);
+                // The critic.
+                let value = value_slot.as_ref().expect("critic in its slot");
+                let critic_in = rows_tensor(critic_in, n, critic_width, &device);
+                let loss = value_loss(value.forward(critic_in)?, returns)?;
+                let v = scalar(&loss)?;
+                if !v.is_finite() {
+                    return Err(diverged("value loss", v));
+                }
+                let mut grads = GradientsParams::from_grads(loss.backward(), value);
+                if let Some(max) = c.grad_clip_norm {
+                    clip_global_norm(value, &mut grads, max);
+                }
+                let value = value_slot.take().expect("critic in its slot");
+                value_slot = Some(critic_optimizer.step(c.critic_lr, value, grads));
+                stats.value_loss += v as f64;
+                value_batches += 1;
+                if !mb.actor {
+                    return Ok(MinibatchReport::default());
+                }
+                // The actor: the chains' log-probabilities under the current θ, θ'.
+                let actor = actor_slot.as_ref().expect("actor in its slot");
+                let states = Tensor::<4>::from_data(
+                    TensorData::new(states, [n * chains, k1, shape.horizon, shape.action_dim]),
+                    &device,
+                );
+                let likelihood = actor.tuple_log_prob(states, ctx, chains)?;
+                let entropy = (c.ppo.entropy_coef > 0.0).then_some(likelihood.entropy);
+                let out = clipped_objective(
+                    likelihood.log_prob,
+                    Tensor::<1>::from_floats(old.as_slice(), &device),
+                    Tensor::<1>::from_floats(mb.advantages.as_slice(), &device),
+                    entropy,
+                    &c.ppo,
+                )?;
+                let l = scalar(&out.loss)?;
+                if !l.is_finite() {
+                    return Err(diverged("policy loss", l));
+                }
+                let mut grads = GradientsParams::from_grads(out.loss.backward(), actor);
+                if let Some(max) = c.grad_clip_norm {
+                    clip_global_norm(actor, &mut grads, max);
+                }
+                let actor = actor_slot.take().expect("actor in its slot");
+                actor_slot = Some(actor_optimizer.step(c.actor_lr, actor, grads));
+                stats.policy_loss += l as f64;
+                stats.clip_fraction += out.clip_fraction as f64;
+                actor_batches += 1;
+                Ok(MinibatchReport {
+                    approx_kl: out.approx_kl,
                 })
-            },
-        );
+            };
+            step().map_err(|e| {
+                let reason = e.to_string();
+                failure = Some(e);
+                RlError::InvalidConfig {
+                    field: "update",
+                    reason,
+                }
+            })
+        };
+        let seed = mix(c.seed, UPDATE_SALT, self.iteration);
+        let mut report = run_update(rollout, &c.update, seed, actor_moves, &mut step_on);
+        // The critic's own passes, on minibatches the PPO epochs did not draw.
+        if report.is_ok() && c.critic.extra_epochs > 0 {
+            let critic_only = roamflow_rl::UpdateConfig {
+                epochs: c.critic.extra_epochs,
+                ..c.update.clone()
+            };
+            let seed = mix(c.seed, CRITIC_SALT, self.iteration);
+            if let Err(e) = run_update(rollout, &critic_only, seed, false, &mut step_on) {
+                report = Err(e);
+            }
+        }
         self.actor = actor_slot;
         self.value = value_slot;
         if let Some(e) = failure {
