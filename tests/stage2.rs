@@ -6,8 +6,8 @@ use burn::tensor::Device;
 use roamflow::policy::{PolicyConfig, RoamFlowPolicy, policy_stage};
 use roamflow::progress::Silent;
 use roamflow::stage2::{
-    CriticConfig, IterationRecord, Stage2Config, Stage2Trainer, generator_response, read_curves,
-    snapshot_path, write_curves,
+    CriticConfig, CriticInputs, IterationRecord, Stage2Config, Stage2Trainer, generator_response,
+    read_curves, read_rollout_dumps, snapshot_path, write_curves,
 };
 use roamflow_world::Split;
 
@@ -157,7 +157,7 @@ fn a_privileged_critic_with_its_own_epochs_leaves_the_rollout_alone_and_resumes_
     let privileged = Stage2Config {
         critic: CriticConfig {
             extra_epochs: 2,
-            privileged: true,
+            inputs: CriticInputs::ContextAndSimulator,
         },
         ..tiny_config()
     };
@@ -181,12 +181,26 @@ fn a_privileged_critic_with_its_own_epochs_leaves_the_rollout_alone_and_resumes_
     // The dump holds one row and one `C_t` per transition.
     let csv = std::fs::read_to_string(dir.join("rollouts/iter-000000.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
-    assert!(lines[0].starts_with("index,step,end,reward,"), "{}", lines[0]);
+    assert!(
+        lines[0].starts_with("index,step,end,reward,"),
+        "{}",
+        lines[0]
+    );
     assert_eq!(lines.len(), 1 + b.decisions);
     assert!(lines.last().unwrap().contains(",truncated,"), "{csv}");
     let width = PolicyConfig::tiny().encoder.d_model;
     let contexts = std::fs::metadata(dir.join("rollouts/iter-000000-context.f32")).unwrap();
     assert_eq!(contexts.len() as usize, b.decisions * width * 4);
+    let dumped = read_rollout_dumps(dir.join("rollouts")).unwrap();
+    assert_eq!(dumped.len(), 1);
+    assert_eq!(dumped[0].family, roamflow_world::SceneFamily::Apartment);
+    assert_eq!(dumped[0].transitions.len(), b.decisions);
+    let episodes = dumped[0]
+        .transitions
+        .iter()
+        .filter(|t| t.ends_episode)
+        .count();
+    assert_eq!(episodes, b.episodes);
     other.save_checkpoint(dir.join("checkpoint")).unwrap();
     let second = other.run_iteration().unwrap();
     assert!(second.actor_updated);

@@ -72,6 +72,52 @@ impl std::str::FromStr for Execute {
     }
 }
 
+/// What the critic reads.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticInputs {
+    /// `C_t`, the policy's own condition (the paper's critic).
+    #[default]
+    Context,
+    /// Not in the paper: `C_t` and the [`PRIVILEGED_FEATURES`] simulator values of
+    /// [`CriticConfig::features`] (an asymmetric actor-critic).
+    ContextAndSimulator,
+    /// Not in the paper: the simulator values alone. `C_t` added nothing a ridge fit could
+    /// use and let the MLP overfit each rollout (session 35).
+    Simulator,
+}
+
+impl CriticInputs {
+    /// The names [`FromStr`](std::str::FromStr) takes.
+    pub const NAMES: &'static [&'static str] = &["context", "context_and_simulator", "simulator"];
+
+    /// Whether `C_t` is among the inputs.
+    pub fn reads_context(self) -> bool {
+        !matches!(self, Self::Simulator)
+    }
+
+    /// Whether the simulator's values are among the inputs.
+    pub fn reads_simulator(self) -> bool {
+        !matches!(self, Self::Context)
+    }
+}
+
+impl std::str::FromStr for CriticInputs {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "context" => Ok(Self::Context),
+            "context_and_simulator" => Ok(Self::ContextAndSimulator),
+            "simulator" => Ok(Self::Simulator),
+            other => Err(Error::config(
+                "critic.inputs",
+                format!("unknown `{other}`: expected context, context_and_simulator or simulator"),
+            )),
+        }
+    }
+}
+
 /// How the critic is trained and what it reads, beyond its widths and learning rate.
 /// The defaults are the critic the runs up to session 34 trained: `C_t` only, trained in
 /// the PPO epochs alone.
@@ -79,45 +125,68 @@ impl std::str::FromStr for Execute {
 #[serde(default, deny_unknown_fields)]
 pub struct CriticConfig {
     /// Critic-only passes over the rollout after the PPO epochs (minibatches of
-    /// `update.minibatch_size`). The critic is a small MLP on cached inputs, so these cost
-    /// little beside a rollout; the PPO epochs alone (3 to 10 of 4 minibatches, fewer when
-    /// the KL stops them) give it a few dozen Adam steps per iteration. Default 0.
+    /// `update.minibatch_size`). The PPO epochs alone (3 to 10 of 4 minibatches, fewer when
+    /// the KL stops them) give the critic a few dozen Adam steps per iteration. Default 0.
     pub extra_epochs: usize,
-    /// Not in the paper (whose critic reads `C_t`): the critic also reads
-    /// [`PRIVILEGED_FEATURES`] values from the simulator at each decision (the geodesic
-    /// distance to the goal in units of 10 m, the fraction of the step limit left, the
-    /// heading error to the goal's heading over π), an asymmetric actor-critic. The
-    /// critic is used in training only, so the policy still sees only its image and goal.
-    /// `C_t` holds the current subgoal image, not the distance left along the route nor the
-    /// steps left before the limit, which decide most of the return. Default false.
-    pub privileged: bool,
+    /// What it reads. Default [`CriticInputs::Context`] (the paper's). The others are an
+    /// asymmetric actor-critic, not in the paper: the critic is used in training only, so
+    /// the policy still sees only its image and goal. `C_t` holds the current subgoal
+    /// image, not the distance left along the route, the steps left before the limit nor
+    /// whether the robot has been pressed against a wall, and in session 35's rollouts the
+    /// collision term made up about 70% of the return's variance.
+    pub inputs: CriticInputs,
 }
 
-/// How many values [`CriticConfig::privileged`] appends to `C_t`.
-pub const PRIVILEGED_FEATURES: usize = 3;
+/// How many simulator values [`CriticConfig::features`] gives.
+pub const PRIVILEGED_FEATURES: usize = 6;
 
 impl CriticConfig {
-    /// Values the critic reads beside `C_t`.
-    pub fn extra_inputs(&self) -> usize {
-        if self.privileged {
+    /// How many values the critic reads for a condition of `context_width`.
+    pub fn input_width(&self, context_width: usize) -> usize {
+        let context = if self.inputs.reads_context() {
+            context_width
+        } else {
+            0
+        };
+        let simulator = if self.inputs.reads_simulator() {
             PRIVILEGED_FEATURES
         } else {
             0
-        }
+        };
+        context + simulator
     }
 
-    /// The values appended to `C_t` for a decision in `state` of an episode limited to
-    /// `max_steps` control steps (none unless [`privileged`](Self::privileged)).
+    /// The simulator's values for a decision in `state` of an episode limited to
+    /// `max_steps` control steps (none unless the inputs include them), each scaled to
+    /// about `[0, 1]`: the geodesic distance to the goal in units of 10 m, the fraction of
+    /// the step limit left, the heading error to the goal's heading over π, the clearance
+    /// in metres (clamped to `[-1, 2]`), the share of the previous decision's 5 steps in
+    /// contact, and the steps in contact so far over the limit.
     pub fn features(&self, state: &SimulatorState, max_steps: usize) -> Vec<f32> {
-        if !self.privileged {
+        if !self.inputs.reads_simulator() {
             return Vec::new();
         }
-        let left = max_steps.saturating_sub(state.step) as f32 / max_steps.max(1) as f32;
+        let limit = max_steps.max(1) as f32;
+        let left = max_steps.saturating_sub(state.step) as f32 / limit;
         vec![
             state.geodesic_m / 10.0,
             left,
             state.heading_error_rad / std::f32::consts::PI,
+            state.clearance_m.clamp(-1.0, 2.0),
+            state.recent_contact_steps as f32 / 5.0,
+            state.contact_steps as f32 / limit,
         ]
+    }
+
+    /// The critic's input for a decision: `C_t` and/or the simulator's values.
+    pub fn input(&self, context: &[f32], state: &SimulatorState, max_steps: usize) -> Vec<f32> {
+        let mut out = if self.inputs.reads_context() {
+            context.to_vec()
+        } else {
+            Vec::new()
+        };
+        out.extend(self.features(state, max_steps));
+        out
     }
 }
 
@@ -352,25 +421,46 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_privileged_features_are_the_scaled_distance_steps_left_and_heading_error() {
+    fn the_critic_reads_the_context_the_simulator_or_both() {
         let state = SimulatorState {
             geodesic_m: 7.5,
             step: 125,
             heading_error_rad: std::f32::consts::FRAC_PI_2,
+            clearance_m: 3.0,
+            recent_contact_steps: 2,
+            contact_steps: 50,
         };
+        let context = [0.25f32; 4];
         let paper = CriticConfig::default();
-        assert_eq!(paper.extra_inputs(), 0);
+        assert_eq!(paper.input_width(4), 4);
         assert!(paper.features(&state, 500).is_empty());
-        let privileged = CriticConfig {
-            privileged: true,
+        assert_eq!(paper.input(&context, &state, 500), context);
+        let simulator = [0.75, 0.75, 0.5, 2.0, 0.4, 0.1];
+        let both = CriticConfig {
+            inputs: CriticInputs::ContextAndSimulator,
             ..CriticConfig::default()
         };
-        assert_eq!(privileged.extra_inputs(), PRIVILEGED_FEATURES);
-        assert_eq!(privileged.features(&state, 500), [0.75, 0.75, 0.5]);
+        assert_eq!(both.input_width(4), 4 + PRIVILEGED_FEATURES);
+        assert_eq!(both.features(&state, 500), simulator);
+        assert_eq!(both.input(&context, &state, 500)[..4], context);
+        assert_eq!(both.input(&context, &state, 500)[4..], simulator);
+        let alone = CriticConfig {
+            inputs: CriticInputs::Simulator,
+            ..CriticConfig::default()
+        };
+        assert_eq!(alone.input_width(4), PRIVILEGED_FEATURES);
+        assert_eq!(alone.input(&context, &state, 500), simulator);
         // At or past the limit nothing is left (a truncation's bootstrap state).
-        let end = SimulatorState { step: 500, ..state };
-        assert_eq!(privileged.features(&end, 500)[1], 0.0);
-        let past = SimulatorState { step: 640, ..state };
-        assert_eq!(privileged.features(&past, 500)[1], 0.0);
+        for step in [500, 640] {
+            let end = SimulatorState { step, ..state };
+            assert_eq!(alone.features(&end, 500)[1], 0.0);
+        }
+        for name in CriticInputs::NAMES {
+            let inputs: CriticInputs = name.parse().unwrap();
+            let toml = format!("inputs = \"{name}\"");
+            let read: CriticConfig = toml::from_str(&toml).unwrap();
+            assert_eq!(read.inputs, inputs);
+        }
+        assert!("pixels".parse::<CriticInputs>().is_err());
     }
 }

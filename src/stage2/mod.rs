@@ -39,9 +39,11 @@ pub mod rollout;
 pub mod sampled;
 pub mod trainer;
 
-pub use config::{CriticConfig, Execute, PRIVILEGED_FEATURES, Stage2Config};
+pub use config::{CriticConfig, CriticInputs, Execute, PRIVILEGED_FEATURES, Stage2Config};
 pub use rollout::{DecisionRecord, SimulatorState, StochasticProposer, episode_transitions};
 pub use sampled::{SampledFrom, generator_response, sampled_proposer, sampling_actor};
 pub use trainer::{
-    IterationRecord, Stage2Trainer, comparison_figure, read_curves, snapshot_path, write_curves,
+    DumpedRollout, DumpedTransition, IterationRecord, ReturnBreakdown, Stage2Trainer, TermShare,
+    comparison_figure, read_curves, read_rollout_dumps, return_breakdown, snapshot_path,
+    write_curves,
 };

@@ -171,6 +171,12 @@ pub struct SimulatorState {
     pub step: usize,
     /// The robot's heading error to the goal's heading, radians in `[0, π]`.
     pub heading_error_rad: f32,
+    /// Signed clearance of the robot's centre from the nearest obstacle, metres.
+    pub clearance_m: f32,
+    /// Control steps in contact during the previous decision (0 at the first).
+    pub recent_contact_steps: usize,
+    /// Control steps in contact so far in the episode.
+    pub contact_steps: usize,
 }
 
 /// How one transition ends.
@@ -256,18 +262,27 @@ pub fn episode_transitions(
     let mut transitions = Vec::with_capacity(m);
     // The robot's heading error to the goal's heading at a step.
     let heading_error_at = |step: usize| wrap_angle(trace.poses[step].yaw - goal.yaw).abs();
+    let contacts_in = |a: usize, b: usize| trace.contacts[a..b].iter().filter(|&&c| c).count();
+    let state_at =
+        |step: usize, since: usize, geodesic_m: f32, heading_error_rad: f32| SimulatorState {
+            geodesic_m,
+            step,
+            heading_error_rad,
+            clearance_m: world.clearance(trace.poses[step].position()),
+            recent_contact_steps: contacts_in(since, step),
+            contact_steps: contacts_in(0, step),
+        };
     let mut before = geodesic_at(executed[0].step);
     let mut heading_before = heading_error_at(executed[0].step);
+    // Where the previous decision began (the first has none: its span is empty).
+    let mut previous_start = executed[0].step;
     for ((r, end), &until) in executed.into_iter().zip(ends).zip(&bounds) {
         let after = geodesic_at(until);
         let heading_after = heading_error_at(until);
-        let contact_steps = trace.contacts[r.step..until].iter().filter(|&&c| c).count();
+        let contact_steps = contacts_in(r.step, until);
         let last = end != TransitionEnd::Continues;
-        let state = SimulatorState {
-            geodesic_m: before,
-            step: r.step,
-            heading_error_rad: heading_before,
-        };
+        let state = state_at(r.step, previous_start, before, heading_before);
+        previous_start = r.step;
         let terms = reward.decision(&Decision {
             geodesic_before_m: before,
             geodesic_after_m: after,
@@ -290,11 +305,7 @@ pub fn episode_transitions(
     if let (Some(context), Some(last)) = (bootstrap_context, transitions.last_mut()) {
         last.end = TransitionEnd::Truncated {
             context,
-            state: SimulatorState {
-                geodesic_m: before,
-                step: steps,
-                heading_error_rad: heading_before,
-            },
+            state: state_at(steps, previous_start, before, heading_before),
         };
     }
     Ok(transitions)
@@ -474,7 +485,12 @@ mod tests {
 
     #[test]
     fn a_truncated_episode_is_bootstrapped_from_its_last_decision_and_goal() {
-        let (world, goal, trace) = driven(false);
+        let (world, goal, mut trace) = driven(false);
+        // Contacts in the second and fourth decisions (the drive itself touches nothing),
+        // for the contact counts of the simulator's state.
+        for step in [6, 7, 16] {
+            trace.contacts[step] = true;
+        }
         let mut asked = Vec::new();
         let ts = episode_transitions(
             [0, 5, 10, 15].map(record).to_vec(),
@@ -496,6 +512,7 @@ mod tests {
                 .unwrap()
         };
         let error = |step: usize| wrap_angle(trace.poses[step].yaw - goal.yaw).abs();
+        let contacts = |a: usize, b: usize| trace.contacts[a..b].iter().filter(|&&c| c).count();
         assert_eq!(
             ts.last().unwrap().end,
             TransitionEnd::Truncated {
@@ -504,14 +521,25 @@ mod tests {
                     geodesic_m: geo(trace.poses[20]),
                     step: 20,
                     heading_error_rad: error(20),
+                    clearance_m: world.clearance(trace.poses[20].position()),
+                    recent_contact_steps: contacts(15, 20),
+                    contact_steps: contacts(0, 20),
                 }
             }
         );
-        // Each transition carries the state of its own decision.
+        // Each transition carries the state of its own decision; contacts are those of the
+        // decision before it and of the whole episode before it.
         for (k, t) in ts.iter().enumerate() {
             assert_eq!(t.state.step, 5 * k);
             assert_eq!(t.state.geodesic_m, geo(trace.poses[5 * k]));
             assert_eq!(t.state.heading_error_rad, error(5 * k));
+            let recent = if k == 0 {
+                0
+            } else {
+                contacts(5 * (k - 1), 5 * k)
+            };
+            assert_eq!(t.state.recent_contact_steps, recent);
+            assert_eq!(t.state.contact_steps, contacts(0, 5 * k));
         }
         assert!(ts.iter().all(|t| t.terms.success == 0.0));
         // An episode that executed no decision has no transition.

@@ -1,23 +1,31 @@
 //! `train_rl --dump-rollouts DIR`: each rollout's transitions as the critic saw them, for
 //! studying offline what predicts the returns (the critic of sessions 33–34 explained
-//! little of them). Per iteration `i`:
+//! little of them), and [`return_breakdown`], which says how much of the return's variance
+//! each reward term makes up (`rollout_stats` prints it). Per iteration `i`:
 //!
 //! - `iter-NNNNNN.csv`: one row per transition, in rollout order (an episode ends at a row
 //!   whose `end` is not `continues`): the decision's control step, how it ends, the scaled
-//!   reward and each unscaled reward term, the simulator's state (geodesic distance to the
-//!   goal, heading error), the critic's value, GAE's return and advantage;
+//!   reward and each unscaled reward term, the simulator's state
+//!   ([`SimulatorState`]: geodesic distance to the goal, heading error, clearance,
+//!   contacts), the critic's value, GAE's return and advantage;
 //! - `iter-NNNNNN-context.f32`: the transitions' `C_t`, row-major little-endian `f32`,
-//!   `context_width` values a row (written in `iter-NNNNNN.json` with the row count).
+//!   `context_width` values a row;
+//! - `iter-NNNNNN.json`: the row count, `context_width` and the rollout's family.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 use roamflow_rl::{RewardTerms, Rollout};
+use roamflow_world::SceneFamily;
 
 use super::iteration::Sample;
 use crate::atomic::write_atomic;
 use crate::error::{Error, Result};
 use crate::stage2::rollout::{SimulatorState, TransitionEnd};
+
+const HEADER: &str = "index,step,end,reward,success,slack,progress,collision,arrival_heading,\
+                      geodesic_m,heading_error_rad,clearance_m,recent_contact_steps,\
+                      contact_steps,value,return,advantage";
 
 /// What the dump keeps of a transition beside the rollout's own record.
 pub(super) struct DumpRow {
@@ -40,6 +48,7 @@ impl DumpRow {
 pub(super) fn write_rollout(
     dir: &Path,
     iteration: usize,
+    family: SceneFamily,
     rollout: &Rollout<Sample>,
     rows: &[DumpRow],
     context_width: usize,
@@ -51,24 +60,26 @@ pub(super) fn write_rollout(
             reason: format!("{} rows for {n} transitions", rows.len()),
         });
     }
-    let mut csv = String::from(
-        "index,step,end,reward,success,slack,progress,collision,geodesic_m,\
-         heading_error_rad,value,return,advantage\n",
-    );
+    let mut csv = format!("{HEADER}\n");
     let mut contexts = Vec::with_capacity(n * context_width * 4);
     for (i, (t, row)) in rollout.transitions.iter().zip(rows).enumerate() {
+        let (terms, state) = (&row.terms, &row.state);
         let _ = writeln!(
             csv,
-            "{i},{},{},{},{},{},{},{},{},{},{},{},{}",
-            row.state.step,
+            "{i},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            state.step,
             row.end,
             t.reward,
-            row.terms.success,
-            row.terms.slack,
-            row.terms.progress,
-            row.terms.collision,
-            row.state.geodesic_m,
-            row.state.heading_error_rad,
+            terms.success,
+            terms.slack,
+            terms.progress,
+            terms.collision,
+            terms.arrival_heading,
+            state.geodesic_m,
+            state.heading_error_rad,
+            state.clearance_m,
+            state.recent_contact_steps,
+            state.contact_steps,
             t.value,
             rollout.advantages.returns[i],
             rollout.advantages.advantages[i],
@@ -82,7 +93,313 @@ pub(super) fn write_rollout(
     write_atomic(&stem.with_extension("csv"), csv.as_bytes()).map_err(io)?;
     let path = dir.join(format!("iter-{iteration:06}-context.f32"));
     write_atomic(&path, &contexts).map_err(io)?;
-    let meta = serde_json::json!({ "rows": n, "context_width": context_width });
+    let meta = serde_json::json!({
+        "rows": n,
+        "context_width": context_width,
+        "family": family.name(),
+    });
     write_atomic(&stem.with_extension("json"), meta.to_string().as_bytes()).map_err(io)?;
     Ok(())
+}
+
+/// One transition of a dumped rollout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DumpedTransition {
+    /// Whether the episode ends with it (a Stop or the step limit).
+    pub ends_episode: bool,
+    /// The reward terms, unscaled.
+    pub terms: RewardTerms,
+    /// The simulator's state at the decision.
+    pub state: SimulatorState,
+    /// The critic's value, GAE's return and advantage (in the scaled reward's units).
+    pub value: f32,
+    /// GAE's return.
+    pub ret: f32,
+    /// GAE's advantage.
+    pub advantage: f32,
+}
+
+/// A dumped rollout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DumpedRollout {
+    /// Its iteration.
+    pub iteration: usize,
+    /// Its family.
+    pub family: SceneFamily,
+    /// Its transitions in order.
+    pub transitions: Vec<DumpedTransition>,
+}
+
+/// Every rollout `train_rl --dump-rollouts` wrote into `dir`, by iteration.
+pub fn read_rollout_dumps(dir: impl AsRef<Path>) -> Result<Vec<DumpedRollout>> {
+    let dir = dir.as_ref();
+    let mut csvs: Vec<_> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().is_some_and(|x| x == "csv")
+                && p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("iter-"))
+        })
+        .collect();
+    csvs.sort();
+    if csvs.is_empty() {
+        return Err(Error::Input {
+            what: "rollout dump",
+            reason: format!("no iter-NNNNNN.csv in {}", dir.display()),
+        });
+    }
+    csvs.iter().map(|p| read_one(p)).collect()
+}
+
+fn read_one(csv: &Path) -> Result<DumpedRollout> {
+    let bad = |reason: String| Error::Input {
+        what: "rollout dump",
+        reason: format!("{}: {reason}", csv.display()),
+    };
+    let iteration = csv
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .and_then(|s| s.strip_prefix("iter-"))
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| bad("not named iter-NNNNNN.csv".into()))?;
+    let meta_path = csv.with_extension("json");
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&meta_path).map_err(|e| Error::io(&meta_path, e))?,
+    )
+    .map_err(|e| bad(format!("its .json: {e}")))?;
+    let family: SceneFamily = meta["family"]
+        .as_str()
+        .ok_or_else(|| bad("its .json names no family".into()))?
+        .parse()
+        .map_err(|e| bad(format!("{e}")))?;
+    let text = std::fs::read_to_string(csv).map_err(|e| Error::io(csv, e))?;
+    let mut lines = text.lines();
+    if lines.next() != Some(HEADER) {
+        return Err(bad(format!("the header is not `{HEADER}`")));
+    }
+    let mut transitions = Vec::new();
+    for (k, line) in lines.enumerate() {
+        let cells: Vec<&str> = line.split(',').collect();
+        if cells.len() != HEADER.split(',').count() {
+            return Err(bad(format!("line {}: {} cells", k + 2, cells.len())));
+        }
+        let f = |i: usize| -> Result<f32> {
+            cells[i]
+                .parse::<f32>()
+                .map_err(|e| bad(format!("line {}, `{}`: {e}", k + 2, cells[i])))
+        };
+        let u = |i: usize| -> Result<usize> {
+            cells[i]
+                .parse::<usize>()
+                .map_err(|e| bad(format!("line {}, `{}`: {e}", k + 2, cells[i])))
+        };
+        let ends_episode = match cells[2] {
+            "continues" => false,
+            "terminated" | "truncated" => true,
+            other => return Err(bad(format!("line {}: end `{other}`", k + 2))),
+        };
+        transitions.push(DumpedTransition {
+            ends_episode,
+            terms: RewardTerms {
+                success: f(4)?,
+                slack: f(5)?,
+                progress: f(6)?,
+                collision: f(7)?,
+                arrival_heading: f(8)?,
+            },
+            state: SimulatorState {
+                step: u(1)?,
+                geodesic_m: f(9)?,
+                heading_error_rad: f(10)?,
+                clearance_m: f(11)?,
+                recent_contact_steps: u(12)?,
+                contact_steps: u(13)?,
+            },
+            value: f(14)?,
+            ret: f(15)?,
+            advantage: f(16)?,
+        });
+    }
+    if transitions.last().is_some_and(|t| !t.ends_episode) {
+        return Err(bad("the last transition does not end its episode".into()));
+    }
+    Ok(DumpedRollout {
+        iteration,
+        family,
+        transitions,
+    })
+}
+
+/// One reward term's part of the discounted return from each decision (Monte Carlo within
+/// the episode, nothing after its end).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TermShare {
+    /// The term.
+    pub term: &'static str,
+    /// Mean of its discounted sum from a decision on.
+    pub mean: f64,
+    /// Its standard deviation.
+    pub sd: f64,
+    /// `Cov(G_term, G) / Var(G)`: the shares of the terms sum to 1.
+    pub share: f64,
+}
+
+/// What [`return_breakdown`] finds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReturnBreakdown {
+    /// Transitions pooled.
+    pub decisions: usize,
+    /// Each term's part, in the order success, slack, progress, collision, arrival heading.
+    pub terms: Vec<TermShare>,
+    /// Share of the decisions whose previous decision had a step in contact.
+    pub after_contact: f64,
+    /// Mean discounted collision return after such a decision, and after the others.
+    pub collision_return_after_contact: (f64, f64),
+}
+
+/// How much of the discounted return's variance (raw rewards, `gamma` per decision) each
+/// term makes up over `rollouts`, and how much the previous decision's contact says of the
+/// collisions to come. `None` for no transitions or returns that do not vary.
+pub fn return_breakdown(rollouts: &[&DumpedRollout], gamma: f64) -> Option<ReturnBreakdown> {
+    type Get = fn(&RewardTerms) -> f32;
+    let terms: [(&'static str, Get); 5] = [
+        ("success", |t| t.success),
+        ("slack", |t| t.slack),
+        ("progress", |t| t.progress),
+        ("collision", |t| t.collision),
+        ("arrival_heading", |t| t.arrival_heading),
+    ];
+    let mut per_term: Vec<Vec<f64>> = vec![Vec::new(); terms.len()];
+    let mut after_contact = Vec::new();
+    for r in rollouts {
+        let n = r.transitions.len();
+        for (k, (_, get)) in terms.iter().enumerate() {
+            let mut g = vec![0.0; n];
+            let mut acc = 0.0;
+            for i in (0..n).rev() {
+                let t = &r.transitions[i];
+                if t.ends_episode {
+                    acc = 0.0;
+                }
+                acc = get(&t.terms) as f64 + gamma * acc;
+                g[i] = acc;
+            }
+            per_term[k].extend(g);
+        }
+        after_contact.extend(
+            r.transitions
+                .iter()
+                .map(|t| t.state.recent_contact_steps > 0),
+        );
+    }
+    let n = after_contact.len();
+    if n == 0 {
+        return None;
+    }
+    let total: Vec<f64> = (0..n)
+        .map(|i| per_term.iter().map(|g| g[i]).sum())
+        .collect();
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+    let cov = |a: &[f64], b: &[f64]| {
+        let (ma, mb) = (mean(a), mean(b));
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - ma) * (y - mb))
+            .sum::<f64>()
+            / a.len() as f64
+    };
+    let var = cov(&total, &total);
+    if var <= 0.0 {
+        return None;
+    }
+    let collision = &per_term[3];
+    let split = |want: bool| {
+        let picked: Vec<f64> = (0..n)
+            .filter(|&i| after_contact[i] == want)
+            .map(|i| collision[i])
+            .collect();
+        if picked.is_empty() {
+            f64::NAN
+        } else {
+            mean(&picked)
+        }
+    };
+    Some(ReturnBreakdown {
+        decisions: n,
+        terms: terms
+            .iter()
+            .zip(&per_term)
+            .map(|((term, _), g)| TermShare {
+                term,
+                mean: mean(g),
+                sd: cov(g, g).sqrt(),
+                share: cov(g, &total) / var,
+            })
+            .collect(),
+        after_contact: after_contact.iter().filter(|&&c| c).count() as f64 / n as f64,
+        collision_return_after_contact: (split(true), split(false)),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn transition(ends: bool, success: f32, collision: f32, recent: usize) -> DumpedTransition {
+        DumpedTransition {
+            ends_episode: ends,
+            terms: RewardTerms {
+                success,
+                collision,
+                ..RewardTerms::default()
+            },
+            state: SimulatorState {
+                geodesic_m: 1.0,
+                step: 0,
+                heading_error_rad: 0.0,
+                clearance_m: 0.5,
+                recent_contact_steps: recent,
+                contact_steps: 0,
+            },
+            value: 0.0,
+            ret: 0.0,
+            advantage: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_breakdown_discounts_within_episodes_and_its_shares_sum_to_one() {
+        // Episode 1: a contact, then a success; episode 2: one decision, no reward.
+        let rollout = DumpedRollout {
+            iteration: 0,
+            family: SceneFamily::Apartment,
+            transitions: vec![
+                transition(false, 0.0, -0.2, 0),
+                transition(true, 5.0, 0.0, 2),
+                transition(true, 0.0, 0.0, 0),
+            ],
+        };
+        let b = return_breakdown(&[&rollout], 0.5).unwrap();
+        assert_eq!(b.decisions, 3);
+        // Success returns 2.5, 5, 0 (nothing flows across the episode's end); collision
+        // -0.2, 0, 0; totals 2.3, 5, 0.
+        let success = &b.terms[0];
+        assert!((success.mean - 2.5).abs() < 1e-6, "{success:?}");
+        let collision = &b.terms[3];
+        assert!((collision.mean - (-0.2 / 3.0)).abs() < 1e-6);
+        let sum: f64 = b.terms.iter().map(|t| t.share).sum();
+        assert!((sum - 1.0).abs() < 1e-6, "{sum}");
+        assert_eq!(b.terms[1].share, 0.0);
+        assert!((b.after_contact - 1.0 / 3.0).abs() < 1e-6);
+        assert_eq!(b.collision_return_after_contact.0, 0.0);
+        assert!((b.collision_return_after_contact.1 - (-0.1)).abs() < 1e-6);
+        // Returns that do not vary have no shares.
+        let flat = DumpedRollout {
+            transitions: vec![transition(true, 0.0, 0.0, 0)],
+            ..rollout
+        };
+        assert!(return_breakdown(&[&flat], 0.5).is_none());
+        assert!(return_breakdown(&[], 0.5).is_none());
+    }
 }

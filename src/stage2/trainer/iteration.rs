@@ -28,8 +28,8 @@ use crate::stage2::rollout::{
 pub(super) struct Sample {
     pub(super) context: Vec<f32>,
     pub(super) states: Vec<f32>,
-    /// What the critic reads beside `context` (empty unless it is privileged).
-    pub(super) critic_extra: Vec<f32>,
+    /// What the critic reads ([`CriticConfig::input`](crate::stage2::CriticConfig::input)).
+    pub(super) critic_input: Vec<f32>,
 }
 
 impl Stage2Trainer {
@@ -97,7 +97,7 @@ impl Stage2Trainer {
             });
         }
         let rollout_s = started.elapsed().as_secs_f64();
-        let rollout = self.finish_rollout(pending)?;
+        let rollout = self.finish_rollout(pending, family)?;
         let explained_variance = rollout.advantages.explained_variance();
         let update_started = Instant::now();
         let update = self.update(&rollout)?;
@@ -139,31 +139,27 @@ impl Stage2Trainer {
     fn finish_rollout(
         &mut self,
         pending: Vec<PendingTransition>,
+        family: roamflow_world::SceneFamily,
     ) -> Result<roamflow_rl::Rollout<Sample>> {
         let d = self.base.config.encoder.d_model;
         let critic = &self.config.critic;
         let max_steps = self.config.episodes.max_steps;
-        let width = d + critic.extra_inputs();
-        let extras: Vec<Vec<f32>> = pending
+        let width = critic.input_width(d);
+        let critic_inputs: Vec<Vec<f32>> = pending
             .iter()
-            .map(|t| critic.features(&t.state, max_steps))
+            .map(|t| critic.input(&t.context, &t.state, max_steps))
             .collect();
-        let mut inputs: Vec<f32> = Vec::with_capacity(pending.len() * width);
-        for (t, extra) in pending.iter().zip(&extras) {
-            inputs.extend_from_slice(&t.context);
-            inputs.extend_from_slice(extra);
-        }
+        let mut inputs: Vec<f32> = critic_inputs.concat();
         for t in &pending {
             if let TransitionEnd::Truncated { context, state } = &t.end {
-                inputs.extend_from_slice(context);
-                inputs.extend(critic.features(state, max_steps));
+                inputs.extend(critic.input(context, state, max_steps));
             }
         }
         let values = self.values(inputs, width)?;
         let mut bootstrap = values[pending.len()..].iter().copied();
         let mut buffer = RolloutBuffer::new();
         let mut dump_rows = Vec::new();
-        for ((t, &value), critic_extra) in pending.into_iter().zip(&values).zip(extras) {
+        for ((t, &value), critic_input) in pending.into_iter().zip(&values).zip(critic_inputs) {
             let end = match &t.end {
                 TransitionEnd::Continues => EpisodeEnd::Continues,
                 TransitionEnd::Terminated => EpisodeEnd::Terminated,
@@ -188,7 +184,7 @@ impl Stage2Trainer {
                 payload: Sample {
                     context: t.context,
                     states: t.states,
-                    critic_extra,
+                    critic_input,
                 },
                 old_log_prob: t.old_log_prob,
                 reward,
@@ -198,7 +194,7 @@ impl Stage2Trainer {
         }
         let rollout = buffer.finish(0.0, &self.config.gae)?;
         if let Some(dir) = &self.rollout_dump {
-            write_rollout(dir, self.iteration, &rollout, &dump_rows, d)?;
+            write_rollout(dir, self.iteration, family, &rollout, &dump_rows, d)?;
         }
         Ok(rollout)
     }

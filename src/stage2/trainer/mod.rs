@@ -10,6 +10,10 @@ mod setup;
 mod update;
 
 pub use curves::{comparison_figure, read_curves, write_curves};
+pub use dump::{
+    DumpedRollout, DumpedTransition, ReturnBreakdown, TermShare, read_rollout_dumps,
+    return_breakdown,
+};
 pub use records::IterationRecord;
 pub use run::snapshot_path;
 pub use setup::Stage2Trainer;

@@ -83,7 +83,7 @@ impl Stage2Trainer {
         let noise = config.noise.init(velocity.shape(), device)?;
         let actor = StochasticPolicy::new(velocity, noise, config.transport.clone())?;
         let value = ValueConfig {
-            input_dim: policy_config.encoder.d_model + config.critic.extra_inputs(),
+            input_dim: config.critic.input_width(policy_config.encoder.d_model),
             hidden: config.value_hidden.clone(),
             seed: mix(config.seed, INIT_SALT, 1),
         }

@@ -30,7 +30,7 @@ impl Stage2Trainer {
         let mut failure: Option<Error> = None;
         let actor_optimizer = &mut self.actor_optimizer;
         let critic_optimizer = &mut self.critic_optimizer;
-        let critic_width = d + c.critic.extra_inputs();
+        let critic_width = c.critic.input_width(d);
         let mut step_on = |mb: roamflow_rl::Minibatch<'_>| {
             let mut step = || -> Result<MinibatchReport> {
                 let n = mb.indices.len();
@@ -52,8 +52,7 @@ impl Stage2Trainer {
                         });
                     }
                     ctx.extend_from_slice(&t.payload.context);
-                    critic_in.extend_from_slice(&t.payload.context);
-                    critic_in.extend_from_slice(&t.payload.critic_extra);
+                    critic_in.extend_from_slice(&t.payload.critic_input);
                     states.extend_from_slice(&t.payload.states);
                     old.push(t.old_log_prob);
                 }
