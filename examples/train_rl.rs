@@ -10,6 +10,10 @@
 //! # encoder and evaluator
 //! cargo run --release --example train_rl -- --from-scratch --out out/runs/rl-scratch
 //!
+//! # the critic on the simulator's state instead of C_t (not in the paper): in a --config file,
+//! #   [critic]
+//! #   inputs = "simulator"
+//!
 //! # then, on val episodes:
 //! cargo run --release --example navigate -- --checkpoint out/runs/rl/policy.rfp --split val
 //! ```
