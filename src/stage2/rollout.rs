@@ -159,9 +159,10 @@ impl Propose for StochasticProposer {
     }
 }
 
-/// Where the episode stood at a decision, from the simulator: what a privileged critic
-/// reads beside `C_t` ([`CriticConfig::privileged`](super::config::CriticConfig::privileged)).
-/// The policy never sees it.
+/// Where the episode stood at a decision, from the simulator: what the critic reads with
+/// [`CriticInputs::Simulator`](super::config::CriticInputs::Simulator) (through
+/// [`CriticConfig::features`](super::config::CriticConfig::features)). The policy never
+/// sees it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SimulatorState {
     /// Geodesic distance from the robot to the goal, metres (off the navmesh: the last
