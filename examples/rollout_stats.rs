@@ -31,7 +31,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let rollouts = read_rollout_dumps(&args.dump)?;
     for family in [SceneFamily::Apartment, SceneFamily::Office] {
         let picked: Vec<_> = rollouts.iter().filter(|r| r.family == family).collect();
-        let Some(b) = return_breakdown(&picked, args.gamma) else {
+        let Some(b) = return_breakdown(&picked, args.gamma)? else {
             continue;
         };
         println!(
@@ -49,11 +49,14 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 t.term, t.mean, t.sd, t.share
             );
         }
+        let shown = |x: Option<f64>| x.map_or("none".to_string(), |x| format!("{x:+.2}"));
         let (after, otherwise) = b.collision_return_after_contact;
         println!(
             "\n{:.0}% of decisions follow one with a step in contact; their collision return \
-             {after:+.2}, the others' {otherwise:+.2}",
-            100.0 * b.after_contact
+             {}, the others' {}",
+            100.0 * b.after_contact,
+            shown(after),
+            shown(otherwise)
         );
     }
     Ok(())

@@ -201,6 +201,23 @@ fn a_privileged_critic_with_its_own_epochs_leaves_the_rollout_alone_and_resumes_
         .filter(|t| t.ends_episode)
         .count();
     assert_eq!(episodes, b.episodes);
+    // A dump whose `C_t` file lost its tail is refused, naming the file.
+    let copy = dir.join("rollouts-cut");
+    std::fs::create_dir_all(&copy).unwrap();
+    for name in [
+        "iter-000000.csv",
+        "iter-000000.json",
+        "iter-000000-context.f32",
+    ] {
+        std::fs::copy(dir.join("rollouts").join(name), copy.join(name)).unwrap();
+    }
+    let cut = std::fs::OpenOptions::new()
+        .write(true)
+        .open(copy.join("iter-000000-context.f32"))
+        .unwrap();
+    cut.set_len(contexts.len() - 4).unwrap();
+    let refused = read_rollout_dumps(&copy).unwrap_err().to_string();
+    assert!(refused.contains("iter-000000-context.f32"), "{refused}");
     other.save_checkpoint(dir.join("checkpoint")).unwrap();
     let second = other.run_iteration().unwrap();
     assert!(second.actor_updated);

@@ -158,10 +158,11 @@ impl CriticConfig {
 
     /// The simulator's values for a decision in `state` of an episode limited to
     /// `max_steps` control steps (none unless the inputs include them), each scaled to
-    /// about `[0, 1]`: the geodesic distance to the goal in units of 10 m, the fraction of
-    /// the step limit left, the heading error to the goal's heading over π, the clearance
-    /// in metres (clamped to `[-1, 2]`), the share of the previous decision's 5 steps in
-    /// contact, and the steps in contact so far over the limit.
+    /// order 1: the geodesic distance to the goal in units of 10 m, the fraction of the
+    /// step limit left, the heading error to the goal's heading over π, the clearance in
+    /// metres (clamped to `[-1, 2]`), the previous decision's control steps in contact over
+    /// 5 (a decision's length at the default `replan_every`; it can exceed 1 after a longer
+    /// decision), and the steps in contact so far over the limit.
     pub fn features(&self, state: &SimulatorState, max_steps: usize) -> Vec<f32> {
         if !self.inputs.reads_simulator() {
             return Vec::new();
@@ -225,7 +226,8 @@ pub struct Stage2Config {
     pub transport: TransportConfig,
     /// The noise head θ'. Default σ in [0.08, 0.14] (the paper's), on `C_t` and the times.
     pub noise: NoiseHeadConfig,
-    /// Hidden widths of the value head on `C_t`. Default `[256, 256]`.
+    /// Hidden widths of the value head (on what [`CriticConfig::inputs`] names). Default
+    /// `[256, 256]`.
     pub value_hidden: Vec<usize>,
     /// What the critic reads and how long it trains per iteration. Default: `C_t` only,
     /// in the PPO epochs only.

@@ -15,10 +15,10 @@
 //!   the control steps it covers;
 //! - [`Stage2Trainer`]: rollouts, values, GAE, the update (critic warm-up, KL early stop,
 //!   global-norm clip), resumable checkpoints, `rl.csv` and `rewards.png`;
-//! - [`CriticConfig`]: what the critic reads, `C_t` (the paper's) or the simulator's state
-//!   at the decision (an asymmetric actor-critic, not in the paper; session 35: it explains
-//!   about 60% of a new rollout's return variance where `C_t` explains none), and its own
-//!   epochs; [`read_rollout_dumps`] and [`return_breakdown`] study the returns of
+//! - [`CriticConfig`]: what the critic reads, `C_t` (the paper's), the simulator's state at
+//!   the decision or both (an asymmetric actor-critic, not in the paper; `docs/results.md`,
+//!   sessions 35–36: the state explains about 60% of a new rollout's return variance where
+//!   `C_t` explains none), and its own epochs; [`read_rollout_dumps`] and [`return_breakdown`] study the returns of
 //!   `train_rl --dump-rollouts`;
 //! - [`sampled`]: the rollouts' execution (the sampled transport) on any split, for
 //!   `navigate --sampled`.

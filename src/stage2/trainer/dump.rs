@@ -13,7 +13,7 @@
 //! - `iter-NNNNNN.json`: the row count, `context_width` and the rollout's family.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use roamflow_rl::{RewardTerms, Rollout};
 use roamflow_world::SceneFamily;
@@ -152,6 +152,12 @@ pub fn read_rollout_dumps(dir: impl AsRef<Path>) -> Result<Vec<DumpedRollout>> {
     csvs.iter().map(|p| read_one(p)).collect()
 }
 
+/// `iter-NNNNNN-context.f32` beside `iter-NNNNNN.csv`.
+fn context_path(csv: &Path) -> PathBuf {
+    let stem = csv.file_stem().unwrap_or_default().to_string_lossy();
+    csv.with_file_name(format!("{stem}-context.f32"))
+}
+
 fn read_one(csv: &Path) -> Result<DumpedRollout> {
     let bad = |reason: String| Error::Input {
         what: "rollout dump",
@@ -185,9 +191,14 @@ fn read_one(csv: &Path) -> Result<DumpedRollout> {
             return Err(bad(format!("line {}: {} cells", k + 2, cells.len())));
         }
         let f = |i: usize| -> Result<f32> {
-            cells[i]
+            let x = cells[i]
                 .parse::<f32>()
-                .map_err(|e| bad(format!("line {}, `{}`: {e}", k + 2, cells[i])))
+                .map_err(|e| bad(format!("line {}, `{}`: {e}", k + 2, cells[i])))?;
+            if x.is_finite() {
+                Ok(x)
+            } else {
+                Err(bad(format!("line {}: `{}` is not finite", k + 2, cells[i])))
+            }
         };
         let u = |i: usize| -> Result<usize> {
             cells[i]
@@ -224,6 +235,28 @@ fn read_one(csv: &Path) -> Result<DumpedRollout> {
     if transitions.last().is_some_and(|t| !t.ends_episode) {
         return Err(bad("the last transition does not end its episode".into()));
     }
+    // The three files of a rollout are written together; a stopped or copied dump may
+    // hold parts of different ones.
+    let rows = meta["rows"].as_u64();
+    if rows != Some(transitions.len() as u64) {
+        return Err(bad(format!(
+            "{} transitions, its .json says {rows:?}",
+            transitions.len()
+        )));
+    }
+    if let Some(width) = meta["context_width"].as_u64() {
+        let context = context_path(csv);
+        let bytes = std::fs::metadata(&context)
+            .map_err(|e| Error::io(&context, e))?
+            .len();
+        if bytes != rows.unwrap_or(0) * width * 4 {
+            return Err(bad(format!(
+                "{} holds {bytes} bytes, not {} rows of {width} f32",
+                context.display(),
+                transitions.len()
+            )));
+        }
+    }
     Ok(DumpedRollout {
         iteration,
         family,
@@ -254,14 +287,25 @@ pub struct ReturnBreakdown {
     pub terms: Vec<TermShare>,
     /// Share of the decisions whose previous decision had a step in contact.
     pub after_contact: f64,
-    /// Mean discounted collision return after such a decision, and after the others.
-    pub collision_return_after_contact: (f64, f64),
+    /// Mean discounted collision return after such a decision, and after the others
+    /// (`None` where there are none).
+    pub collision_return_after_contact: (Option<f64>, Option<f64>),
 }
 
 /// How much of the discounted return's variance (raw rewards, `gamma` per decision) each
 /// term makes up over `rollouts`, and how much the previous decision's contact says of the
-/// collisions to come. `None` for no transitions or returns that do not vary.
-pub fn return_breakdown(rollouts: &[&DumpedRollout], gamma: f64) -> Option<ReturnBreakdown> {
+/// collisions to come. `Ok(None)` for no transitions or returns that do not vary; an error
+/// for `gamma` outside [0, 1].
+pub fn return_breakdown(
+    rollouts: &[&DumpedRollout],
+    gamma: f64,
+) -> Result<Option<ReturnBreakdown>> {
+    if !(0.0..=1.0).contains(&gamma) {
+        return Err(Error::Input {
+            what: "discount",
+            reason: format!("γ = {gamma}, expected a value in [0, 1]"),
+        });
+    }
     type Get = fn(&RewardTerms) -> f32;
     let terms: [(&'static str, Get); 5] = [
         ("success", |t| t.success),
@@ -295,7 +339,7 @@ pub fn return_breakdown(rollouts: &[&DumpedRollout], gamma: f64) -> Option<Retur
     }
     let n = after_contact.len();
     if n == 0 {
-        return None;
+        return Ok(None);
     }
     let total: Vec<f64> = (0..n)
         .map(|i| per_term.iter().map(|g| g[i]).sum())
@@ -310,8 +354,8 @@ pub fn return_breakdown(rollouts: &[&DumpedRollout], gamma: f64) -> Option<Retur
             / a.len() as f64
     };
     let var = cov(&total, &total);
-    if var <= 0.0 {
-        return None;
+    if !(var.is_finite() && var > 0.0) {
+        return Ok(None);
     }
     let collision = &per_term[3];
     let split = |want: bool| {
@@ -319,13 +363,9 @@ pub fn return_breakdown(rollouts: &[&DumpedRollout], gamma: f64) -> Option<Retur
             .filter(|&i| after_contact[i] == want)
             .map(|i| collision[i])
             .collect();
-        if picked.is_empty() {
-            f64::NAN
-        } else {
-            mean(&picked)
-        }
+        (!picked.is_empty()).then(|| mean(&picked))
     };
-    Some(ReturnBreakdown {
+    Ok(Some(ReturnBreakdown {
         decisions: n,
         terms: terms
             .iter()
@@ -339,7 +379,7 @@ pub fn return_breakdown(rollouts: &[&DumpedRollout], gamma: f64) -> Option<Retur
             .collect(),
         after_contact: after_contact.iter().filter(|&&c| c).count() as f64 / n as f64,
         collision_return_after_contact: (split(true), split(false)),
-    })
+    }))
 }
 
 #[cfg(test)]
@@ -380,7 +420,7 @@ mod tests {
                 transition(true, 0.0, 0.0, 0),
             ],
         };
-        let b = return_breakdown(&[&rollout], 0.5).unwrap();
+        let b = return_breakdown(&[&rollout], 0.5).unwrap().unwrap();
         assert_eq!(b.decisions, 3);
         // Success returns 2.5, 5, 0 (nothing flows across the episode's end); collision
         // -0.2, 0, 0; totals 2.3, 5, 0.
@@ -392,14 +432,24 @@ mod tests {
         assert!((sum - 1.0).abs() < 1e-6, "{sum}");
         assert_eq!(b.terms[1].share, 0.0);
         assert!((b.after_contact - 1.0 / 3.0).abs() < 1e-6);
-        assert_eq!(b.collision_return_after_contact.0, 0.0);
-        assert!((b.collision_return_after_contact.1 - (-0.1)).abs() < 1e-6);
+        assert_eq!(b.collision_return_after_contact.0, Some(0.0));
+        let otherwise = b.collision_return_after_contact.1.unwrap();
+        assert!((otherwise - (-0.1)).abs() < 1e-6);
         // Returns that do not vary have no shares.
         let flat = DumpedRollout {
             transitions: vec![transition(true, 0.0, 0.0, 0)],
             ..rollout
         };
-        assert!(return_breakdown(&[&flat], 0.5).is_none());
-        assert!(return_breakdown(&[], 0.5).is_none());
+        assert!(return_breakdown(&[&flat], 0.5).unwrap().is_none());
+        assert!(return_breakdown(&[], 0.5).unwrap().is_none());
+        // No decision follows a contact: nothing to average there.
+        let calm = DumpedRollout {
+            transitions: vec![transition(true, 5.0, 0.0, 0), transition(true, 0.0, 0.0, 0)],
+            ..flat.clone()
+        };
+        let b = return_breakdown(&[&calm], 0.5).unwrap().unwrap();
+        assert_eq!(b.collision_return_after_contact, (None, Some(0.0)));
+        assert!(return_breakdown(&[&rollout], 1.5).is_err());
+        assert!(return_breakdown(&[&rollout], f64::NAN).is_err());
     }
 }

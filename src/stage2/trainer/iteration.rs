@@ -199,7 +199,8 @@ impl Stage2Trainer {
         Ok(rollout)
     }
 
-    /// The critic's values of its inputs (`[n, d]` row-major), in chunks.
+    /// The critic's values of its inputs (`[n, d]` row-major, `d` the critic's input width),
+    /// in chunks.
     fn values(&self, contexts: Vec<f32>, d: usize) -> Result<Vec<f32>> {
         let critic = self.value().clone().valid();
         let device = self.base.device();

@@ -42,7 +42,9 @@ pub struct IterationRecord {
     pub actor_updated: bool,
     /// Mean clipped PPO loss over the actor's minibatches.
     pub policy_loss: f64,
-    /// Mean value loss.
+    /// Mean value loss over the update's critic minibatches, those of the critic-only
+    /// epochs ([`CriticConfig::extra_epochs`](crate::stage2::CriticConfig::extra_epochs))
+    /// included.
     pub value_loss: f64,
     /// How much of the rollout's return variance (GAE's targets) the critic explained
     /// before this update ([`roamflow_rl::Advantages::explained_variance`]): near 0, the

@@ -120,7 +120,8 @@ impl Stage2Trainer {
         };
         let seed = mix(c.seed, UPDATE_SALT, self.iteration);
         let mut report = run_update(rollout, &c.update, seed, actor_moves, &mut step_on);
-        // The critic's own passes, on minibatches the PPO epochs did not draw.
+        // The critic's own passes: fresh shuffles of the same rollout (their own seed), the
+        // actor left alone.
         if report.is_ok() && c.critic.extra_epochs > 0 {
             let critic_only = roamflow_rl::UpdateConfig {
                 epochs: c.critic.extra_epochs,
