@@ -158,6 +158,7 @@ fn a_privileged_critic_with_its_own_epochs_leaves_the_rollout_alone_and_resumes_
         critic: CriticConfig {
             extra_epochs: 2,
             inputs: CriticInputs::ContextAndSimulator,
+            ..CriticConfig::default()
         },
         ..tiny_config()
     };
@@ -511,4 +512,57 @@ fn stage2_configs_read_back_and_a_partial_agent_table_keeps_the_papers_selection
     let err = consensus.validate().unwrap_err().to_string();
     assert!(err.contains("evaluator"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_critic_that_sees_the_steps_left_can_end_episodes_at_the_limit_without_a_bootstrap() {
+    let dir = std::env::temp_dir().join(format!("roamflow-stage2-limit-{}", std::process::id()));
+    let train = Device::flex().autodiff();
+    let config = |limit_ends_episode| Stage2Config {
+        critic: CriticConfig {
+            inputs: CriticInputs::Simulator,
+            limit_ends_episode,
+            ..CriticConfig::default()
+        },
+        // Raw rewards, so that a final transition's return can be read off its terms.
+        reward_scale: false,
+        ..tiny_config()
+    };
+    // The last transition of each episode (every one here ends at the step limit): its
+    // GAE return is its own reward when the limit ends the episode, and the reward plus
+    // the discounted bootstrap value otherwise.
+    let final_gaps = |limit_ends_episode: bool| -> Vec<f32> {
+        let out = dir.join(format!("{limit_ends_episode}"));
+        let mut trainer = Stage2Trainer::new(config(limit_ends_episode), tiny_policy(), &train)
+            .unwrap()
+            .dump_rollouts_to(out.clone());
+        trainer.run_iteration().unwrap();
+        let dumped = read_rollout_dumps(&out).unwrap();
+        dumped[0]
+            .transitions
+            .iter()
+            .filter(|t| t.ends_episode)
+            .map(|t| (t.ret - t.terms.total()).abs())
+            .collect()
+    };
+    let ended = final_gaps(true);
+    assert!(!ended.is_empty());
+    assert!(ended.iter().all(|&gap| gap < 1e-5), "{ended:?}");
+    let bootstrapped = final_gaps(false);
+    assert_eq!(bootstrapped.len(), ended.len());
+    assert!(
+        bootstrapped.iter().any(|&gap| gap > 1e-4),
+        "{bootstrapped:?}"
+    );
+    // A critic on C_t alone cannot see the limit: the option is refused, naming itself.
+    let blind = Stage2Config {
+        critic: CriticConfig {
+            limit_ends_episode: true,
+            ..CriticConfig::default()
+        },
+        ..tiny_config()
+    };
+    let refused = blind.validate().unwrap_err().to_string();
+    assert!(refused.contains("critic.limit_ends_episode"), "{refused}");
+    std::fs::remove_dir_all(&dir).ok();
 }

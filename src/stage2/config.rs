@@ -135,6 +135,14 @@ pub struct CriticConfig {
     /// whether the robot has been pressed against a wall, and in session 35's rollouts the
     /// collision term made up about 70% of the return's variance.
     pub inputs: CriticInputs,
+    /// End an episode cut by the step limit with a value of 0 instead of bootstrapping
+    /// from the critic's value of its last state. Only for inputs that include the
+    /// simulator's values: they hold the steps left, so the limit is part of the state the
+    /// critic sees and a state with none left is final, while the bootstrap asks the critic
+    /// for a value at 0 steps left, an input no training transition has. Not in the paper
+    /// (whose critic cannot see the limit: there the bootstrap is right); not yet measured,
+    /// hence off by default.
+    pub limit_ends_episode: bool,
 }
 
 /// How many simulator values [`CriticConfig::features`] gives.
@@ -406,6 +414,13 @@ impl Stage2Config {
         }
         if self.value_hidden.contains(&0) {
             return Err(Error::config("value_hidden", "widths must be >= 1"));
+        }
+        if self.critic.limit_ends_episode && !self.critic.inputs.reads_simulator() {
+            return Err(Error::config(
+                "critic.limit_ends_episode",
+                "needs critic.inputs that include the simulator's values (the steps left): a \
+                 critic on C_t alone cannot see the limit, and its bootstrap is right",
+            ));
         }
         self.episodes.validate()?;
         self.agent.validate()?;

@@ -150,8 +150,11 @@ impl Stage2Trainer {
             .map(|t| critic.input(&t.context, &t.state, max_steps))
             .collect();
         let mut inputs: Vec<f32> = critic_inputs.concat();
+        let bootstraps = !critic.limit_ends_episode;
         for t in &pending {
-            if let TransitionEnd::Truncated { context, state } = &t.end {
+            if let TransitionEnd::Truncated { context, state } = &t.end
+                && bootstraps
+            {
                 inputs.extend(critic.input(context, state, max_steps));
             }
         }
@@ -163,6 +166,7 @@ impl Stage2Trainer {
             let end = match &t.end {
                 TransitionEnd::Continues => EpisodeEnd::Continues,
                 TransitionEnd::Terminated => EpisodeEnd::Terminated,
+                TransitionEnd::Truncated { .. } if !bootstraps => EpisodeEnd::Terminated,
                 TransitionEnd::Truncated { .. } => EpisodeEnd::Truncated {
                     next_value: bootstrap.next().expect("one value per truncation"),
                 },
