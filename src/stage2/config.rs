@@ -82,8 +82,9 @@ pub enum CriticInputs {
     /// Not in the paper: `C_t` and the [`PRIVILEGED_FEATURES`] simulator values of
     /// [`CriticConfig::features`] (an asymmetric actor-critic).
     ContextAndSimulator,
-    /// Not in the paper: the simulator values alone. `C_t` added nothing a ridge fit could
-    /// use and let the MLP overfit each rollout (session 35).
+    /// Not in the paper: the simulator values alone. Given both, the critic explains no
+    /// more of a new rollout's returns than on `C_t` alone (`docs/results.md`, sessions
+    /// 35–36).
     Simulator,
 }
 

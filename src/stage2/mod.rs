@@ -18,8 +18,8 @@
 //! - [`CriticConfig`]: what the critic reads, `C_t` (the paper's), the simulator's state at
 //!   the decision or both (an asymmetric actor-critic, not in the paper; `docs/results.md`,
 //!   sessions 35–36: the state explains about 60% of a new rollout's return variance where
-//!   `C_t` explains none), and its own epochs; [`read_rollout_dumps`] and [`return_breakdown`] study the returns of
-//!   `train_rl --dump-rollouts`;
+//!   `C_t` explains none), and its own epochs; [`read_rollout_dumps`] and
+//!   [`return_breakdown`] study the returns of `train_rl --dump-rollouts`;
 //! - [`sampled`]: the rollouts' execution (the sampled transport) on any split, for
 //!   `navigate --sampled`.
 //!

@@ -12,20 +12,16 @@
 //!   `context_width` values a row;
 //! - `iter-NNNNNN.json`: the row count, `context_width` and the rollout's family.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use roamflow_rl::{RewardTerms, Rollout};
 use roamflow_world::SceneFamily;
+use serde::{Deserialize, Serialize};
 
 use super::iteration::Sample;
 use crate::atomic::write_atomic;
 use crate::error::{Error, Result};
 use crate::stage2::rollout::{SimulatorState, TransitionEnd};
-
-const HEADER: &str = "index,step,end,reward,success,slack,progress,collision,arrival_heading,\
-                      geodesic_m,heading_error_rad,clearance_m,recent_contact_steps,\
-                      contact_steps,value,return,advantage";
 
 /// What the dump keeps of a transition beside the rollout's own record.
 pub(super) struct DumpRow {
@@ -44,6 +40,29 @@ impl DumpRow {
     }
 }
 
+/// One line of `iter-NNNNNN.csv` (through [`crate::table`]: the header is these names).
+#[derive(Debug, Default, Serialize, Deserialize)]
+struct CsvRow {
+    index: usize,
+    step: usize,
+    end: String,
+    reward: f32,
+    success: f32,
+    slack: f32,
+    progress: f32,
+    collision: f32,
+    arrival_heading: f32,
+    geodesic_m: f32,
+    heading_error_rad: f32,
+    clearance_m: f32,
+    recent_contact_steps: usize,
+    contact_steps: usize,
+    value: f32,
+    #[serde(rename = "return")]
+    ret: f32,
+    advantage: f32,
+}
+
 /// Writes iteration `iteration`'s rollout into `dir`.
 pub(super) fn write_rollout(
     dir: &Path,
@@ -60,39 +79,37 @@ pub(super) fn write_rollout(
             reason: format!("{} rows for {n} transitions", rows.len()),
         });
     }
-    let mut csv = format!("{HEADER}\n");
+    let mut lines = Vec::with_capacity(n);
     let mut contexts = Vec::with_capacity(n * context_width * 4);
     for (i, (t, row)) in rollout.transitions.iter().zip(rows).enumerate() {
         let (terms, state) = (&row.terms, &row.state);
-        let _ = writeln!(
-            csv,
-            "{i},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            state.step,
-            row.end,
-            t.reward,
-            terms.success,
-            terms.slack,
-            terms.progress,
-            terms.collision,
-            terms.arrival_heading,
-            state.geodesic_m,
-            state.heading_error_rad,
-            state.clearance_m,
-            state.recent_contact_steps,
-            state.contact_steps,
-            t.value,
-            rollout.advantages.returns[i],
-            rollout.advantages.advantages[i],
-        );
+        lines.push(CsvRow {
+            index: i,
+            step: state.step,
+            end: row.end.to_string(),
+            reward: t.reward,
+            success: terms.success,
+            slack: terms.slack,
+            progress: terms.progress,
+            collision: terms.collision,
+            arrival_heading: terms.arrival_heading,
+            geodesic_m: state.geodesic_m,
+            heading_error_rad: state.heading_error_rad,
+            clearance_m: state.clearance_m,
+            recent_contact_steps: state.recent_contact_steps,
+            contact_steps: state.contact_steps,
+            value: t.value,
+            ret: rollout.advantages.returns[i],
+            advantage: rollout.advantages.advantages[i],
+        });
         for v in &t.payload.context {
             contexts.extend_from_slice(&v.to_le_bytes());
         }
     }
     let stem = dir.join(format!("iter-{iteration:06}"));
+    crate::table::write_csv(&stem.with_extension("csv"), &lines)?;
     let io = |(path, e): crate::atomic::AtomicWriteError| Error::io(path, e);
-    write_atomic(&stem.with_extension("csv"), csv.as_bytes()).map_err(io)?;
-    let path = dir.join(format!("iter-{iteration:06}-context.f32"));
-    write_atomic(&path, &contexts).map_err(io)?;
+    write_atomic(&context_path(&stem.with_extension("csv")), &contexts).map_err(io)?;
     let meta = serde_json::json!({
         "rows": n,
         "context_width": context_width,
@@ -111,7 +128,7 @@ pub struct DumpedTransition {
     pub terms: RewardTerms,
     /// The simulator's state at the decision.
     pub state: SimulatorState,
-    /// The critic's value, GAE's return and advantage (in the scaled reward's units).
+    /// The critic's value (GAE's three are in the scaled reward's units).
     pub value: f32,
     /// GAE's return.
     pub ret: f32,
@@ -179,57 +196,54 @@ fn read_one(csv: &Path) -> Result<DumpedRollout> {
         .ok_or_else(|| bad("its .json names no family".into()))?
         .parse()
         .map_err(|e| bad(format!("{e}")))?;
-    let text = std::fs::read_to_string(csv).map_err(|e| Error::io(csv, e))?;
-    let mut lines = text.lines();
-    if lines.next() != Some(HEADER) {
-        return Err(bad(format!("the header is not `{HEADER}`")));
-    }
     let mut transitions = Vec::new();
-    for (k, line) in lines.enumerate() {
-        let cells: Vec<&str> = line.split(',').collect();
-        if cells.len() != HEADER.split(',').count() {
-            return Err(bad(format!("line {}: {} cells", k + 2, cells.len())));
-        }
-        let f = |i: usize| -> Result<f32> {
-            let x = cells[i]
-                .parse::<f32>()
-                .map_err(|e| bad(format!("line {}, `{}`: {e}", k + 2, cells[i])))?;
-            if x.is_finite() {
-                Ok(x)
-            } else {
-                Err(bad(format!("line {}: `{}` is not finite", k + 2, cells[i])))
-            }
-        };
-        let u = |i: usize| -> Result<usize> {
-            cells[i]
-                .parse::<usize>()
-                .map_err(|e| bad(format!("line {}, `{}`: {e}", k + 2, cells[i])))
-        };
-        let ends_episode = match cells[2] {
+    for (k, row) in crate::table::read_csv::<CsvRow>(csv)?
+        .into_iter()
+        .enumerate()
+    {
+        let line = k + 2;
+        let ends_episode = match row.end.as_str() {
             "continues" => false,
             "terminated" | "truncated" => true,
-            other => return Err(bad(format!("line {}: end `{other}`", k + 2))),
+            other => return Err(bad(format!("line {line}: end `{other}`"))),
         };
+        let reals = [
+            row.reward,
+            row.success,
+            row.slack,
+            row.progress,
+            row.collision,
+            row.arrival_heading,
+            row.geodesic_m,
+            row.heading_error_rad,
+            row.clearance_m,
+            row.value,
+            row.ret,
+            row.advantage,
+        ];
+        if let Some(x) = reals.iter().find(|x| !x.is_finite()) {
+            return Err(bad(format!("line {line}: `{x}` is not finite")));
+        }
         transitions.push(DumpedTransition {
             ends_episode,
             terms: RewardTerms {
-                success: f(4)?,
-                slack: f(5)?,
-                progress: f(6)?,
-                collision: f(7)?,
-                arrival_heading: f(8)?,
+                success: row.success,
+                slack: row.slack,
+                progress: row.progress,
+                collision: row.collision,
+                arrival_heading: row.arrival_heading,
             },
             state: SimulatorState {
-                step: u(1)?,
-                geodesic_m: f(9)?,
-                heading_error_rad: f(10)?,
-                clearance_m: f(11)?,
-                recent_contact_steps: u(12)?,
-                contact_steps: u(13)?,
+                step: row.step,
+                geodesic_m: row.geodesic_m,
+                heading_error_rad: row.heading_error_rad,
+                clearance_m: row.clearance_m,
+                recent_contact_steps: row.recent_contact_steps,
+                contact_steps: row.contact_steps,
             },
-            value: f(14)?,
-            ret: f(15)?,
-            advantage: f(16)?,
+            value: row.value,
+            ret: row.ret,
+            advantage: row.advantage,
         });
     }
     if transitions.last().is_some_and(|t| !t.ends_episode) {

@@ -51,12 +51,14 @@ impl Stage2Trainer {
                             ),
                         });
                     }
-                    ctx.extend_from_slice(&t.payload.context);
                     critic_in.extend_from_slice(&t.payload.critic_input);
-                    states.extend_from_slice(&t.payload.states);
-                    old.push(t.old_log_prob);
+                    if mb.actor {
+                        // What the actor's ratio needs (warm-up and critic-only passes skip it).
+                        ctx.extend_from_slice(&t.payload.context);
+                        states.extend_from_slice(&t.payload.states);
+                        old.push(t.old_log_prob);
+                    }
                 }
-                let ctx = rows_tensor(ctx, n, d, &device);
                 let returns = Tensor::<1>::from_floats(mb.returns.as_slice(), &device);
                 // The critic.
                 let value = value_slot.as_ref().expect("critic in its slot");
@@ -78,6 +80,7 @@ impl Stage2Trainer {
                     return Ok(MinibatchReport::default());
                 }
                 // The actor: the chains' log-probabilities under the current θ, θ'.
+                let ctx = rows_tensor(ctx, n, d, &device);
                 let actor = actor_slot.as_ref().expect("actor in its slot");
                 let states = Tensor::<4>::from_data(
                     TensorData::new(states, [n * chains, k1, shape.horizon, shape.action_dim]),
